@@ -25,7 +25,7 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
 
-from .parameters import DEFAULT_DT, DEFAULT_RTOL, ConfigError, SimulationConfig  # noqa: E402
+from .simulation.config import DEFAULT_DT, DEFAULT_RTOL, ConfigError, SimulationConfig  # noqa: E402
 
 logger = logging.getLogger("filsed_mpi")
 
@@ -112,7 +112,7 @@ def _convergence_parser(subparsers):
 
 
 def convergence(args) -> int:
-    from . import convergence as wp
+    from .tools import convergence as wp
 
     options = dict(scene=args.scene, B=args.B, d=args.d, N=args.N, mobility=args.mobility,
                    t_end=args.t_end)
@@ -143,7 +143,7 @@ def _stability_parser(subparsers):
 
 
 def stability(args) -> int:
-    from .stability import run_suite
+    from .tools.stability import run_suite
 
     rows = run_suite(out_path=args.out)
     print(f"wrote {args.out}")
@@ -157,7 +157,7 @@ def _bench_parser(subparsers):
 
 
 def bench(args) -> int:
-    from .bench import run_all
+    from .tools.bench import run_all
 
     run_all(out_path=args.out)
     print(f"wrote {args.out}")
@@ -178,8 +178,8 @@ def _config_from_args(args) -> SimulationConfig:
 
 
 def simulate(args) -> int:
-    from .results import run_summary, write_run
-    from .solver import Simulation
+    from .store.runfile import run_summary, write_run
+    from .simulation.solver import Simulation
 
     config = _config_from_args(args)
     try:
@@ -219,7 +219,7 @@ def build_parser():
     _convergence_parser(subparsers)
     _stability_parser(subparsers)
     _bench_parser(subparsers)
-    from .runner_cli import add_subcommands  # sweeps: run, resume, status, gather
+    from .sweep.campaign import add_subcommands  # sweeps: run, resume, status, gather
 
     add_subcommands(subparsers)
     return parser
@@ -237,7 +237,7 @@ def main(argv=None) -> int:
         return stability(args)
     if args.command == "bench":
         return bench(args)
-    from .runner_cli import default_sweep_job, dispatch
+    from .sweep.campaign import default_sweep_job, dispatch
 
     if args.command is not None:
         return dispatch(args)
@@ -256,7 +256,7 @@ def _abort_on_exception(run):
             import traceback
 
             rank = mpi.COMM_WORLD.Get_rank()
-            runner = sys.modules.get("filsed_mpi.runner")
+            runner = sys.modules.get("filsed_mpi.sweep.runner")
             task = runner.current_task_label() if runner is not None else None
             where = f" in task {task}" if task else ""
             sys.stderr.write(f"filsed_mpi: unhandled exception on rank {rank}{where}, "

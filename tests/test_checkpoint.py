@@ -5,10 +5,10 @@ import h5py
 import numpy as np
 import pytest
 
-from filsed_mpi.checkpoint import (CheckpointError, load_checkpoint, load_newest, previous_path,
+from filsed_mpi.store.checkpoint import (CheckpointError, load_checkpoint, load_newest, previous_path,
                                    write_checkpoint)
-from filsed_mpi.parameters import SimulationConfig
-from filsed_mpi.solver import Simulation
+from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.simulation.solver import Simulation
 
 CONFIG = SimulationConfig(scene="III", d=0.3, B=50.0, N=10, dt=0.02, t_end=0.6)
 

@@ -1,7 +1,7 @@
 """The work-precision report on a small case (filsed_mpi/convergence.py)."""
 import numpy as np
 
-from filsed_mpi.convergence import (speedup_at_equal_error, work_precision,
+from filsed_mpi.tools.convergence import (speedup_at_equal_error, work_precision,
                                     work_precision_figure, write_table)
 
 

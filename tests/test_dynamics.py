@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from filsed_mpi.parameters import SimulationConfig
-from filsed_mpi.solver import Simulation
+from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.simulation.solver import Simulation
 
 PAPER_MASS = np.pi / (2 * 30**3)
 TWO_FILAMENT_SCENES = [("I", 0.2), ("II", 0.2), ("III", 0.2)]
@@ -52,9 +52,9 @@ def test_inertial_conserves_bond_lengths(scene, d):
 
 def test_free_draining_sediments_at_F_over_N_gamma0_without_bending():
     simulation = run(scene="single", B=1000.0, mobility="none", t_end=1.0, dt=0.05)
-    model = simulation.model
+    system = simulation.system
     v = simulation.series.arrays()["v"][:, 0]
-    np.testing.assert_allclose(v * model.velocity_unit, model.free_draining_velocity,
+    np.testing.assert_allclose(v * system.velocity_unit, system.free_draining_velocity,
                                rtol=1e-12)
     assert simulation.series.arrays()["A"].max() < 1e-12
 
@@ -94,12 +94,12 @@ def test_integrators_agree_after_the_inertial_transient(scene, d):
         inertial = run(scene=scene, d=d, B=100.0, t_end=T, integrator="inertial",
                        bead_mass=mass, output_interval=T)
         speed = np.abs(implicit.integrator.velocities()).max()
-        lag = mass / implicit.model.gamma0 * speed
+        lag = mass / implicit.system.gamma0 * speed
         difference = np.abs(inertial.integrator.positions - implicit.integrator.positions).max()
         assert difference < 2.0 * lag
         # velocities relax to the overdamped ones; A lags by (m/gamma0) dA/dt ~ (m/gamma0) A/T
         a_md, a_od = inertial.series.arrays()["A"][-1], implicit.series.arrays()["A"][-1]
-        np.testing.assert_allclose(a_md, a_od, rtol=2.0 * mass / implicit.model.gamma0 / T)
+        np.testing.assert_allclose(a_md, a_od, rtol=2.0 * mass / implicit.system.gamma0 / T)
         v_md, v_od = inertial.series.arrays()["v"][-1], implicit.series.arrays()["v"][-1]
         np.testing.assert_allclose(v_md, v_od, rtol=1e-5)
         differences.append(difference)
@@ -147,16 +147,16 @@ def test_initial_velocity_is_isolated_plus_induced_bead_sum(scene, d):
     In II it has an x-profile that the tensions resist; they shift the induced part by 0.05% to
     0.5% (theory.py), so there the bound is 1% of the induced part.
     """
-    from filsed_mpi import theory
+    from filsed_mpi.simulation import theory
 
     simulation = Simulation(SimulationConfig(scene=scene, d=d, B=10.0, t_end=0.01, dt=0.01))
-    model = simulation.model
+    system = simulation.system
     u = simulation.integrator.velocities()
-    upper = u[model.N:, 2].mean()  # filament 2 is the receiver B of theory.py
-    isolated = -theory.isolated_rod_velocity_bead_sum(model.N, model.L, model.gamma0,
-                                                      model.total_force)
-    induced = theory.induced_velocity_bead_sum(scene, d, model.N, model.L, model.gamma0,
-                                               model.total_force)
+    upper = u[system.N:, 2].mean()  # filament 2 is the receiver B of theory.py
+    isolated = -theory.isolated_rod_velocity_bead_sum(system.N, system.L, system.gamma0,
+                                                      system.total_force)
+    induced = theory.induced_velocity_bead_sum(scene, d, system.N, system.L, system.gamma0,
+                                               system.total_force)
     if scene == "II":
         assert upper - isolated == pytest.approx(induced, rel=1e-2)
     else:

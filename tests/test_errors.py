@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from filsed_mpi.integrators import IntegrationFailure
-from filsed_mpi.parameters import SimulationConfig
-from filsed_mpi.solver import Simulation
+from filsed_mpi.simulation.integrators import IntegrationFailure
+from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.simulation.solver import Simulation
 
 
 def finish(config):
@@ -100,7 +100,7 @@ def test_contact_is_located_by_step_retries():
     simulation, report = finish(SimulationConfig(scene="III", d=0.2, B=1.0, t_end=2.0))
     assert report.outcome == "collide"
     separation = simulation.series.arrays()["separation"][-1]
-    two_a = simulation.model.b  # 2a = b, in units of L = 1
+    two_a = simulation.system.b  # 2a = b, in units of L = 1
     # at contact the beads have just crossed 2a: the last step moves them < 1e-4 L
     assert two_a * (1 - 1e-3) < separation < two_a
     assert report.rejected > 0

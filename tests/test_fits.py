@@ -1,10 +1,10 @@
-"""Power-law fits (filsed_mpi.fits) on synthetic data whose exponent is known."""
+"""Power-law fits (filsed_mpi.analysis.fits) on synthetic data whose exponent is known."""
 import math
 
 import numpy as np
 import pytest
 
-from filsed_mpi.fits import FitError, asymptotic_window, deviation, fit_deviation, fit_power_law
+from filsed_mpi.analysis.fits import FitError, asymptotic_window, deviation, fit_deviation, fit_power_law
 
 
 def noisy_power_law(x, exponent, sigma, rng, prefactor=2.0):

@@ -4,7 +4,7 @@ import json
 
 import h5py
 
-from filsed_mpi.gather import gather, summary_row
+from filsed_mpi.analysis.table import gather, summary_row
 
 
 def _summary(name, B, **extra):

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from filsed_mpi.integrators.implicit import constrained_velocity
+from filsed_mpi.model.velocity import constrained_velocity
 from filsed_mpi.model.bending import (bending_energy, bending_energy_reference, bending_force,
                                       bending_stiffness)
 from filsed_mpi.model.constraints import (bond_lengths, constraint_jacobian,
@@ -11,7 +11,7 @@ from filsed_mpi.model.constraints import (bond_lengths, constraint_jacobian,
 from filsed_mpi.model.contacts import closest_nonbonded_pair
 from filsed_mpi.model.mobility import (FREE_DRAINING, OSEEN, RPY, mobility,
                                        mobility_matrix_reference)
-from filsed_mpi.scenes import SCENES
+from filsed_mpi.simulation.scenes import SCENES
 
 
 def random_chain(rng, n_fil=1, N=12, b=0.1, bend=0.4):
@@ -67,7 +67,7 @@ def test_quadratic_energy_equals_cosine_energy_on_the_manifold():
 
 @pytest.mark.parametrize("mobility", [FREE_DRAINING, OSEEN, RPY])
 def test_cosine_and_quadratic_bending_give_the_same_constrained_motion(mobility):
-    """The tensions absorb the difference of the two forces (model/bending.py docstring)."""
+    """The tensions absorb the difference of the two forces (system/bending.py docstring)."""
     rng = np.random.default_rng(3)
     n_fil, N, kappa, b, gamma0 = 2, 10, 0.9, 0.1, 5.0
     a = b / 2
@@ -179,7 +179,7 @@ def test_contact_pairs_skip_only_bonded_neighbours():
 
 @pytest.mark.parametrize("pin", [False, True])
 def test_instantaneous_velocity_equals_the_full_saddle_point_solve_at_h0(pin):
-    from filsed_mpi.integrators.implicit import instantaneous_velocity
+    from filsed_mpi.model.velocity import instantaneous_velocity
     rng = np.random.default_rng(7)
     n_fil, N, b, gamma0, scale = 2, 9, 0.1, 5.0, 40.0
     r = random_chain(rng, n_fil, N, b, bend=0.4)

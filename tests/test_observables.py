@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from filsed_mpi.observables import deformation_asymmetry, tilt_angle, tilt_rate
+from filsed_mpi.simulation.observables import deformation_asymmetry, tilt_angle, tilt_rate
 
 
 def chain_from_curve(x_of_s, z_of_s, N=31):

@@ -1,10 +1,10 @@
-"""Scene-III outcomes and the B*(d) bisection (filsed_mpi.phases) on analytic trajectories."""
+"""Scene-III outcomes and the B*(d) bisection (filsed_mpi.analysis.phases) on analytic trajectories."""
 import math
 
 import numpy as np
 import pytest
 
-from filsed_mpi.phases import (NonMonotoneError, PhaseThresholds, bisect_threshold,
+from filsed_mpi.analysis.phases import (NonMonotoneError, PhaseThresholds, bisect_threshold,
                                classify_pair, next_points, threshold_bracket, turning_points)
 
 T = np.linspace(0.0, 20.0, 201)   # tau_c, output every 0.1 tau_c

@@ -1,10 +1,10 @@
-"""Figures (filsed_mpi.plots): the objects, not only the files."""
+"""Figures (filsed_mpi.analysis.plots): the objects, not only the files."""
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from filsed_mpi.fits import fit_deviation, fit_power_law
-from filsed_mpi.plots import (LABELS, amplitude_vs_B, deviation_figure, phase_diagram,
+from filsed_mpi.analysis.fits import fit_deviation, fit_power_law
+from filsed_mpi.analysis.plots import (LABELS, amplitude_vs_B, deviation_figure, phase_diagram,
                               power_law_figure, save_figure, time_series_figure)
 
 

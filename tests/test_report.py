@@ -11,7 +11,9 @@ from matplotlib.figure import Figure
 
 from mpi_helpers import run_mpi
 
-from filsed_mpi import report, threshold
+from filsed_mpi.analysis import report
+
+from filsed_mpi.sweep import threshold
 from filsed_mpi.__main__ import main
 
 

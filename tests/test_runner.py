@@ -5,9 +5,9 @@ import signal
 import h5py
 import numpy as np
 
-from filsed_mpi import runner
-from filsed_mpi.sweep import parse_sweep
-from filsed_mpi.task import SimulationJob, checkpoint_path, is_finished
+from filsed_mpi.sweep import runner
+from filsed_mpi.sweep.spec import parse_sweep
+from filsed_mpi.sweep.job import SimulationJob, checkpoint_path, is_finished
 
 SWEEP = """
 [sweep]
@@ -62,8 +62,8 @@ def test_every_steps_checkpoints_and_a_signal_stops_with_75_then_restart_is_iden
 
 
 def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
-    from filsed_mpi.checkpoint import previous_path
-    from filsed_mpi.task import clean_directory, result_path
+    from filsed_mpi.store.checkpoint import previous_path
+    from filsed_mpi.sweep.job import clean_directory, result_path
 
     directory = str(tmp_path)
     sweep = parse_sweep(SWEEP)

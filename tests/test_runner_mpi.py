@@ -17,7 +17,7 @@ import pytest
 
 from mpi_helpers import kill_session, run_mpi
 
-from filsed_mpi.sweep import default_sweep
+from filsed_mpi.sweep.spec import default_sweep
 
 #: 9 tiny tasks; the single filament runs the inertial scheme at a step 10^4 too large, which
 #: fails legitimately (SHAKE does not converge): the documented way to inject a failed task.
@@ -265,7 +265,7 @@ sys.exit(_abort_on_exception(lambda: main(["run", sys.argv[1], "--out", "out"]))
 RAISE_ON_RANK_1 = """
 import sys
 from mpi4py import MPI
-from filsed_mpi import task
+from filsed_mpi.sweep import job as task
 from filsed_mpi.__main__ import _abort_on_exception, main
 if MPI.COMM_WORLD.Get_rank() == 1:
     def advance(self, **budget):

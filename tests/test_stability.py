@@ -2,7 +2,7 @@
 runs the longer list: make stability)."""
 import pytest
 
-from filsed_mpi.stability import run_case
+from filsed_mpi.tools.stability import run_case
 
 FAST_CASES = [
     # label, options, allowed outcomes, maximum steps

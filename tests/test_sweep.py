@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from filsed_mpi.parameters import SimulationConfig
-from filsed_mpi.sweep import (DEFAULT_SWEEP_TOML, SweepError, default_sweep, estimated_cost,
+from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.sweep.spec import (DEFAULT_SWEEP_TOML, SweepError, default_sweep, estimated_cost,
                               load_sweep, parse_sweep, task_identity)
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""Straight-rod theory (filsed_mpi.theory, MODEL.md 7): closed forms vs exact bead sums.
+"""Straight-rod theory (filsed_mpi.simulation.theory, MODEL.md 7): closed forms vs exact bead sums.
 
 The paper's printed appendix formulas could not be retrieved (see the theory module
 docstring), so there is no test of them here. Every closed form is tested against quadrature
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from filsed_mpi import theory as T
+from filsed_mpi.simulation import theory as T
 from filsed_mpi.model.mobility import OSEEN, mobility_matrix_reference
-from filsed_mpi.problem import FilamentModel
+from filsed_mpi.simulation.system import FilamentSystem
 
 L, GAMMA0, F = 1.0, 5.0, 1.0
 DISTANCES = (0.1, 0.5, 1.0, 2.0)
@@ -379,7 +379,7 @@ def test_isolated_rod_closed_form_equals_the_bead_sum():
 
 
 def test_slender_body_estimate_is_L_over_tau_c_and_the_chain_is_faster():
-    m = FilamentModel(n_fil=1, N=30, B=10.0)
+    m = FilamentSystem(n_fil=1, N=30, B=10.0)
     vs = T.isolated_rod_velocity_slender_body(m.L, m.b, m.eta, m.total_force)
     assert vs == pytest.approx(m.velocity_unit, rel=1e-13)
     vb = T.isolated_rod_velocity_bead_sum(m.N, m.L, m.gamma0, m.total_force)

@@ -20,10 +20,10 @@ import logging
 import os
 import sys
 
-from . import code_version
-from .atomic import write_text_atomically
+from .. import code_version
+from ..store.atomic import write_text_atomically
 from .runner import EXIT_INTERRUPTED, run_tasks
-from .sweep import SweepError, default_sweep, describe, load_sweep, parse_sweep
+from .spec import SweepError, default_sweep, describe, load_sweep, parse_sweep
 
 logger = logging.getLogger(__name__)
 
@@ -189,8 +189,8 @@ def _log_to_file(directory, rank, verbose):
 
 def run_sweep(sweep, directory, comm=None, verbose=False) -> int:
     """Run ``sweep`` into ``directory`` on all ranks of ``comm``; gather at the end (rank 0)."""
-    from .gather import format_table, gather
-    from .task import SimulationJob, clean_directory, is_finished
+    from ..analysis.table import format_table, gather
+    from .job import SimulationJob, clean_directory, is_finished
 
     comm = comm if comm is not None else _comm()
     rank, size = comm.Get_rank(), comm.Get_size()
@@ -239,7 +239,7 @@ def run_sweep(sweep, directory, comm=None, verbose=False) -> int:
 
 
 def _status_command(args) -> int:
-    from .gather import format_table, gather
+    from ..analysis.table import format_table, gather
 
     if not os.path.exists(os.path.join(args.directory, "sweep.json")):
         _error("status", f"{args.directory}: not a sweep directory (no sweep.json)")
@@ -257,7 +257,7 @@ def _status_command(args) -> int:
 
 
 def _gather_command(args) -> int:
-    from .gather import gather
+    from ..analysis.table import gather
 
     if not os.path.exists(os.path.join(args.directory, "sweep.json")):
         _error("gather", f"{args.directory}: not a sweep directory (no sweep.json)")
@@ -266,7 +266,7 @@ def _gather_command(args) -> int:
     print(f"{len(table)} tasks -> {os.path.join(args.directory, 'results.csv')}, "
           f"{os.path.join(args.directory, 'results.h5')}")
     if not args.table_only:
-        from .report import print_summary, write_report
+        from ..analysis.report import print_summary, write_report
 
         print_summary(write_report(args.directory), args.directory)
     return 0

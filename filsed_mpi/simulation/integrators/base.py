@@ -3,20 +3,33 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ..model.constraints import max_bond_error, project_bond_lengths, project_separation
-from ..problem import FilamentModel
+from ...model.constraints import max_bond_error, project_bond_lengths, project_separation
+from ...model.velocity import instantaneous_velocity
+from ..system import FilamentSystem
 
 
 class IntegrationFailure(RuntimeError):
     """A step could not be completed (singular solve, non-finite state, projection failed)."""
 
 
+def overdamped_velocity(system, positions) -> np.ndarray:
+    """Exact constrained bead velocities ``(n, 3)`` of the overdamped model at ``positions``."""
+    try:
+        u, _ = instantaneous_velocity(positions, system.kappa / system.b**3,
+                                      system.forces_without_bending(positions), system.n_fil,
+                                      system.N, system.gamma0, system.a, system.mobility_kind,
+                                      system.pin_separation)
+    except np.linalg.LinAlgError as error:
+        raise IntegrationFailure(f"velocity solve failed: {error}") from error
+    return u
+
+
 class Integrator(ABC):
-    """Advances bead positions of a ``FilamentModel`` in simulation time units.
+    """Advances bead positions of a ``FilamentSystem`` in simulation time units.
 
     Parameters
     ----------
-    model : FilamentModel
+    system : FilamentSystem
         The physics: constants and derived units.
     positions : ndarray, shape (n, 3)
         Initial bead positions; they must satisfy the constraints (MODEL.md 5 starts).
@@ -29,8 +42,8 @@ class Integrator(ABC):
     #: The frame follows the sedimenting beads once their centre is this far (in L) from it.
     recentre_distance = 1.0
 
-    def __init__(self, model: FilamentModel, positions: np.ndarray):
-        self.model = model
+    def __init__(self, system: FilamentSystem, positions: np.ndarray):
+        self.system = system
         # Bead positions relative to a frame that follows the beads: the dynamics is
         # translation invariant, and coordinates of O(L) keep bond lengths computable to
         # round-off (a filament that has fallen 20 L would otherwise lose a digit).
@@ -38,7 +51,7 @@ class Integrator(ABC):
         self.origin = np.zeros(3)
         self.time = 0.0
         self.iteration = 0
-        self.max_bond_error = max_bond_error(self.positions, model.n_fil, model.N, model.b)
+        self.max_bond_error = max_bond_error(self.positions, system.n_fil, system.N, system.b)
 
     @abstractmethod
     def step(self, dt: float) -> None:
@@ -65,11 +78,11 @@ class Integrator(ABC):
     def constraint_rtol(self) -> float:
         """``bond_rtol``, or the round-off floor of bond lengths at these coordinates."""
         coordinate_scale = float(np.abs(self.positions).max())
-        return max(self.bond_rtol, 16 * np.finfo(float).eps * coordinate_scale / self.model.b)
+        return max(self.bond_rtol, 16 * np.finfo(float).eps * coordinate_scale / self.system.b)
 
     def _project(self, new_positions: np.ndarray) -> None:
         """Move ``new_positions`` (in place) onto exact bond lengths and the pinned separation."""
-        m = self.model
+        m = self.system
         if project_bond_lengths(new_positions, m.n_fil, m.N, m.b, self.constraint_rtol,
                                 self.max_constraint_iterations) < 0:
             raise IntegrationFailure(
@@ -82,7 +95,7 @@ class Integrator(ABC):
 
     def _recentre(self) -> None:
         centre = self.positions.mean(axis=0)
-        if np.abs(centre).max() > self.recentre_distance * self.model.L:
+        if np.abs(centre).max() > self.recentre_distance * self.system.L:
             shift = np.round(centre * 1024.0) / 1024.0  # few mantissa bits: exact-ish shifts
             self.positions = self.positions - shift
             self.origin = self.origin + shift
@@ -91,9 +104,9 @@ class Integrator(ABC):
     def _accept(self, new_positions: np.ndarray, dt: float) -> None:
         if not np.all(np.isfinite(new_positions)):
             raise IntegrationFailure(f"non-finite positions after step {self.iteration + 1}")
-        model = self.model
+        system = self.system
         self.max_bond_error = max(self.max_bond_error,
-                                  max_bond_error(new_positions, model.n_fil, model.N, model.b))
+                                  max_bond_error(new_positions, system.n_fil, system.N, system.b))
         self.positions = new_positions
         self.time += dt
         self.iteration += 1

@@ -37,9 +37,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .integrators import INTEGRATORS, IntegrationFailure
-from .model.contacts import closest_nonbonded_pair
+from ..model.contacts import closest_nonbonded_pair
 from .observables import ObservableSeries
-from .parameters import SimulationConfig
+from .config import SimulationConfig
 
 logger = logging.getLogger(__name__)
 
@@ -103,23 +103,23 @@ class Simulation:
     def __init__(self, config: SimulationConfig, stop_wall_time=None, stop_iteration=None,
                  integrator_options=None):
         self.config = config.validate()
-        self.model, self.scene, initial = config.build()
+        self.system, self.scene, initial = config.build()
         cls = INTEGRATORS[config.integrator]
         options = integrator_options or {}
-        self.integrator = cls(self.model, initial, **options)
-        self.shadow = cls(self.model, initial, **options)
+        self.integrator = cls(self.system, initial, **options)
+        self.shadow = cls(self.system, initial, **options)
         self.estimate_errors = config.error_estimate
         self.order = getattr(self.integrator, "order", 1)
-        self.series = ObservableSeries(self.scene, self.model)
-        self.shadow_series = ObservableSeries(self.scene, self.model)
+        self.series = ObservableSeries(self.scene, self.system)
+        self.shadow_series = ObservableSeries(self.scene, self.system)
         self.position_errors = []
-        self.stop_sim_time = self.model.from_tau_c(config.t_end)
+        self.stop_sim_time = self.system.from_tau_c(config.t_end)
         self.stop_wall_time = stop_wall_time
         self.stop_iteration = stop_iteration
         self.report = RunReport()
         self._wall_start = None
         self._next_output = 0.0
-        self._macro_step = self.model.from_tau_c(
+        self._macro_step = self.system.from_tau_c(
             min(self.initial_step, config.sampling_interval) if config.adaptive
             else 2.0 * config.time_step)
         self._last_macro_step = self._macro_step
@@ -128,7 +128,7 @@ class Simulation:
     @property
     def time(self) -> float:
         """Simulated time in ``tau_c``."""
-        return self.model.to_tau_c(self.integrator.time)
+        return self.system.to_tau_c(self.integrator.time)
 
     @property
     def finished(self) -> bool:
@@ -163,16 +163,16 @@ class Simulation:
         difference = main.absolute_positions - shadow.absolute_positions
         self.position_errors.append(
             float(np.sqrt((difference**2).sum(axis=1)).max()) / self.error_denominator
-            / self.model.L)
+            / self.system.L)
 
     def _overlap(self, integrator):
-        m = self.model
+        m = self.system
         distance, i, j = closest_nonbonded_pair(integrator.positions, m.n_fil, m.N)
         return (distance < 2.0 * m.a), (int(i), int(j))
 
     def _check_repulsion(self, integrator) -> None:
         """With steric repulsion, beads may touch but not pass through each other."""
-        m = self.model
+        m = self.system
         distance, i, j = closest_nonbonded_pair(integrator.positions, m.n_fil, m.N)
         if distance < m.a:  # deeper than half a bead: the repulsion is too weak for the step
             raise IntegrationFailure(f"beads {i} and {j} overlap by more than a radius "
@@ -183,7 +183,7 @@ class Simulation:
         remaining = t_target - self.integrator.time
         if not self.config.adaptive:
             # equal macro steps of at most 2 dt through the rest of the output interval
-            longest = 2.0 * self.model.from_tau_c(self.config.time_step)
+            longest = 2.0 * self.system.from_tau_c(self.config.time_step)
             count = max(1, math.ceil(remaining / longest - 1e-9))
             return remaining / count
         step = min(self._macro_step, 2.0 * self._last_macro_step)
@@ -205,9 +205,9 @@ class Simulation:
         # error per unit step: local errors that add up over the run stay within a share of
         # rtol * L (ACCUMULATION: measured, global errors of A and v run ~4x that budget)
         share = max(H / self.stop_sim_time, self.MIN_BUDGET_SHARE)
-        tolerance = self.config.tolerance * self.model.L * share / self.ACCUMULATION
+        tolerance = self.config.tolerance * self.system.L * share / self.ACCUMULATION
         # floor: the Milne estimate cannot resolve below the bond projection's round-off noise
-        tolerance = max(tolerance, 1e-11 * self.model.L)
+        tolerance = max(tolerance, 1e-11 * self.system.L)
 
         def restore():
             main.load_state(saved_main)
@@ -231,7 +231,7 @@ class Simulation:
                 self.report.solves += 1
         except IntegrationFailure as failure:
             restore()
-            if not adaptive or H / 4 < self.model.from_tau_c(self.min_step):
+            if not adaptive or H / 4 < self.system.from_tau_c(self.min_step):
                 raise
             logger.info("retrying t = %.6g tau_c with a 4x smaller step: %s", self.time, failure)
             self._macro_step = H / 4
@@ -239,7 +239,7 @@ class Simulation:
             return False, float("inf")
 
         if touching:
-            if adaptive and H > self.model.from_tau_c(self.contact_resolution):
+            if adaptive and H > self.system.from_tau_c(self.contact_resolution):
                 restore()
                 self._macro_step = H / 2
                 self.report.rejected += 1
@@ -273,7 +273,7 @@ class Simulation:
             restore()
             self._macro_step = H * min(0.9, max(0.1, factor))
             self.report.rejected += 1
-            if self._macro_step < self.model.from_tau_c(self.min_step):
+            if self._macro_step < self.system.from_tau_c(self.min_step):
                 diagnosis = main.diagnose() if hasattr(main, "diagnose") else ""
                 raise IntegrationFailure(
                     f"step size collapsed below {self.min_step:g} tau_c at t = "
@@ -286,7 +286,7 @@ class Simulation:
     def run(self) -> RunReport:
         """Integrate until ``proceed`` is false; returns (and keeps) the ``RunReport``."""
         integrator = self.integrator
-        interval = self.model.from_tau_c(self.config.sampling_interval)
+        interval = self.system.from_tau_c(self.config.sampling_interval)
         if self.report.outcome == "stopped":  # continuing: the budget note no longer applies
             self.report.outcome, self.report.reason = "running", ""
         self._wall_start = wallclock.perf_counter()

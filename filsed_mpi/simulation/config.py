@@ -3,14 +3,14 @@
 ``SimulationConfig`` is what a user (CLI) or a sweep task asks for, in user units (times in
 ``tau_c``). ``validate()`` checks everything before any work starts and raises ``ConfigError``
 naming the field and its allowed range. ``build()`` turns a valid config into the physics
-(``FilamentModel``), the scene and the initial beads.
+(``FilamentSystem``), the scene and the initial beads.
 """
 import dataclasses
 import math
 from dataclasses import asdict, dataclass, fields
 
-from .model.mobility import MOBILITY_KINDS
-from .problem import FilamentModel
+from ..model.mobility import MOBILITY_KINDS
+from .system import FilamentSystem
 from .scenes import SCENES
 
 INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
@@ -46,7 +46,7 @@ class SimulationConfig:
     d : float or None
         Starting distance of the closest beads of the two filaments (two-filament scenes only).
     N, L, gamma0, force, mobility, bead_mass
-        See ``problem.FilamentModel``.
+        See ``problem.FilamentSystem``.
     pin_separation : bool
         Hold the centre-of-mass separation at its initial value (two-filament scenes only).
     tilt : float
@@ -200,7 +200,7 @@ class SimulationConfig:
         return self
 
     def build(self):
-        """``(model, scene, initial_positions)`` of a valid config."""
+        """``(system, scene, initial_positions)`` of a valid config."""
         self.validate()
         scene = SCENES[self.scene]
         positions = scene.initial_positions(self.N, self.L, self.d, float(self.tilt))
@@ -208,15 +208,15 @@ class SimulationConfig:
         if scene.n_fil == 2:
             centres = positions.reshape(2, self.N, 3).mean(axis=1)
             separation = tuple(float(x) for x in centres[1] - centres[0])
-        model = FilamentModel(
+        system = FilamentSystem(
             n_fil=scene.n_fil, N=self.N, B=float(self.B), L=float(self.L),
             gamma0=float(self.gamma0), force=self.force, mobility=self.mobility,
             pin_separation=bool(self.pin_separation), separation_target=separation,
             bead_mass=self.bead_mass)
         if self.contact == "repel":
-            stiffness = self.steric_strength * model.total_force / self.N / model.a
-            model = dataclasses.replace(model, steric_stiffness=float(stiffness), _cache={})
-        return model, scene, positions
+            stiffness = self.steric_strength * system.total_force / self.N / system.a
+            system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})
+        return system, scene, positions
 
 
 def _choice(field: str, value, allowed: tuple) -> None:

@@ -22,8 +22,8 @@ import os
 import h5py
 import numpy as np
 
-from . import code_version
-from .observables import UNITS
+from .. import code_version
+from ..simulation.observables import UNITS
 
 FORMAT_VERSION = 1
 
@@ -45,16 +45,16 @@ def write_atomically(path: str, write) -> None:
             os.remove(temporary)
 
 
-def derived_units(model) -> dict:
+def derived_units(system) -> dict:
     """The derived constants a reader needs to convert back to simulation units."""
-    return {"tau_c": model.tau_c, "F_e": model.total_force, "kappa": model.kappa,
-            "b": model.b, "a": model.a, "eta": model.eta, "xi_perp": model.xi_perp,
-            "bead_mass": model.mass, "velocity_unit": model.velocity_unit}
+    return {"tau_c": system.tau_c, "F_e": system.total_force, "kappa": system.kappa,
+            "b": system.b, "a": system.a, "eta": system.eta, "xi_perp": system.xi_perp,
+            "bead_mass": system.mass, "velocity_unit": system.velocity_unit}
 
 
 def write_run(path: str, simulation) -> None:
     """Write a finished (or stopped) ``solver.Simulation`` to ``path``."""
-    config, model, report = simulation.config, simulation.model, simulation.report
+    config, system, report = simulation.config, simulation.system, simulation.report
     arrays = simulation.series.arrays()
 
     def write(h5):
@@ -64,7 +64,7 @@ def write_run(path: str, simulation) -> None:
         h5.attrs["scene"] = config.scene
         for key, value in config.as_dict().items():
             h5.attrs[f"param_{key}"] = "none" if value is None else value
-        for key, value in derived_units(model).items():
+        for key, value in derived_units(system).items():
             h5.attrs[f"unit_{key}"] = value
         h5.attrs["outcome"] = report.outcome
         h5.attrs["reason"] = report.reason
@@ -87,10 +87,10 @@ def write_run(path: str, simulation) -> None:
             dataset.attrs["units"] = UNITS.get(name[:-len("_error")], "L")
         final = h5.create_group("final")
         final.create_dataset("positions",
-                             data=simulation.integrator.absolute_positions / model.L)
+                             data=simulation.integrator.absolute_positions / system.L)
         final["positions"].attrs["units"] = "L"
         final.create_dataset("velocities",
-                             data=simulation.integrator.velocities() / model.velocity_unit)
+                             data=simulation.integrator.velocities() / system.velocity_unit)
         final["velocities"].attrs["units"] = "L/tau_c"
 
     write_atomically(path, write)

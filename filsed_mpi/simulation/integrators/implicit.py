@@ -1,140 +1,24 @@
-"""Overdamped, inextensible dynamics with implicit bending (MODEL.md 4, item 2).
+"""Overdamped, inextensible dynamics with implicit bending (docs/model.md §4, item 2).
 
-``dr/dt = M(r) (F_e - K r + G(r)^T lambda)`` with ``G(r) dr/dt = 0``, where ``-K r`` is the
-bending force on the constraint manifold (``model.bending``) and ``lambda`` the tensions.
-
-One step is one linear saddle-point solve. With the multistep base point ``psi`` and the
-effective step ``h`` of BDF1 (backward Euler) or variable-step BDF2, the new velocity ``u`` and
-tensions solve
-
-    [ I + h M* K    -M* G*^T ] [ u      ]   [ M* (F_e - K psi) ]
-    [ G*             0       ] [ lambda ] = [ 0                ]
-
-and ``r_new = psi + h u``. Bending is fully implicit, so the step is not limited by the stiffest
-bending mode (``dt ~ gamma0 b^3 / kappa``). ``M*`` and ``G*`` are evaluated at the state
-extrapolated to the new time (``r_n`` for BDF1, linear extrapolation for BDF2, which keeps
-second order). The linearised constraint keeps bond lengths only to ``O(h^2)``; a closest-point
-projection (``model.constraints.project_bond_lengths``) then restores them to round-off. The
-Oseen ``M`` is not positive definite (MODEL.md 2): nothing here assumes it is, the system is
-solved by LU with partial pivoting.
-
-With ``h = 0`` the same system gives the exact instantaneous velocity of a state, which is what
-``velocities()`` reports for observables (``instantaneous_velocity`` solves that case through
-its much smaller Schur complement).
+``dr/dt = M(r) (F_e - K r + G(r)^T lambda)`` with ``G(r) dr/dt = 0``: the constrained velocity
+of ``model.velocity``. One step is one linear saddle-point solve (``constrained_velocity``) with
+the multistep base point ``psi`` and the effective step ``h`` of BDF1 (backward Euler) or
+variable-step BDF2, and ``r_new = psi + h u``. Bending is fully implicit, so the step is not
+limited by the stiffest bending mode (``dt ~ gamma0 b^3 / kappa``). ``M*`` and ``G*`` are
+evaluated at the state extrapolated to the new time (``r_n`` for BDF1, linear extrapolation for
+BDF2, which keeps second order). The linearised constraint keeps bond lengths only to
+``O(h^2)``; a closest-point projection (``model.constraints.project_bond_lengths``) then restores
+them to round-off. ``velocities()`` reports the exact instantaneous velocity of a state
+(``overdamped_velocity``, the ``h = 0`` case).
 """
 import numpy as np
-from numba import njit
 from scipy.linalg import solveh_banded
 
-from ..model.constraints import (constraint_count, constraint_jacobian,
-                                 constraint_jacobian_times, times_constraint_transpose)
-from ..model.bending import bending_stiffness
-from ..model.mobility import mobility, mobility_matrix
-from .base import IntegrationFailure, Integrator
-
-
-@njit(cache=True, inline="always")
-def _apply_stiffness(x, work, scale, out, offset):
-    """``out[offset + 3k] += scale * (D^T D x)_k``: the bending stencil on one coordinate."""
-    N = x.shape[0]
-    for i in range(N - 2):
-        work[i] = x[i] - 2.0 * x[i + 1] + x[i + 2]
-    for i in range(N - 2):
-        w = scale * work[i]
-        out[offset + 3 * i] += w
-        out[offset + 3 * (i + 1)] -= 2.0 * w
-        out[offset + 3 * (i + 2)] += w
-
-
-@njit(cache=True)
-def _force_on_manifold(positions, bending_scale, external, n_fil, N):
-    """``external - K positions`` flattened to ``(3n,)``: the forces of the module docstring."""
-    force = external.copy().reshape(3 * n_fil * N)
-    coordinate = np.empty(N)
-    second_difference = np.empty(N - 2)
-    for f in range(n_fil):
-        for c in range(3):
-            for k in range(N):
-                coordinate[k] = positions[f * N + k, c]
-            _apply_stiffness(coordinate, second_difference, -bending_scale, force, 3 * f * N + c)
-    return force
-
-
-@njit(cache=True)
-def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
-                         mobility_kind, pin_separation):
-    """Solve the saddle-point system of the module docstring.
-
-    ``bending_scale`` is ``kappa / b^3``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)`` (simulation units) and the constraint
-    multipliers (bond tensions in force units, then the pinning force if any).
-    """
-    n = n_fil * N
-    n3 = 3 * n
-    nc = constraint_count(n_fil, N, pin_separation)
-    M = np.empty((n3, n3))
-    mobility_matrix(r_star, gamma0, a, mobility_kind, M)
-    W = times_constraint_transpose(M, r_star, n_fil, N, pin_separation)
-    G = constraint_jacobian(r_star, n_fil, N, pin_separation)
-
-    size = n3 + nc
-    S = np.zeros((size, size))
-    for row in range(n3):
-        S[row, row] = 1.0
-    if h != 0.0:
-        # + h M K, with K = (kappa/b^3) D^T D applied to each row of M through the stencil
-        column = np.empty(N)
-        second_difference = np.empty(N - 2)
-        for row in range(n3):
-            for f in range(n_fil):
-                for c in range(3):
-                    for k in range(N):
-                        column[k] = M[row, 3 * (f * N + k) + c]
-                    _apply_stiffness(column, second_difference, h * bending_scale,
-                                     S[row], 3 * f * N + c)
-    S[:n3, n3:] = -W
-    S[n3:, :n3] = G
-
-    # right-hand side: M (F_e - K psi)
-    force = _force_on_manifold(psi, bending_scale, external, n_fil, N)
-    rhs = np.zeros(size)
-    rhs[:n3] = M @ force
-    solution = np.linalg.solve(S, rhs)
-    return solution[:n3].reshape((n, 3)), solution[n3:]
-
-
-@njit(cache=True)
-def instantaneous_velocity(positions, bending_scale, external, n_fil, N, gamma0, a,
-                           mobility_kind, pin_separation):
-    """The ``h = 0`` case of ``constrained_velocity`` by its Schur complement (cheaper).
-
-    ``u = M f + W lambda`` with ``W = M G^T`` and ``(G W) lambda = -G M f``: one solve of the
-    size of the constraint count instead of ``3n + n_c``. Returns ``(u, tensions)``.
-    """
-    n = n_fil * N
-    n3 = 3 * n
-    M = np.empty((n3, n3))
-    mobility_matrix(positions, gamma0, a, mobility_kind, M)
-    W = times_constraint_transpose(M, positions, n_fil, N, pin_separation)
-    force = _force_on_manifold(positions, bending_scale, external, n_fil, N)
-    drift = M @ force
-    GW = constraint_jacobian_times(positions, W, n_fil, N, pin_separation)
-    G_drift = constraint_jacobian_times(positions, drift.reshape((n3, 1)), n_fil, N,
-                                        pin_separation)[:, 0]
-    tensions = np.linalg.solve(GW, -G_drift)
-    u = drift + W @ tensions
-    return u.reshape((n, 3)), tensions
-
-
-def overdamped_velocity(model, positions) -> np.ndarray:
-    """Exact constrained bead velocities ``(n, 3)`` of the overdamped model at ``positions``."""
-    try:
-        u, _ = instantaneous_velocity(positions, model.kappa / model.b**3,
-                                      model.forces_without_bending(positions), model.n_fil,
-                                      model.N, model.gamma0, model.a, model.mobility_kind,
-                                      model.pin_separation)
-    except np.linalg.LinAlgError as error:
-        raise IntegrationFailure(f"velocity solve failed: {error}") from error
-    return u
+from ...model.bending import bending_stiffness
+from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
+from ...model.mobility import mobility
+from ...model.velocity import constrained_velocity
+from .base import IntegrationFailure, Integrator, overdamped_velocity
 
 
 def milne_error_factor(h0, h1, h2):
@@ -165,7 +49,7 @@ class ImplicitIntegrator(Integrator):
 
     Parameters
     ----------
-    model, positions
+    system, positions
         See ``Integrator``.
     order : {1, 2}
         1: backward Euler. 2 (default): variable-step BDF2, started by one BDF1 step.
@@ -177,8 +61,8 @@ class ImplicitIntegrator(Integrator):
 
     name = "implicit"
 
-    def __init__(self, model, positions, order: int = 2):
-        super().__init__(model, positions)
+    def __init__(self, system, positions, order: int = 2):
+        super().__init__(system, positions)
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")
         self.order = order
@@ -192,7 +76,7 @@ class ImplicitIntegrator(Integrator):
         self._bands = self._stiffness_bands()
 
     def _solve(self, r_star, psi, h):
-        m = self.model
+        m = self.system
         try:
             return constrained_velocity(r_star, psi, h, m.kappa / m.b**3,
                                         m.forces_without_bending(r_star),
@@ -247,7 +131,7 @@ class ImplicitIntegrator(Integrator):
         filter uses the free-draining bending operator (hydrodynamics changes the rates by
         O(1) factors only); it is a symmetric positive definite pentadiagonal solve per filament.
         """
-        m = self.model
+        m = self.system
         scale = h * m.kappa / (m.b**3 * m.gamma0)
         banded = self._bands * scale
         banded[2] += 1.0
@@ -257,8 +141,8 @@ class ImplicitIntegrator(Integrator):
 
     def _stiffness_bands(self):
         """Upper banded form (3 x N) of ``D^T D`` (the bending stencil without its scale)."""
-        DtD = bending_stiffness(self.model.N, 1.0, 1.0)
-        bands = np.zeros((3, self.model.N))
+        DtD = bending_stiffness(self.system.N, 1.0, 1.0)
+        bands = np.zeros((3, self.system.N))
         for offset in range(3):
             bands[2 - offset, offset:] = np.diag(DtD, offset)
         return bands
@@ -270,7 +154,7 @@ class ImplicitIntegrator(Integrator):
         indefinite too; where an eigenvalue crosses zero the tensions, and with them the bead
         speeds, diverge in finite time, and no step size follows the motion.
         """
-        m = self.model
+        m = self.system
         n3 = 3 * m.n_beads
         M = mobility(self.positions, m.gamma0, m.a, m.mobility_kind)
         W = times_constraint_transpose(M, self.positions, m.n_fil, m.N, m.pin_separation)
@@ -294,7 +178,7 @@ class ImplicitIntegrator(Integrator):
 
     def velocities(self) -> np.ndarray:
         if self._velocity_cache is None:
-            self._velocity_cache = overdamped_velocity(self.model, self.positions)
+            self._velocity_cache = overdamped_velocity(self.system, self.positions)
         return self._velocity_cache
 
     def state(self) -> dict:

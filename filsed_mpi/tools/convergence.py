@@ -21,9 +21,9 @@ import time as wallclock
 
 import numpy as np
 
-from .parameters import SimulationConfig
-from .plots import new_figure, save_figure
-from .solver import Simulation
+from ..simulation.config import SimulationConfig
+from ..analysis.plots import new_figure, save_figure
+from ..simulation.solver import Simulation
 
 logger = logging.getLogger(__name__)
 
@@ -99,18 +99,18 @@ def explicit_stability_limit(simulation) -> float:
     ``lambda_max`` is the largest decay rate of the linearised motion ``P M P K`` (``K`` the
     bending stiffness, ``P`` the projector onto motions that keep bond lengths).
     """
-    from .model.constraints import constraint_jacobian
-    from .model.mobility import mobility
+    from ..model.constraints import constraint_jacobian
+    from ..model.mobility import mobility
 
-    model = simulation.model
+    system = simulation.system
     r = simulation.integrator.positions
-    n3 = 3 * model.n_beads
-    M = mobility(r, model.gamma0, model.a, model.mobility_kind)
-    G = constraint_jacobian(r, model.n_fil, model.N, model.pin_separation)
+    n3 = 3 * system.n_beads
+    M = mobility(r, system.gamma0, system.a, system.mobility_kind)
+    G = constraint_jacobian(r, system.n_fil, system.N, system.pin_separation)
     P = np.eye(n3) - G.T @ np.linalg.solve(G @ G.T, G)
-    K = np.kron(np.kron(np.eye(model.n_fil), model.stiffness), np.eye(3))
+    K = np.kron(np.kron(np.eye(system.n_fil), system.stiffness), np.eye(3))
     rate = np.linalg.eigvals(P @ M @ P @ K).real.max()
-    return 2.0 / rate / model.tau_c
+    return 2.0 / rate / system.tau_c
 
 
 def _explicit_ladder(simulation):

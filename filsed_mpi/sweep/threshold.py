@@ -31,7 +31,7 @@ import logging
 import math
 import os
 
-from . import phases
+from ..analysis import phases
 
 logger = logging.getLogger(__name__)
 
@@ -118,7 +118,7 @@ def add_subcommand(subparsers):
 
 
 def _seed_results(seed, d_values, args):
-    from .report import Runs, classify_run, collect
+    from ..analysis.report import Runs, classify_run, collect
 
     # the seed directory alone, not the rounds nested in it: the plan of round k must not
     # depend on whether this command already ran once (its rounds would be refused then)
@@ -137,7 +137,7 @@ def _seed_results(seed, d_values, args):
 def threshold_command(args) -> int:
     from mpi4py import MPI
 
-    from .report import Runs, classify_run, collect
+    from ..analysis.report import Runs, classify_run, collect
 
     comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
@@ -181,8 +181,8 @@ def threshold_command(args) -> int:
 
 def run_round(comm, plan, k, args):
     """Every rank: the sweeps of round ``k`` (one per ``d``, in order) through the runner."""
-    from .runner_cli import run_sweep
-    from .sweep import parse_sweep
+    from .campaign import run_sweep
+    from .spec import parse_sweep
 
     for d, B_values in sorted(plan.items()):
         text = round_sweep_text(d, B_values, t_end=args.t_end, N=args.N,

@@ -55,8 +55,8 @@ import h5py
 import numpy as np
 
 from . import fits, phases, plots
-from .atomic import write_text_atomically
-from .gather import gather
+from ..store.atomic import write_text_atomically
+from .table import gather
 
 logger = logging.getLogger(__name__)
 

@@ -118,7 +118,7 @@ that hold the rods inextensible against ``v_x`` feed back on the other rod's ``v
 ``e_x e_z``. At ``N = 30`` that shifts the induced part of ``<v_z>`` by 0.5% at ``d = 0.1-0.5``
 and by 0.05% at ``d = 2`` (:func:`inextensible_initial_velocities`). In V the rods lie along the
 force, so large axial tensions make the force density far from uniform. There the
-uniform-density formulas are only a leading-log model: at ``N = 30`` the ``t = 0`` rotation of
+uniform-density formulas are only a leading-log system: at ``N = 30`` the ``t = 0`` rotation of
 inextensible filaments is 0.54 (``d = 0.1``) to 0.98 (``d = 2``) of the kinematic rate of the
 uniform-force field.
 
@@ -157,7 +157,7 @@ of the mean bead speed.
 """
 import numpy as np
 
-from .model.mobility import OSEEN, mobility
+from ..model.mobility import OSEEN, mobility
 
 GEOMETRIES = ("I", "II", "III", "V")
 
@@ -520,7 +520,7 @@ def inextensible_initial_velocities(positions, N, L, gamma0, total_force):
     forces vanish on straight chains. ``positions`` ``(k N, 3)``: ``k`` straight filaments of
     ``N`` beads each, bond length ``L/(N-1)``. Returns ``(k N, 3)`` velocities.
     """
-    from .integrators.implicit import instantaneous_velocity
+    from ..model.velocity import instantaneous_velocity
 
     _, a, _ = _bead_constants(N, L, gamma0)
     positions = np.ascontiguousarray(positions, dtype=float)

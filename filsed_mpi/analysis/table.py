@@ -25,8 +25,8 @@ import os
 import h5py
 import numpy as np
 
-from .atomic import write_text_atomically
-from .results import write_atomically
+from ..store.atomic import write_text_atomically
+from ..store.runfile import write_atomically
 
 logger = logging.getLogger(__name__)
 

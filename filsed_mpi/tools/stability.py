@@ -18,9 +18,9 @@ import time as wallclock
 
 import numpy as np
 
-from .model.bending import bending_energy
-from .parameters import SimulationConfig
-from .solver import Simulation
+from ..model.bending import bending_energy
+from ..simulation.config import SimulationConfig
+from ..simulation.solver import Simulation
 
 logger = logging.getLogger(__name__)
 
@@ -53,8 +53,8 @@ def run_case(label: str, options: dict) -> dict:
     simulation = Simulation(config)
     report = simulation.run()
     wall = wallclock.perf_counter() - start
-    model, positions = simulation.model, simulation.integrator.positions
-    energy = bending_energy(positions, model.n_fil, model.N, model.kappa, model.b)
+    system, positions = simulation.system, simulation.integrator.positions
+    energy = bending_energy(positions, system.n_fil, system.N, system.kappa, system.b)
     errors = simulation.final_errors()
     return {
         "case": label, "outcome": report.outcome, "t_final": report.t_final,
@@ -63,7 +63,7 @@ def run_case(label: str, options: dict) -> dict:
         "position_error_L": errors["position_error"],
         "finite": bool(np.all(np.isfinite(positions))),
         # bending energy against the work gravity does on one filament falling its length
-        "bending_energy_over_FeL": energy / (model.total_force * model.L),
+        "bending_energy_over_FeL": energy / (system.total_force * system.L),
         "reason": report.reason,
     }
 

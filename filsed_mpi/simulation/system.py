@@ -1,6 +1,6 @@
 """What is solved: the filament model of MODEL.md 1-3 with its derived units.
 
-A ``FilamentModel`` holds the constants the kernels need and nothing about how they are
+A ``FilamentSystem`` holds the constants the kernels need and nothing about how they are
 integrated. Simulation units: lengths in ``L``-units as given (``L = 1`` by default), forces in
 the chosen force scale ``F_e``; all user-facing times are in ``tau_c`` (MODEL.md 3).
 
@@ -12,13 +12,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .model.bending import bending_stiffness
-from .model.contacts import steric_force
-from .model.mobility import MOBILITY_KINDS
+from ..model.bending import bending_stiffness
+from ..model.contacts import steric_force
+from ..model.mobility import MOBILITY_KINDS
 
 
 @dataclass(frozen=True)
-class FilamentModel:
+class FilamentSystem:
     """``n_fil`` identical filaments of ``N`` beads, sedimenting along ``-z``.
 
     Parameters

@@ -34,8 +34,8 @@ import tomllib
 import typing
 from dataclasses import dataclass
 
-from .parameters import DEFAULT_DT, ConfigError, SimulationConfig
-from .scenes import SCENES
+from ..simulation.config import DEFAULT_DT, ConfigError, SimulationConfig
+from ..simulation.scenes import SCENES
 
 logger = logging.getLogger(__name__)
 

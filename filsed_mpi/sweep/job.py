@@ -13,10 +13,10 @@ import json
 import logging
 import os
 
-from .atomic import write_text_atomically
-from .checkpoint import load_newest, previous_path, remove_checkpoints, write_checkpoint
-from .results import run_summary, write_run
-from .solver import Simulation
+from ..store.atomic import write_text_atomically
+from ..store.checkpoint import load_newest, previous_path, remove_checkpoints, write_checkpoint
+from ..store.runfile import run_summary, write_run
+from ..simulation.solver import Simulation
 
 logger = logging.getLogger(__name__)
 

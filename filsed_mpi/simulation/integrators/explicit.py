@@ -7,8 +7,7 @@ bending mode, ``dt ~ gamma0 b^3 / (8 kappa)`` (MODEL.md 4), which is what makes 
 """
 import numpy as np
 
-from .base import Integrator
-from .implicit import overdamped_velocity
+from .base import Integrator, overdamped_velocity
 
 
 class ExplicitIntegrator(Integrator):
@@ -23,7 +22,7 @@ class ExplicitIntegrator(Integrator):
         self._accept(new_positions, dt)
 
     def velocities(self) -> np.ndarray:
-        return overdamped_velocity(self.model, self.positions)
+        return overdamped_velocity(self.system, self.positions)
 
     def state(self) -> dict:
         return self._common_state()

@@ -22,10 +22,10 @@ default units allows ``B`` down to about 0.1.
 import numpy as np
 from numba import njit
 
-from ..model.bending import bending_force
-from ..model.constraints import (constraint_jacobian_times, constraint_values,
+from ...model.bending import bending_force
+from ...model.constraints import (constraint_jacobian_times, constraint_values,
                                  times_constraint_transpose)
-from ..model.mobility import mobility_matrix
+from ...model.mobility import mobility_matrix
 from .base import IntegrationFailure, Integrator
 
 #: The paper's time step, in simulation units (MODEL.md 4).
@@ -71,15 +71,15 @@ class InertialIntegrator(Integrator):
 
     name = "inertial"
 
-    def __init__(self, model, positions):
-        super().__init__(model, positions)
+    def __init__(self, system, positions):
+        super().__init__(system, positions)
         self.bead_velocities = np.zeros_like(self.positions)
-        n_c = model.n_fil * (model.N - 1) + (3 if model.pin_separation else 0)
+        n_c = system.n_fil * (system.N - 1) + (3 if system.pin_separation else 0)
         self.tensions = np.zeros(n_c)
         self.constraint_iterations = 0
 
     def step(self, dt: float) -> None:
-        m = self.model
+        m = self.system
         try:
             r, v, lam, iterations = inertial_step(
                 self.positions, self.bead_velocities, self.tensions, dt, m.mass,

@@ -24,7 +24,7 @@ import os
 import h5py
 import numpy as np
 
-from . import code_version
+from .. import code_version
 from .atomic import fsync_directory
 
 logger = logging.getLogger(__name__)

@@ -20,9 +20,9 @@ import time as wallclock
 
 import numpy as np
 
-from .model.mobility import OSEEN, mobility_times
-from .parameters import SimulationConfig
-from .solver import Simulation
+from ..model.mobility import OSEEN, mobility_times
+from ..simulation.config import SimulationConfig
+from ..simulation.solver import Simulation
 
 
 def _best(function, repeat):
@@ -52,15 +52,15 @@ def per_step_cost(integrator: str, N: int, steps: int, repeat: int = 3) -> float
 
 def mobility_product_cost(N: int, repeat: int = 5) -> float:
     config = SimulationConfig(scene="III", B=10.0, d=0.5, N=N)
-    model, _, positions = config.build()
-    forces = np.array(model.external_forces)
+    system, _, positions = config.build()
+    forces = np.array(system.external_forces)
     out = np.empty_like(forces)
-    mobility_times(positions, forces, model.gamma0, model.a, OSEEN, out)
+    mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
     loops = max(1, int(2e6 / (2 * N) ** 2))
 
     def run():
         for _ in range(loops):
-            mobility_times(positions, forces, model.gamma0, model.a, OSEEN, out)
+            mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
 
     return _best(run, repeat) / loops
 

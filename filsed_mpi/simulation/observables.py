@@ -18,7 +18,7 @@ Units on output: lengths in ``L``, velocities in ``L / tau_c``, angles in radian
 """
 import numpy as np
 
-from .model.contacts import closest_interfilament_distance
+from ..model.contacts import closest_interfilament_distance
 
 #: Units of every observable, for result files.
 UNITS = {
@@ -68,23 +68,23 @@ def deformation_asymmetry(filament: np.ndarray, L: float) -> float:
     return float((delta_first - delta_last) / (delta_first + delta_last))
 
 
-def measure(scene, model, positions: np.ndarray, velocities: np.ndarray) -> dict:
+def measure(scene, system, positions: np.ndarray, velocities: np.ndarray) -> dict:
     """Every observable ``scene`` defines, at one state. Per-filament ones are arrays.
 
     ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units.
     """
-    N, unit_v, tau_c = model.N, model.velocity_unit, model.tau_c
+    N, unit_v, tau_c = system.N, system.velocity_unit, system.tau_c
     filaments = positions.reshape(scene.n_fil, N, 3)
     bead_velocities = velocities.reshape(scene.n_fil, N, 3)
     com_velocity = bead_velocities.mean(axis=1) / unit_v
     wanted = set(scene.filament_observables) | set(scene.pair_observables)
     values = {}
     if "A" in wanted:
-        values["A"] = np.ptp(filaments[:, :, 2], axis=1) / model.L
+        values["A"] = np.ptp(filaments[:, :, 2], axis=1) / system.L
     if "v" in wanted:
         values["v"] = -com_velocity[:, 2]
     if "D" in wanted:
-        values["D"] = np.array([deformation_asymmetry(f, model.L) for f in filaments])
+        values["D"] = np.array([deformation_asymmetry(f, system.L) for f in filaments])
     if "tilt" in wanted:
         values["tilt"] = np.array([tilt_angle(f) for f in filaments])
     if "omega" in wanted:
@@ -95,24 +95,24 @@ def measure(scene, model, positions: np.ndarray, velocities: np.ndarray) -> dict
     if "v_x" in wanted:
         values["v_x"] = com_velocity[0, 0] - com_velocity[1, 0]
     if "separation" in wanted:
-        values["separation"] = closest_interfilament_distance(positions, N) / model.L
+        values["separation"] = closest_interfilament_distance(positions, N) / system.L
     if "com_separation" in wanted:
         centres = filaments.mean(axis=1)
-        values["com_separation"] = float(np.linalg.norm(centres[1] - centres[0])) / model.L
+        values["com_separation"] = float(np.linalg.norm(centres[1] - centres[0])) / system.L
     return values
 
 
 class ObservableSeries:
     """Observables sampled at output times; ``arrays()`` gives ``name -> (n_times, ...)``."""
 
-    def __init__(self, scene, model):
+    def __init__(self, scene, system):
         self.scene = scene
-        self.model = model
+        self.system = system
         self.times = []
         self.samples = []
 
     def sample(self, time_tau_c: float, positions, velocities) -> dict:
-        values = measure(self.scene, self.model, positions, velocities)
+        values = measure(self.scene, self.system, positions, velocities)
         self.times.append(time_tau_c)
         self.samples.append(values)
         return values
