@@ -55,7 +55,7 @@ import h5py
 import numpy as np
 
 from . import fits, phases, plots
-from ..store.atomic import write_text_atomically
+from ..store.atomic import write_text
 from .table import gather
 
 logger = logging.getLogger(__name__)
@@ -653,14 +653,14 @@ def write_report(directory, tol=0.1):
     failed = [r for r in rows if r.get("outcome") == "failed"]
     exponents = all_exponents(runs)
     exponent_rows = [exponent_row(r) for r in exponents]
-    write_text_atomically(os.path.join(directory, "exponents.csv"),
+    write_text(os.path.join(directory, "exponents.csv"),
                           _csv(EXPONENT_COLUMNS, exponent_rows))
     points, brackets = phase_points(runs, tol)
     bracket_rows = [dict(d=d, B_lo=b.lo, B_hi=b.hi, ratio=b.ratio, estimate=b.estimate,
                          resolved=b.resolved, monotone=b.monotone) for d, b in brackets.items()]
-    write_text_atomically(os.path.join(directory, "phase_diagram.csv"),
+    write_text(os.path.join(directory, "phase_diagram.csv"),
                           _csv(("d", "B", "outcome", "reason", "source", "name"), points))
-    write_text_atomically(os.path.join(directory, "threshold.csv"),
+    write_text(os.path.join(directory, "threshold.csv"),
                           _csv(("d", "B_lo", "B_hi", "ratio", "estimate", "resolved",
                                 "monotone"), bracket_rows))
     figures = make_figures(runs, exponents, points, brackets,
@@ -713,7 +713,7 @@ def write_report(directory, tol=0.1):
     md += ["", "## Figures", ""]
     for stem, (_, caption) in figures.items():
         md += [f"### {caption}", "", f"![{caption}](figures/{stem}.png)", ""]
-    write_text_atomically(os.path.join(directory, "report.md"), "\n".join(md) + "\n")
+    write_text(os.path.join(directory, "report.md"), "\n".join(md) + "\n")
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
                 claims=claim_list, figures=figures, points=points)
 

@@ -117,6 +117,7 @@ class Simulation:
         self.stop_wall_time = stop_wall_time
         self.stop_iteration = stop_iteration
         self.report = RunReport()
+        self._stop_requested = False
         self._wall_start = None
         self._next_output = 0.0
         self._macro_step = self.system.from_tau_c(
@@ -134,9 +135,18 @@ class Simulation:
     def finished(self) -> bool:
         return self.report.outcome in ("completed", "collide", "failed")
 
+    def request_stop(self) -> None:
+        """Stop after the current step (safe from a signal handler); ``run()`` then returns
+        ``stopped`` and every later ``run()`` returns at once."""
+        self._stop_requested = True
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_requested
+
     @property
     def proceed(self) -> bool:
-        if self.finished:
+        if self.finished or self._stop_requested:
             return False
         if self.integrator.time >= self.stop_sim_time * (1 - 1e-12):
             return False
@@ -319,7 +329,8 @@ class Simulation:
                 self.report.outcome = "completed"
             else:
                 self.report.outcome = "stopped"
-                self.report.reason = "wall-time or iteration budget reached"
+                self.report.reason = ("stop requested" if self._stop_requested
+                                      else "wall-time or iteration budget reached")
         if self.report.outcome == "failed" and self.series.times[-1] < self.time:
             self._sample()  # the last good state of a failed run is part of its result
         # (a "stopped" run adds no sample: continuing it must give the uninterrupted series)

@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 from .. import code_version
-from .atomic import fsync_directory
+from .atomic import write_hdf5
 
 logger = logging.getLogger(__name__)
 
@@ -90,32 +90,21 @@ def state_digest(arrays: dict, scalars: dict) -> str:
 def write_checkpoint(path: str, state: dict, task_id: str, parameters: dict) -> None:
     """Write ``state`` (a ``Simulation.state()`` dict) atomically, keeping the old one as _prev."""
     arrays, scalars = _split(state)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    temporary = os.path.join(directory, f".{os.path.basename(path)}.tmp{os.getpid()}")
-    try:
-        with h5py.File(temporary, "w") as h5:
-            h5.attrs["format"] = CHECKPOINT_FORMAT
-            h5.attrs["code_version"] = _code_version()
-            h5.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
-            h5.attrs["task_id"] = task_id
-            h5.attrs["parameters"] = json.dumps(parameters, sort_keys=True)
-            h5.attrs["scalars"] = json.dumps(scalars, sort_keys=True)
-            h5.attrs["sha256"] = state_digest(arrays, scalars)
-            group = h5.create_group("state")
-            for key, array in arrays.items():
-                # Fletcher-32 needs chunked storage, which an empty array cannot have.
-                group.create_dataset(key, data=array, fletcher32=array.size > 0)
-            h5.flush()
-        with open(temporary, "rb+") as handle:
-            os.fsync(handle.fileno())
-        if os.path.exists(path):
-            os.replace(path, previous_path(path))
-        os.replace(temporary, path)
-        fsync_directory(directory)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
+
+    def fill(h5):
+        h5.attrs["format"] = CHECKPOINT_FORMAT
+        h5.attrs["code_version"] = _code_version()
+        h5.attrs["created"] = datetime.datetime.now(datetime.timezone.utc).isoformat()
+        h5.attrs["task_id"] = task_id
+        h5.attrs["parameters"] = json.dumps(parameters, sort_keys=True)
+        h5.attrs["scalars"] = json.dumps(scalars, sort_keys=True)
+        h5.attrs["sha256"] = state_digest(arrays, scalars)
+        group = h5.create_group("state")
+        for key, array in arrays.items():
+            # Fletcher-32 needs chunked storage, which an empty array cannot have.
+            group.create_dataset(key, data=array, fletcher32=array.size > 0)
+
+    write_hdf5(path, fill, keep_previous=previous_path(path))
 
 
 def load_checkpoint(path: str, task_id: str | None = None) -> dict:

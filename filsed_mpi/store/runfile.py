@@ -12,37 +12,20 @@ Layout (``FORMAT_VERSION`` 1)::
                       /errors/position_error: largest bead position error, in L
     /final/positions  (n_beads, 3) in L; /final/velocities in L/tau_c
 
-Files are written to a temporary name in the same directory, flushed, synced and then renamed,
-so a crash never leaves a half-written result under the final name.
+Files are written through ``store.atomic.write_hdf5``: a crash never leaves a half-written
+result under the final name.
 """
 import datetime
 import json
-import os
 
 import h5py
 import numpy as np
 
 from .. import code_version
+from .atomic import write_hdf5
 from ..simulation.observables import UNITS
 
 FORMAT_VERSION = 1
-
-
-def write_atomically(path: str, write) -> None:
-    """Call ``write(h5file)`` on a temporary file, then atomically move it to ``path``."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    temporary = os.path.join(directory, f".{os.path.basename(path)}.tmp{os.getpid()}")
-    try:
-        with h5py.File(temporary, "w") as h5:
-            write(h5)
-            h5.flush()
-        with open(temporary, "rb+") as handle:
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
 
 
 def derived_units(system) -> dict:
@@ -93,7 +76,7 @@ def write_run(path: str, simulation) -> None:
                              data=simulation.integrator.velocities() / system.velocity_unit)
         final["velocities"].attrs["units"] = "L/tau_c"
 
-    write_atomically(path, write)
+    write_hdf5(path, write)
 
 
 def error_method(simulation) -> str:

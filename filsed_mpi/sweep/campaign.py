@@ -21,7 +21,7 @@ import os
 import sys
 
 from .. import code_version
-from ..store.atomic import write_text_atomically
+from ..store.atomic import write_text
 from .runner import EXIT_INTERRUPTED, run_tasks
 from .spec import SweepError, default_sweep, describe, load_sweep, parse_sweep
 
@@ -168,8 +168,8 @@ def _prepare_directory(sweep, directory):
     os.makedirs(os.path.join(directory, "logs"), exist_ok=True)
     if not os.path.exists(os.path.join(directory, "sweep.json")):
         # sweep.json last: its presence marks the directory as a sweep directory
-        write_text_atomically(os.path.join(directory, "sweep.toml"), sweep.text)
-        write_text_atomically(os.path.join(directory, "sweep.json"),
+        write_text(os.path.join(directory, "sweep.toml"), sweep.text)
+        write_text(os.path.join(directory, "sweep.json"),
                               json.dumps(manifest(sweep), indent=1) + "\n")
 
 
