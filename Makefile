@@ -36,7 +36,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 run: install
-	mpirun -n 2 $(PY) -m filsed_mpi
+	mpirun -n 2 $(PY) -m filsed_mpi default
 
 test: install
 	$(PY) -m pytest -q

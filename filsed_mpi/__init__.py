@@ -1,18 +1,27 @@
 """filsed_mpi: sedimentation of hydrodynamically interacting semiflexible filaments.
 
-The physics is specified in MODEL.md (the project's shared specification); module docstrings cite
-its sections. Layout, one job per module:
+The physics is specified in ``docs/model.md``; module docstrings cite its sections (``§N``).
+The folders read as the pipeline, and each may import only those before it:
 
-- ``model/``: numba kernels, pure functions of arrays (bending, constraints, mobility).
-- ``parameters``: physical parameters, derived units (``tau_c``), validation.
-- ``scenes``: the scenes of MODEL.md 5 as data.
-- ``integrators/``: the inertial (paper's) and the implicit overdamped scheme, one interface.
-- ``observables``: A, v, v_r, D, omega, v_x, separations, contact.
-- ``theory``: analytic predictions (continuum limits of the Oseen sums).
-- ``solver``: the time loop and its stop criteria; ``results``: self-describing HDF5 output.
+- ``model/``: numba kernels on arrays (bending, constraints, mobility, contacts, the constrained
+  velocity). Imports numpy and numba only.
+- ``simulation/``: one run, no files, no MPI: config, the filament system and its units, scenes,
+  observables, theory, integrators, the solver loop and its step control.
+- ``store/``: files: the atomic writer, run files, checkpoints, the sweep directory.
+- ``analysis/``: files -> tables -> fits, phases, figures, the report. Never imports ``sweep``.
+- ``sweep/``: spec -> tasks -> ranks: sweep files, the job, the MPI runner, campaigns, the
+  threshold rounds.
+- ``tools/``: bench, convergence, stability.
+- ``__main__``: the command line.
+
+``tests/test_layout.py`` checks these directions.
 """
+from importlib import metadata as _metadata
 
-__version__ = "0.1.0"
+try:
+    __version__ = _metadata.version("filsed_mpi")
+except _metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 
 def code_version() -> str:

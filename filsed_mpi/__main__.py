@@ -1,16 +1,14 @@
-"""Command line: ``python -m filsed_mpi [simulate | run | resume | status | gather ...]``.
+"""The command line, ``python -m filsed_mpi COMMAND`` (or the ``filsed`` console script).
 
-- ``simulate``: one run, options for every parameter (``--help`` lists them with units).
-- ``convergence``: work-precision table and figure for one scene (``convergence.py``).
-- ``stability``: the stiff and extreme cases (``stability.py``, ``make stability``).
-- ``bench``: performance benchmarks (``bench.py``, ``make bench``).
-- ``run SWEEP.toml --out DIR``, ``resume DIR``, ``status DIR``, ``gather DIR``: parameter
-  sweeps on all MPI ranks (``runner_cli.py``).
-- no arguments (what ``mpirun -n 2 python -m filsed_mpi`` and ``make run`` start): the default
-  sweep (``sweep.DEFAULT_SWEEP_TOML``) into ``./filsed-default/``.
+One table of subcommands (``COMMANDS``): each entry names its option builder and its handler.
+Options that several commands share (the physics of a run: scene, B, d, N, mobility, t_end)
+come from one option group (``physics_options``). Every handler returns an exit status:
+0 done, 2 bad input (one line naming the option and its range, before any work), 75 stopped by
+a signal with every task checkpointed (resume later), 1 anything else.
 
-Under MPI any unhandled exception on any rank becomes ``MPI_Abort`` so the job ends at once
-instead of leaving the other ranks waiting in a collective.
+Under MPI any unhandled exception on any rank becomes ``MPI_Abort`` (``abort_on_exception``, as
+mpi4py's ``run`` does), so a job ends at once instead of leaving the other ranks waiting in a
+collective. Both entry points, ``python -m filsed_mpi`` and ``filsed``, go through it.
 """
 import os
 
@@ -25,9 +23,18 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
 
-from .simulation.config import DEFAULT_DT, DEFAULT_RTOL, ConfigError, SimulationConfig  # noqa: E402
+from . import __version__  # noqa: E402
+from .model.mobility import MOBILITY_KINDS  # noqa: E402
+from .simulation.config import (CONTACT_MODES, DEFAULT_DT, DEFAULT_RTOL,  # noqa: E402
+                                INTEGRATOR_NAMES, ConfigError, SimulationConfig)
+from .simulation.scenes import SCENES  # noqa: E402
 
 logger = logging.getLogger("filsed_mpi")
+
+EXIT_USAGE = 2
+#: Exit status when stdout is a closed pipe (``status DIR | head``): 128 + SIGPIPE, as a shell
+#: reports a process killed by it.
+EXIT_BROKEN_PIPE = 141
 
 #: CLI option for every config field (error messages name the option the user typed).
 OPTION_OF_FIELD = {name: "--" + name.replace("_", "-") for name in SimulationConfig.field_names()}
@@ -37,78 +44,175 @@ class OneLineErrorParser(argparse.ArgumentParser):
     """argparse that reports a bad option in one line and exits with status 2."""
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def _simulate_parser(subparsers):
-    p = subparsers.add_parser(
-        "simulate", help="run one simulation",
-        description="Run one simulation of a MODEL.md scene. Lengths in L, times in tau_c, "
-                    "velocities in L/tau_c.")
-    p.add_argument("--scene", default="single", help="single, I, II or III (MODEL.md 5)")
-    p.add_argument("--B", type=float, default=100.0,
-                   help="flexibility F_e L^2/kappa, > 0 (default 100)")
-    p.add_argument("--d", type=float, default=None,
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Every option shows its default; descriptions keep their line breaks."""
+
+
+def _error(command, message) -> int:
+    print(f"filsed_mpi {command}: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _config_error(command, error: ConfigError) -> int:
+    option = OPTION_OF_FIELD.get(error.field, "--" + error.field.replace("_", "-"))
+    return _error(command, f"{option}: {str(error).split(': ', 1)[1]}")
+
+
+# ---------------------------------------------------------------------------------------------
+# option groups
+
+def physics_options(p, *, scene="single", B=100.0, t_end=1.0, t_end_help=""):
+    """The options that say which system runs: shared by simulate, convergence (threshold has
+    its own, plural, ``--d``)."""
+    g = p.add_argument_group("system (docs/model.md; lengths in L, times in tau_c)")
+    g.add_argument("--scene", default=scene, choices=tuple(SCENES),
+                   help="geometry (docs/model.md §5)")
+    g.add_argument("--B", type=float, default=B, help="flexibility F_e L^2/kappa, > 0")
+    g.add_argument("--d", type=float, default=None,
                    help="distance of the closest beads of the two filaments at t=0, in L; "
                         "> 2a = L/(N-1); two-filament scenes only")
-    p.add_argument("--N", type=int, default=30, help="beads per filament, 3..1000 (default 30)")
-    p.add_argument("--L", type=float, default=1.0, help="contour length, > 0 (default 1)")
-    p.add_argument("--gamma0", type=float, default=5.0,
-                   help="bead friction 6 pi eta a, > 0 (default 5)")
-    p.add_argument("--force", type=float, default=None,
+    g.add_argument("--N", type=int, default=30, help="beads per filament, 3..1000")
+    g.add_argument("--mobility", default="oseen", choices=tuple(MOBILITY_KINDS),
+                   help="hydrodynamic interaction (docs/model.md §2)")
+    g.add_argument("--t-end", type=float, default=t_end, help="simulated time in tau_c, > 0"
+                   + t_end_help)
+    return g
+
+
+def _simulate_options(p):
+    g = physics_options(p)
+    g.add_argument("--L", type=float, default=1.0, help="contour length, > 0")
+    g.add_argument("--gamma0", type=float, default=5.0, help="bead friction 6 pi eta a, > 0")
+    g.add_argument("--force", type=float, default=None,
                    help="total force F_e on one filament, > 0; only sets the clock "
-                        "(default: the F_e that makes tau_c one time unit)")
-    p.add_argument("--mobility", default="oseen", help="oseen (default), rpy or none")
-    p.add_argument("--tilt", type=float, default=0.0,
+                        "(None: the F_e that makes tau_c one time unit)")
+    g.add_argument("--tilt", type=float, default=0.0,
                    help="initial angle of a single filament in the x-z plane, rad, in "
-                        "[-1.5, 1.5] (default 0: perpendicular to the field)")
-    p.add_argument("--pin-separation", action="store_true",
+                        "[-1.5, 1.5] (0: perpendicular to the field)")
+    g.add_argument("--pin-separation", action="store_true",
                    help="hold the centres of mass at their initial separation")
-    p.add_argument("--integrator", default="implicit",
-                   help="implicit (default, overdamped) or inertial (the paper's MD scheme)")
-    p.add_argument("--order", type=int, default=2, choices=(1, 2),
-                   help="order of the implicit scheme: 1 backward Euler, 2 BDF2 (default)")
-    p.add_argument("--dt", type=float, default=None,
-                   help=f"fixed time step in tau_c, > 0 (default: adaptive for implicit, "
-                        f"{DEFAULT_DT['inertial']} for inertial)")
-    p.add_argument("--rtol", type=float, default=None,
+    g.add_argument("--contact", default="stop", choices=CONTACT_MODES,
+                   help="stop: first contact of beads ends the run as collide; repel: steric "
+                        "repulsion between non-bonded beads, the run goes on")
+    g.add_argument("--steric-strength", type=float, default=100.0,
+                   help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one "
+                        "bead's weight overlaps two beads by 1%% of a radius)")
+    n = p.add_argument_group("numerics (docs/numerics.md)")
+    n.add_argument("--integrator", default="implicit", choices=INTEGRATOR_NAMES,
+                   help="implicit (overdamped, adaptive), inertial (the paper's MD scheme) or "
+                        "explicit (forward Euler baseline)")
+    n.add_argument("--order", type=int, default=2, choices=(1, 2),
+                   help="order of the implicit scheme: 1 backward Euler, 2 BDF2")
+    n.add_argument("--dt", type=float, default=None,
+                   help=f"fixed time step in tau_c, > 0 (None: adaptive for implicit, "
+                        f"{DEFAULT_DT['inertial']:g} for inertial)")
+    n.add_argument("--rtol", type=float, default=None,
                    help=f"local error tolerance of the adaptive implicit scheme, in "
-                        f"[1e-10, 0.1] (default {DEFAULT_RTOL:g}); not with --dt")
-    p.add_argument("--t-end", type=float, default=1.0, help="simulated time in tau_c, > 0")
-    p.add_argument("--output-interval", type=float, default=None,
-                   help="sampling interval in tau_c, in [dt, t_end] (default t_end/100)")
-    p.add_argument("--bead-mass", type=float, default=None,
-                   help="bead mass of the inertial scheme, > 0 (default pi/(2 N^3))")
-    p.add_argument("--contact", default="stop",
-                   help="stop (default: first contact of beads ends the run as collide) or "
-                        "repel (steric repulsion between non-bonded beads, the run goes on)")
-    p.add_argument("--steric-strength", type=float, default=100.0,
-                   help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (default 100: "
-                        "one bead's weight overlaps two beads by 1%% of a radius)")
-    p.add_argument("--out", default=None, help="write the run to this HDF5 file")
-    p.add_argument("--json", action="store_true",
-                   help="print one JSON object: parameters, final observables, cost, outcome")
-    return p
+                        f"[1e-10, 0.1] (None: {DEFAULT_RTOL:g}); not with --dt")
+    n.add_argument("--output-interval", type=float, default=None,
+                   help="sampling interval in tau_c, in [dt, t_end] (None: t_end/100)")
+    n.add_argument("--bead-mass", type=float, default=None,
+                   help="bead mass of the inertial scheme, > 0 (None: pi/(2 N^3))")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", default=None, help="write the run to this HDF5 file")
+    o.add_argument("--json", action="store_true",
+                   help="print one JSON object: parameters, final observables, errors, cost, "
+                        "outcome")
 
 
-def _convergence_parser(subparsers):
-    p = subparsers.add_parser(
-        "convergence", help="work-precision report: error against wall time per integrator",
-        description="Run each integrator over a ladder of steps (and rtol) for one scene, "
-                    "measure the errors of A, v and the positions against a tight reference, "
-                    "write a CSV table and a log-log PNG/PDF (filsed_mpi/convergence.py).")
-    p.add_argument("--scene", default="III", help="single, I, II or III (default III)")
-    p.add_argument("--B", type=float, default=1.0, help="flexibility F_e L^2/kappa, > 0")
-    p.add_argument("--d", type=float, default=None,
-                   help="starting distance of the closest beads, in L (two-filament scenes)")
-    p.add_argument("--N", type=int, default=30, help="beads per filament, 3..1000")
-    p.add_argument("--mobility", default="oseen", help="oseen (default), rpy or none")
-    p.add_argument("--t-end", type=float, default=5.0,
-                   help="simulated time in tau_c, > 0 (default 5; shortened to the last output "
-                        "before the reference's first contact)")
+def _convergence_options(p):
+    physics_options(p, scene="III", B=1.0, t_end=5.0,
+                    t_end_help=" (shortened to the last output before the reference's first "
+                               "contact)")
     p.add_argument("--budget", type=float, default=30.0,
                    help="seconds a baseline run may take before its cost is extrapolated")
     p.add_argument("--out", default="convergence", help="output directory")
+
+
+def _stability_options(p):
+    p.add_argument("--out", default="stability/stability.csv", help="CSV table to write")
+
+
+def _bench_options(p):
+    p.add_argument("--out", default="bench/bench.json", help="JSON file of the results")
+
+
+def _run_options(p):
+    p.add_argument("sweep_file", help="TOML sweep file (docs/clusters.md)")
+    p.add_argument("--out", required=True, metavar="DIR", help="sweep directory")
+
+
+def _default_options(p):
+    p.add_argument("--out", default="filsed-default", metavar="DIR", help="sweep directory")
+
+
+def _directory_option(p):
+    p.add_argument("directory", metavar="DIR", help="sweep directory")
+
+
+def _gather_options(p):
+    _directory_option(p)
+    p.add_argument("--table-only", action="store_true",
+                   help="only results.csv and results.h5 (no fits, figures, report)")
+
+
+def _threshold_options(p):
+    p.add_argument("--d", type=float, nargs="+", required=True, help="gaps d, in L")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory of the rounds")
+    p.add_argument("--B-lo", type=float, default=5.0, help="starting low guess of B*")
+    p.add_argument("--B-hi", type=float, default=5000.0, help="starting high guess of B*")
+    p.add_argument("--tol", type=float, default=0.1, help="stop when B_hi/B_lo <= 1 + tol")
+    p.add_argument("--max-rounds", type=int, default=10, help="most rounds of sweeps")
+    p.add_argument("--t-end", type=float, default=20.0, help="simulated time, tau_c")
+    p.add_argument("--N", type=int, default=30, help="beads per filament")
+    p.add_argument("--output-interval", type=float, default=0.05, help="tau_c")
+    p.add_argument("--mobility", default="oseen", choices=tuple(MOBILITY_KINDS),
+                   help="hydrodynamic interaction")
+    p.add_argument("--seed", metavar="SWEEP_DIR", default=None,
+                   help="reuse the free scene-III runs of this sweep directory")
+
+
+# ---------------------------------------------------------------------------------------------
+# handlers: each takes the parsed arguments and returns an exit status
+
+def _config_from_args(args) -> SimulationConfig:
+    values = {name: getattr(args, name) for name in SimulationConfig.field_names()
+              if hasattr(args, name)}
+    return SimulationConfig(**values)
+
+
+def simulate(args) -> int:
+    from .simulation.solver import Simulation
+    from .store.runfile import run_summary, write_run
+
+    config = _config_from_args(args)
+    try:
+        simulation = Simulation(config)
+    except ConfigError as error:
+        return _config_error("simulate", error)
+    report = simulation.run()
+    if args.out:
+        write_run(args.out, simulation)
+    if args.json:
+        print(json.dumps(run_summary(simulation)))
+    else:
+        final, errors = simulation.final_observables(), simulation.final_errors()
+        shown = ", ".join(f"{k}={_fmt(v)} +- {_fmt(errors[k + '_error'])}"
+                          for k, v in final.items())
+        print(f"{config.scene} B={config.B:g}: {report.outcome} at t={report.t_final:.4g} tau_c "
+              f"after {report.steps} steps ({report.rejected} rejected), "
+              f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
+              f"position error {errors['position_error']:.1e} L; {shown}")
+    return 0 if report.outcome in ("completed", "collide") else 1
+
+
+def _fmt(value):
+    if isinstance(value, list):
+        return "[" + ", ".join(f"{x:.5g}" for x in value) + "]"
+    return f"{value:.5g}"
 
 
 def convergence(args) -> int:
@@ -136,12 +240,6 @@ def convergence(args) -> int:
     return 0
 
 
-def _stability_parser(subparsers):
-    p = subparsers.add_parser(
-        "stability", help="run the stiff/extreme stability suite (filsed_mpi/stability.py)")
-    p.add_argument("--out", default="stability/stability.csv", help="CSV table to write")
-
-
 def stability(args) -> int:
     from .tools.stability import run_suite
 
@@ -149,11 +247,6 @@ def stability(args) -> int:
     print(f"wrote {args.out}")
     bad = [r for r in rows if not r["finite"] or r["max_bond_error"] >= 1e-10]
     return 1 if bad else 0
-
-
-def _bench_parser(subparsers):
-    p = subparsers.add_parser("bench", help="performance benchmarks (filsed_mpi/bench.py)")
-    p.add_argument("--out", default="bench/bench.json", help="JSON file of the results")
 
 
 def bench(args) -> int:
@@ -164,87 +257,163 @@ def bench(args) -> int:
     return 0
 
 
-def _config_error(command, error) -> int:
-    option = OPTION_OF_FIELD.get(error.field, "--" + error.field.replace("_", "-"))
-    message = str(error).split(": ", 1)[1]
-    print(f"filsed_mpi {command}: error: {option}: {message}", file=sys.stderr)
-    return 2
+def _refuse_on_rank0(comm, command, message) -> int:
+    """Every rank ends with the usage status; rank 0 alone says why."""
+    if comm.Get_rank() == 0:
+        _error(command, message)
+    return EXIT_USAGE
 
 
-def _config_from_args(args) -> SimulationConfig:
-    values = {name: getattr(args, name) for name in SimulationConfig.field_names()
-              if hasattr(args, name)}
-    return SimulationConfig(**values)
+def run(args) -> int:
+    from .sweep.campaign import run_sweep, world
+    from .sweep.spec import SweepError, load_sweep
 
-
-def simulate(args) -> int:
-    from .store.runfile import run_summary, write_run
-    from .simulation.solver import Simulation
-
-    config = _config_from_args(args)
+    comm = world()
     try:
-        simulation = Simulation(config, integrator_options=(
-            {"order": args.order} if config.integrator == "implicit" else None))
-    except ConfigError as error:
-        return _config_error("simulate", error)
-    report = simulation.run()
-    if args.out:
-        write_run(args.out, simulation)
-    if args.json:
-        print(json.dumps(run_summary(simulation)))
-    else:
-        final, errors = simulation.final_observables(), simulation.final_errors()
-        shown = ", ".join(f"{k}={_fmt(v)} +- {_fmt(errors[k + '_error'])}"
-                          for k, v in final.items())
-        print(f"{config.scene} B={config.B:g}: {report.outcome} at t={report.t_final:.4g} tau_c "
-              f"after {report.steps} steps ({report.rejected} rejected), "
-              f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
-              f"position error {errors['position_error']:.1e} L; {shown}")
-    return 0 if report.outcome in ("completed", "collide") else 1
+        sweep = load_sweep(args.sweep_file)
+    except SweepError as error:
+        return _refuse_on_rank0(comm, "run", error)
+    return run_sweep(sweep, args.out, comm=comm, verbose=args.verbose)
 
 
-def _fmt(value):
-    if isinstance(value, list):
-        return "[" + ", ".join(f"{x:.5g}" for x in value) + "]"
-    return f"{value:.5g}"
+def default(args) -> int:
+    from .sweep.campaign import run_sweep, world
+    from .sweep.spec import default_sweep
+
+    return run_sweep(default_sweep(), args.out, comm=world(), verbose=args.verbose,
+                     command="default")
+
+
+def resume(args) -> int:
+    from .sweep.campaign import CampaignError, run_sweep, stored_sweep, world
+
+    comm = world()
+    try:
+        sweep = stored_sweep(args.directory)
+    except CampaignError as error:
+        return _refuse_on_rank0(comm, "resume", error)
+    return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume")
+
+
+def status(args) -> int:
+    from .sweep.campaign import CampaignError, sweep_status
+    from .sweep.runner import EXIT_INTERRUPTED
+
+    try:
+        line, table, finished = sweep_status(args.directory)
+    except CampaignError as error:
+        return _error("status", error)
+    print(line)
+    print(table)
+    # Scripts decide on a requeue from this status: 0 every task finished, 75 work remains.
+    return 0 if finished else EXIT_INTERRUPTED
+
+
+def gather(args) -> int:
+    from .analysis.table import gather as gather_table
+    from .store.sweepdir import SweepDirectory
+
+    folder = SweepDirectory(args.directory)
+    if not folder.is_sweep():
+        return _error("gather", f"{args.directory}: not a sweep directory (no sweep.json)")
+    table = gather_table(args.directory)
+    print(f"{len(table)} tasks -> {folder.table_csv}, {folder.table_h5}")
+    if not args.table_only:
+        from .analysis.report import print_summary, write_report
+
+        print_summary(write_report(args.directory), args.directory)
+    return 0
+
+
+def threshold(args) -> int:
+    from .sweep.campaign import world
+    from .sweep.threshold import RoundSettings, threshold_search
+
+    settings = RoundSettings(t_end=args.t_end, N=args.N, output_interval=args.output_interval,
+                             mobility=args.mobility)
+    return threshold_search(world(), args.out, args.d, settings, B_lo=args.B_lo,
+                            B_hi=args.B_hi, tol=args.tol, max_rounds=args.max_rounds,
+                            seed=args.seed)
+
+
+#: name -> (options, handler, one-line help, description)
+COMMANDS = {
+    "simulate": (_simulate_options, simulate, "run one simulation",
+                 "Run one simulation of a scene (docs/model.md §5). Lengths in L, times in "
+                 "tau_c, velocities in L/tau_c."),
+    "run": (_run_options, run, "run a sweep file on every MPI rank (resumes an existing DIR)",
+            "Run every task of a sweep file (docs/clusters.md) on all MPI ranks into DIR, then "
+            "gather results.csv and results.h5. On an existing DIR holding the same sweep it "
+            "resumes. Exit status 0 done, 2 bad input, 75 stopped by a signal (resume later)."),
+    "default": (_default_options, default, "run the default sweep (39 tasks; what make run does)",
+                "The default sweep: every scene at B = 10, 100, 1000 and four distances, "
+                "2-4 minutes on 2 cores (mpirun -n 2 python -m filsed_mpi default)."),
+    "resume": (_directory_option, resume, "continue the sweep in DIR",
+               "Continue the sweep stored in DIR (its sweep.toml): finished tasks are skipped, "
+               "unfinished ones continue from their newest valid checkpoint."),
+    "status": (_directory_option, status, "tasks done, unfinished, pending in DIR",
+               "List the tasks of DIR and their outcomes. Exit status 0 when every task has "
+               "finished, 75 when work remains (for requeue decisions in scripts)."),
+    "gather": (_gather_options, gather,
+               "write DIR/results.csv, results.h5 and the paper's report",
+               "Gather the finished tasks of DIR into results.csv and results.h5, then the "
+               "paper's report (report.md, exponents.csv, phase_diagram.csv, figures/)."),
+    "threshold": (_threshold_options, threshold,
+                  "bisect the scene-III threshold B*(d) in rounds of sweeps",
+                  "Locate B*(d) (docs/model.md §7) by bisection in log B, each round an "
+                  "ordinary sweep run on all MPI ranks into DIR/d<d>/round<k>/. Run again to "
+                  "continue an interrupted search."),
+    "convergence": (_convergence_options, convergence,
+                    "work-precision report: error against wall time per integrator",
+                    "Run each integrator over a ladder of steps (and rtol) for one scene, "
+                    "measure the errors of A, v and the positions against a tight reference, "
+                    "write a CSV table and a log-log PNG/PDF (docs/numerics.md)."),
+    "stability": (_stability_options, stability, "the stiff and extreme cases (make stability)",
+                  "Run the stability suite (filsed_mpi/tools/stability.py) into a CSV table."),
+    "bench": (_bench_options, bench, "performance benchmarks (make bench)",
+              "Time steps, mobility products and whole runs (filsed_mpi/tools/bench.py)."),
+}
 
 
 def build_parser():
-    parser = OneLineErrorParser(prog="filsed_mpi", description=__doc__.split("\n")[0])
-    parser.add_argument("--out-dir", default="filsed-default",
-                        help="directory of the default sweep (no subcommand)")
+    parser = OneLineErrorParser(
+        prog="filsed_mpi", formatter_class=HelpFormatter,
+        description="Sedimentation of hydrodynamically interacting semiflexible filaments, "
+                    "and MPI parameter sweeps of it. Documentation: docs/README.md.")
+    parser.add_argument("--version", action="version", version=f"filsed_mpi {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
-    subparsers = parser.add_subparsers(dest="command", parser_class=OneLineErrorParser)
-    _simulate_parser(subparsers)
-    _convergence_parser(subparsers)
-    _stability_parser(subparsers)
-    _bench_parser(subparsers)
-    from .sweep.campaign import add_subcommands  # sweeps: run, resume, status, gather
-
-    add_subcommands(subparsers)
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND",
+                                       parser_class=OneLineErrorParser)
+    for name, (options, handler, summary, description) in COMMANDS.items():
+        p = subparsers.add_parser(name, help=summary, description=description,
+                                  formatter_class=HelpFormatter)
+        options(p)
+        p.set_defaults(handler=handler)
     return parser
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # bad option (2, message printed), --help or --version (0)
+        return stop.code
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
-    if args.command == "simulate":
-        return simulate(args)
-    if args.command == "convergence":
-        return convergence(args)
-    if args.command == "stability":
-        return stability(args)
-    if args.command == "bench":
-        return bench(args)
-    from .sweep.campaign import default_sweep_job, dispatch
-
-    if args.command is not None:
-        return dispatch(args)
-    return default_sweep_job(args)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return args.handler(args)
+    except BrokenPipeError:
+        # the reader of stdout went away (``status DIR | head``): no traceback, and no second
+        # error when Python flushes stdout at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
-def _abort_on_exception(run):
+def abort_on_exception(run):
     """Run ``run()``; under MPI with more than one rank, turn an exception into MPI_Abort."""
     try:
         return run()
@@ -267,5 +436,12 @@ def _abort_on_exception(run):
         raise
 
 
+
+
+def console_main() -> int:
+    """The ``filsed`` console script: the same as ``python -m filsed_mpi``."""
+    return abort_on_exception(main)
+
+
 if __name__ == "__main__":
-    sys.exit(_abort_on_exception(main))
+    sys.exit(console_main())

@@ -2,18 +2,21 @@
 the default sweep of ``python -m filsed_mpi``, is tested in test_runner_mpi.py)."""
 import time
 
+import pytest
 from mpi_helpers import run_mpi
+
+pytestmark = pytest.mark.mpi  # every test here launches mpirun
 
 RAISE_ON_RANK_1 = """
 from mpi4py import MPI
-from filsed_mpi.__main__ import _abort_on_exception
+from filsed_mpi.__main__ import abort_on_exception
 
 def job():
     if MPI.COMM_WORLD.Get_rank() == 1:
         raise RuntimeError("injected failure")
     MPI.COMM_WORLD.barrier()  # rank 0 would wait here forever without the abort
 
-_abort_on_exception(job)
+abort_on_exception(job)
 """
 
 

@@ -7,7 +7,9 @@ import numpy as np
 
 from filsed_mpi.sweep import runner
 from filsed_mpi.sweep.spec import parse_sweep
-from filsed_mpi.sweep.job import SimulationJob, checkpoint_path, is_finished
+from filsed_mpi.store.checkpoint import previous_path
+from filsed_mpi.store.sweepdir import SweepDirectory
+from filsed_mpi.sweep.job import SimulationJob
 
 SWEEP = """
 [sweep]
@@ -27,7 +29,7 @@ def _run(directory, make_job=None):
     sweep = parse_sweep(SWEEP)
     return sweep, runner.run_tasks(
         list(sweep.tasks), make_job or (lambda task: SimulationJob(task, directory)),
-        is_done=lambda task: is_finished(directory, task), comm=None,
+        is_done=lambda task: SweepDirectory(directory).is_finished(task.name), comm=None,
         checkpoint_steps=sweep.checkpoint_steps, progress_stream=open(os.devnull, "w"))
 
 
@@ -47,8 +49,9 @@ def test_every_steps_checkpoints_and_a_signal_stops_with_75_then_restart_is_iden
     assert stopped["status"] == runner.EXIT_INTERRUPTED
     assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # handlers restored
     first = sweep.tasks[0]
-    assert not is_finished(interrupted_dir, first)
-    assert os.path.exists(checkpoint_path(interrupted_dir, first))
+    folder = SweepDirectory(interrupted_dir)
+    assert not folder.is_finished(first.name)
+    assert os.path.exists(folder.checkpoint_path(first.name))
     _, resumed = _run(interrupted_dir)
     assert resumed["status"] == 0 and resumed["computed"] == [t.name for t in sweep.tasks]
     for task in sweep.tasks:
@@ -62,17 +65,15 @@ def test_every_steps_checkpoints_and_a_signal_stops_with_75_then_restart_is_iden
 
 
 def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
-    from filsed_mpi.store.checkpoint import previous_path
-    from filsed_mpi.sweep.job import clean_directory, result_path
-
-    directory = str(tmp_path)
+    folder = SweepDirectory(tmp_path)
     sweep = parse_sweep(SWEEP)
     done, running = sweep.tasks
-    for path in (result_path(directory, done), previous_path(checkpoint_path(directory, done)),
-                 checkpoint_path(directory, running),
-                 os.path.join(directory, "checkpoints", ".x.ckpt.h5.tmp123")):
+    for path in (folder.result_path(done.name),
+                 previous_path(folder.checkpoint_path(done.name)),
+                 folder.checkpoint_path(running.name),
+                 folder.file("checkpoints", ".x.ckpt.h5.tmp123")):
         os.makedirs(os.path.dirname(path), exist_ok=True)
         open(path, "w").close()
-    assert clean_directory(directory, sweep.tasks) == 2
-    assert sorted(os.listdir(os.path.join(directory, "checkpoints"))) == [
-        os.path.basename(checkpoint_path(directory, running))]
+    assert folder.clean(task.name for task in sweep.tasks) == 2
+    assert sorted(os.listdir(folder.file("checkpoints"))) == [
+        os.path.basename(folder.checkpoint_path(running.name))]

@@ -19,6 +19,8 @@ from mpi_helpers import kill_session, run_mpi
 
 from filsed_mpi.sweep.spec import default_sweep
 
+pytestmark = pytest.mark.mpi  # every test here launches mpirun
+
 #: 9 tiny tasks; the single filament runs the inertial scheme at a step 10^4 too large, which
 #: fails legitimately (SHAKE does not converge): the documented way to inject a failed task.
 TINY = """
@@ -237,8 +239,8 @@ def test_sigterm_checkpoints_and_exits_then_resume_survives_a_corrupt_checkpoint
     assert_identical(long_reference, tmp_path / "out")
 
 
-def test_default_sweep_without_arguments_stops_on_sigusr1_with_status_75(tmp_path):
-    process = _start(2, ["-m", "filsed_mpi"], tmp_path)
+def test_default_sweep_stops_on_sigusr1_with_status_75(tmp_path):
+    process = _start(2, ["-m", "filsed_mpi", "default"], tmp_path)
     directory = tmp_path / "filsed-default"
     _wait_until(lambda: (directory / "logs" / "rank1.log").exists()
                 and "start" in (directory / "logs" / "rank1.log").read_text(), process)
@@ -256,22 +258,23 @@ def test_default_sweep_without_arguments_stops_on_sigusr1_with_status_75(tmp_pat
 KILL_RANK_1 = """
 import os, signal, sys, threading
 from mpi4py import MPI
-from filsed_mpi.__main__ import _abort_on_exception, main
+from filsed_mpi.__main__ import abort_on_exception, main
 if MPI.COMM_WORLD.Get_rank() == 1:
     threading.Timer(2.0, lambda: os.kill(os.getpid(), signal.SIGKILL)).start()
-sys.exit(_abort_on_exception(lambda: main(["run", sys.argv[1], "--out", "out"])))
+sys.exit(abort_on_exception(lambda: main(["run", sys.argv[1], "--out", "out"])))
 """
 
 RAISE_ON_RANK_1 = """
 import sys
 from mpi4py import MPI
 from filsed_mpi.sweep import job as task
-from filsed_mpi.__main__ import _abort_on_exception, main
+from filsed_mpi.__main__ import abort_on_exception, main
+
 if MPI.COMM_WORLD.Get_rank() == 1:
     def advance(self, **budget):
         raise RuntimeError("injected failure")
     task.SimulationJob.advance = advance
-sys.exit(_abort_on_exception(lambda: main(["run", sys.argv[1], "--out", "out"])))
+sys.exit(abort_on_exception(lambda: main(["run", sys.argv[1], "--out", "out"])))
 """
 
 

@@ -25,7 +25,7 @@ import os
 import h5py
 import numpy as np
 
-from ..store.atomic import write_hdf5, write_text
+from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 
 logger = logging.getLogger(__name__)
 
@@ -157,7 +157,7 @@ def write_hdf5(path: str, table: ResultsTable) -> None:
             if base in table.units:
                 group[name].attrs["units"] = table.units[base]
 
-    write_hdf5(path, write)
+    write_hdf5_atomically(path, write)
 
 
 def format_table(table: ResultsTable, columns=None, limit=None) -> str:

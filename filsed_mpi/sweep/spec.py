@@ -131,9 +131,18 @@ class Sweep:
         return [task.task_id for task in self.tasks]
 
 
+#: Config fields added after the first sweeps were run, with the default value under which they
+#: are left out of a task's identity: a directory made before a field existed keeps resuming
+#: (its tasks keep their names), and a task that sets the field to another value is a new task.
+IDENTITY_OPTIONAL = {"order": 2}
+
+
 def canonical_json(config: SimulationConfig) -> str:
-    """The config as JSON with sorted keys and exact floats (``repr`` round-trips)."""
-    return json.dumps(config.as_dict(), sort_keys=True, separators=(",", ":"))
+    """The config as JSON with sorted keys and exact floats (``repr`` round-trips), without the
+    later fields of ``IDENTITY_OPTIONAL`` that hold their default."""
+    values = {key: value for key, value in config.as_dict().items()
+              if not (key in IDENTITY_OPTIONAL and value == IDENTITY_OPTIONAL[key])}
+    return json.dumps(values, sort_keys=True, separators=(",", ":"))
 
 
 def task_identity(config: SimulationConfig) -> str:
@@ -184,6 +193,52 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
         spec = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise SweepError(source, "", f"not valid TOML: {error}") from None
+    return build_sweep(spec, source=source, text=text)
+
+
+def sweep_from_mapping(spec: dict, source: str = "<mapping>") -> Sweep:
+    """A sweep from the mapping a TOML file would parse to (programs build sweeps this way);
+    its ``text`` is that mapping written as TOML, so ``resume`` reads back the same sweep."""
+    return build_sweep(spec, source=source, text=to_toml(spec))
+
+
+def to_toml(spec: dict) -> str:
+    """TOML text of a sweep mapping: tables (one level of nesting, as ``[scene.III]``) of
+    numbers, strings, booleans and lists of them. Floats are written exactly (``repr``)."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+    lines = []
+
+    def table(name, mapping):
+        scalars = {k: v for k, v in mapping.items() if not isinstance(v, dict) or name == "sweep"}
+        nested = {k: v for k, v in mapping.items() if k not in scalars}
+        if scalars or not nested:
+            lines.append(f"[{name}]")
+            lines.extend(f"{k} = {value(v)}" for k, v in scalars.items())
+            lines.append("")
+        for key, sub in nested.items():
+            table(f"{name}.{key}", sub)
+
+    for name, mapping in spec.items():
+        table(name, mapping)
+    return "\n".join(lines)
+
+
+def build_sweep(spec: dict, source: str, text: str) -> Sweep:
+    """Validate a parsed sweep mapping (see the module docstring for its tables)."""
+    if not isinstance(spec, dict):
+        raise SweepError(source, "", f"must be a table, got {_kind(spec)}")
     _known(source, "", spec, ("sweep", "run", "checkpoint", "scene"))
     if "sweep" not in spec:
         raise SweepError(source, "sweep", "missing: the [sweep] table is required")
