@@ -47,7 +47,7 @@ stability: install
 bench: install
 	$(PY) -m filsed_mpi bench --out bench/bench.json
 
-# the work-precision figures of the README (scene III, d = L, B = 1 and 200)
+# the work-precision figures of docs/numerics.md (scene III, d = L, B = 1 and 200)
 convergence: install
 	$(PY) -m filsed_mpi convergence --scene III --B 1 --d 1 --t-end 5 --out convergence
 	$(PY) -m filsed_mpi convergence --scene III --B 200 --d 1 --t-end 5 --out convergence
@@ -60,7 +60,7 @@ clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
 	find . -name __pycache__ -prune -exec rm -rf {} +
 
-# Every figure of the paper (README "The paper, reproduced"): the sweep, B*(d) by bisection in
+# Every figure of the paper (docs/paper.md): the sweep, B*(d) by bisection in
 # rounds seeded by the sweep, then gather (report.md, exponents.csv, phase_diagram.csv, figures/).
 paper: install
 	mpirun -n 2 $(PY) -m filsed_mpi run jobs/paper.toml --out paper

@@ -4,7 +4,7 @@
 #   NP=2 jobs/local.sh jobs/default.toml my-sweep
 # Ctrl-C or SIGTERM: every rank checkpoints its task and the script exits 75; run it again to
 # resume. (mpirun itself would turn SIGTERM/SIGINT into a kill 1 s later, so this script
-# forwards them to mpirun as SIGUSR1, which mpirun passes on to the ranks: README, "Restarts".)
+# forwards them to mpirun as SIGUSR1, which mpirun passes on to the ranks: docs/clusters.md, "Open MPI notes".)
 set -u
 SWEEP=${1:-jobs/example.toml}
 OUT=${2:-sweep-local}

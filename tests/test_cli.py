@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -77,3 +78,44 @@ def test_single_filament_stores_no_pair_observables(tmp_path):
     assert main(["simulate", "--t-end", "0.1", "--dt", "0.01", "--out", str(out)]) == 0
     with h5py.File(out, "r") as h5:
         assert set(h5["timeseries"]) == {"t", "A", "v", "D", "tilt", "omega"}
+
+
+def test_version_and_bare_command(capsys):
+    from filsed_mpi import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"filsed_mpi {__version__}"
+    assert __version__[0].isdigit()  # read from the installed metadata, not "0+unknown"
+    assert main([]) == 2  # no subcommand: usage on stderr, nothing runs
+    err = capsys.readouterr().err
+    assert err.startswith("usage:") and "default" in err and "simulate" in err
+
+
+def test_console_script_prints_usage_without_arguments(tmp_path):
+    script = Path(sys.executable).with_name("filsed")
+    result = subprocess.run([str(script)], capture_output=True, text=True, timeout=60,
+                            cwd=tmp_path)
+    assert result.returncode == 2 and result.stderr.startswith("usage:")
+    assert list(tmp_path.iterdir()) == []  # it did not start the default sweep here
+
+
+def test_help_shows_every_default_and_the_choices():
+    result = subprocess.run([sys.executable, "-m", "filsed_mpi", "simulate", "--help"],
+                            capture_output=True, text=True, timeout=60)
+    text = " ".join(result.stdout.split())
+    assert result.returncode == 0
+    assert "{single,I,II,III}" in text and "{none,oseen,rpy}" in text
+    assert "(default: 100.0)" in text and "(default: 30)" in text and "(default: stop)" in text
+
+
+def test_status_into_a_closed_pipe_ends_quietly(tmp_path):
+    """``status DIR | head -1`` on a big sweep: the reader goes away, no BrokenPipe traceback."""
+    tasks = {f"{k:012x}": {"name": f"single-B{k}-{k:012x}", "label": f"single-B{k}",
+                           "cost": 1.0, "parameters": {"scene": "single", "B": float(k)}}
+             for k in range(1, 6001)}  # ~400 kB of table: more than a pipe holds
+    (tmp_path / "sweep.json").write_text(json.dumps({"format": 1, "tasks": tasks}))
+    command = f"{sys.executable} -m filsed_mpi status {tmp_path} | head -1"
+    result = subprocess.run(["bash", "-c", command], capture_output=True, text=True,
+                            timeout=120)
+    assert result.stdout.startswith(f"{tmp_path}: 6000 tasks: 6000 pending")
+    assert result.stderr == ""

@@ -219,7 +219,7 @@ def test_sigterm_checkpoints_and_exits_then_resume_survives_a_corrupt_checkpoint
     process.send_signal(signal.SIGTERM)
     out, err = _communicate(process, timeout=60)
     assert time.monotonic() - start < 10
-    # mpirun itself returns 1 on SIGTERM; the ranks exit 75 after checkpointing (README)
+    # mpirun itself returns 1 on SIGTERM; the ranks exit 75 after checkpointing (docs/clusters.md)
     assert process.returncode != 0
     logs = _logs(tmp_path / "out")
     assert "stopping" in logs and "exit status 75" in logs

@@ -22,7 +22,7 @@ checkpoint it, raise the shared stop flag (so ranks that did not get the signal 
 next slice too), wait for the others, and exit with ``EXIT_INTERRUPTED`` = 75 (``EX_TEMPFAIL``
 of sysexits.h: "temporary failure, retry"). Open MPI 4.1's mpirun forwards SIGUSR1/SIGUSR2 to the
 ranks and returns their exit status, 75; on SIGTERM/SIGINT it sends the ranks SIGCONT and
-SIGTERM itself and kills them ``odls_base_sigkill_timeout`` (default 1 s) later: see README
+SIGTERM itself and kills them ``odls_base_sigkill_timeout`` (default 1 s) later: see docs/clusters.md
 "Restarts and batch systems".
 """
 import logging

@@ -51,7 +51,7 @@ MAX_TASKS = 100_000
 #: The sweep ``python -m filsed_mpi`` runs without arguments (a copy is ``jobs/default.toml``):
 #: 3 single-filament and 36 pair tasks, 2-4 minutes on 2 cores (jobs/BENCHMARKS.md).
 DEFAULT_SWEEP_TOML = """\
-# The default sweep of `mpirun -n 2 python -m filsed_mpi` (`make run`): every scene of MODEL.md 5
+# The default sweep of `mpirun -n 2 python -m filsed_mpi default` (`make run`): every scene of docs/model.md §5
 # at three flexibilities and four distances, 39 tasks, 2-4 minutes on 2 cores.
 [sweep]
 scenes = ["single", "I", "II", "III"]

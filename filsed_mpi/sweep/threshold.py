@@ -1,4 +1,4 @@
-"""Adaptive search of the scene-III threshold ``B*(d)`` (MODEL.md 7) in rounds of sweeps.
+"""Adaptive search of the scene-III threshold ``B*(d)`` (docs/model.md §7) in rounds of sweeps.
 
 ``python -m filsed_mpi threshold --d 0.5 1 2 --out DIR`` (under ``mpirun -n R``) bisects
 ``log B`` at each ``d`` until every bracket ``B_hi / B_lo <= 1 + tol``:
