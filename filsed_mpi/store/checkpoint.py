@@ -128,31 +128,50 @@ def load_checkpoint(path: str, task_id: str | None = None) -> dict:
                                    if isinstance(item, h5py.Dataset) else None)
     except CheckpointError:
         raise
-    except (OSError, KeyError, ValueError, TypeError) as error:
-        # h5py raises OSError for truncated files and Fletcher-32 mismatches
-        raise CheckpointError(f"{path}: unreadable or corrupt ({error})") from None
-    if state_digest(arrays, scalars) != expected:
+    except Exception as error:  # noqa: BLE001 (every failure to read means "unusable")
+        # h5py raises OSError for truncated files and Fletcher-32 mismatches, RuntimeError for
+        # damaged metadata ("bad local heap signature"), KeyError, ValueError, TypeError,
+        # UnicodeDecodeError or json errors for damaged attributes: all mean "try _prev"
+        raise CheckpointError(f"{path}: unreadable or corrupt "
+                              f"({type(error).__name__}: {error})") from None
+    try:
+        intact = state_digest(arrays, scalars) == expected
+        restored = {key: _restore_scalar(kind, value) for key, (kind, value) in scalars.items()}
+    except Exception as error:  # noqa: BLE001 (damaged attributes of any shape)
+        raise CheckpointError(f"{path}: corrupt state ({type(error).__name__}: {error})") \
+            from None
+    if not intact:
         raise CheckpointError(f"{path}: SHA-256 of the state does not match (corrupt)")
     if written_by != _code_version():
         logger.warning("%s was written by code %s, now running %s: continuing, but bitwise "
                        "identity with an uninterrupted run is only guaranteed for equal code",
                        path, written_by, _code_version())
     state = dict(arrays)
-    state.update({key: _restore_scalar(kind, value) for key, (kind, value) in scalars.items()})
+    state.update(restored)
     return state
 
 
-def load_newest(path: str, task_id: str | None = None):
-    """The newest valid checkpoint: ``(state, path_used)``, or ``(None, None)`` if none exists.
+def load_newest(path: str, task_id: str | None = None, apply=None):
+    """The newest usable checkpoint: ``(state, path_used)``, or ``(None, None)`` if none is.
 
-    A corrupt newest checkpoint is reported (logged) and the ``_prev`` one used instead.
+    A checkpoint is usable when it reads and verifies (``load_checkpoint``) and, if ``apply``
+    is given, ``apply(state)`` succeeds on it (restoring a simulation from it, say): any
+    exception there makes it unusable too. The newest is tried first, then ``_prev``; each one
+    refused is logged with the reason. ``(None, None)`` means: start over.
     """
     errors = []
     for candidate in (path, previous_path(path)):
         if not os.path.exists(candidate):
             continue
         try:
-            return load_checkpoint(candidate, task_id), candidate
+            state = load_checkpoint(candidate, task_id)
+            if apply is not None:
+                try:
+                    apply(state)
+                except Exception as error:  # noqa: BLE001 (a state that does not restore)
+                    raise CheckpointError(f"{candidate}: verified but does not restore "
+                                          f"({type(error).__name__}: {error})") from None
+            return state, candidate
         except CheckpointError as error:
             logger.warning("ignoring checkpoint: %s", error)
             errors.append(str(error))

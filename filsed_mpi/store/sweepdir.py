@@ -2,6 +2,7 @@
 
 ::
 
+    .lock                      held by the job that runs the sweep (``store.lock``)
     sweep.toml                 the sweep file as given (``resume`` reads it back)
     sweep.json                 manifest: every task's identity, name, parameters, estimated cost;
                                written last when the directory is created: its presence marks a
@@ -21,6 +22,7 @@ import os
 
 from .atomic import is_temporary, write_text
 from .checkpoint import previous_path
+from .lock import LOCK_NAME, DirectoryLock
 
 #: Sub-directories of a sweep directory that hold no nested sweep.
 SUBDIRECTORIES = ("tasks", "checkpoints", "logs", "figures")
@@ -72,6 +74,10 @@ class SweepDirectory:
     def checkpoint_path(self, name: str) -> str:
         return self.file("checkpoints", f"{name}.ckpt.h5")
 
+    def lock(self) -> DirectoryLock:
+        """The directory's exclusive lock (``store.lock``); the directory must exist."""
+        return DirectoryLock(self.path)
+
     def log_path(self, rank: int) -> str:
         return self.file("logs", f"rank{rank}.log")
 
@@ -86,6 +92,20 @@ class SweepDirectory:
     def has_checkpoint(self, name: str) -> bool:
         path = self.checkpoint_path(name)
         return os.path.exists(path) or os.path.exists(previous_path(path))
+
+    def is_skeleton(self) -> bool:
+        """True for an empty directory, or what a run killed before its manifest leaves: the
+        lock, empty sub-directories, the spec and temporary files (``create`` was cut short)."""
+        allowed = {LOCK_NAME, "tasks", "checkpoints", "logs", self.SPEC}
+        for entry in os.listdir(self.path):
+            full = self.file(entry)
+            if is_temporary(entry):
+                continue
+            if entry not in allowed:
+                return False
+            if os.path.isdir(full) and os.listdir(full):
+                return False
+        return True
 
     def read_manifest(self) -> dict:
         with open(self.manifest_path) as handle:
@@ -111,7 +131,7 @@ class SweepDirectory:
     def compare(self, manifest: dict) -> str | None:
         """None if the directory is new or holds the tasks of ``manifest``, else the reason."""
         if not self.is_sweep():
-            if os.path.isdir(self.path) and os.listdir(self.path):
+            if os.path.isdir(self.path) and not self.is_skeleton():
                 return (f"{self.path} exists, is not empty and holds no {self.MANIFEST}: "
                         f"choose another --out")
             return None

@@ -11,10 +11,12 @@ Exit statuses: ``EXIT_OK`` 0 all tasks finished (including tasks recorded as ``f
 """
 import datetime
 import logging
+import os
 import sys
 
 from .. import code_version
 from ..analysis.table import format_table, gather
+from ..store.lock import LockHeld
 from ..store.sweepdir import SweepDirectory
 from .job import SimulationJob
 from .runner import EXIT_INTERRUPTED, run_tasks
@@ -82,17 +84,32 @@ def _log_to_file(folder, rank, verbose):
 
 
 def _open_directory(sweep, folder, comm):
-    """Rank 0 checks and prepares ``folder``; every rank learns the verdict (None if fine)."""
-    problem = None
+    """Rank 0 checks, locks and prepares ``folder``; every rank learns the verdict.
+
+    Returns ``(problem, lock)``: ``problem`` is None when the run may go on; ``lock`` is the
+    held ``DirectoryLock`` on rank 0 (None elsewhere, or when refused).
+    """
+    problem, lock = None, None
     if comm.Get_rank() == 0:
         wanted = manifest(sweep)
         problem = folder.compare(wanted)
         if problem is None:
-            folder.create(wanted, sweep.text)
-            removed = folder.clean(task.name for task in sweep.tasks)
-            if removed:
-                logger.info("removed %d leftover file(s) of an interrupted run", removed)
-    return comm.bcast(problem)
+            os.makedirs(folder.path, exist_ok=True)
+            try:
+                lock = folder.lock().acquire()
+            except LockHeld as held:
+                problem = f"{held}; wait for it, or stop it first"
+        if lock is not None:
+            problem = folder.compare(wanted)  # again, now that nobody else can change it
+            if problem is None:
+                folder.create(wanted, sweep.text)
+                removed = folder.clean(task.name for task in sweep.tasks)
+                if removed:
+                    logger.info("removed %d leftover file(s) of an interrupted run", removed)
+            else:
+                lock.release()
+                lock = None
+    return comm.bcast(problem), lock
 
 
 def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:
@@ -102,13 +119,23 @@ def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:
     by every rank with ``EXIT_USAGE``; rank 0 says why on stderr.
     """
     comm = comm if comm is not None else world()
-    rank, size = comm.Get_rank(), comm.Get_size()
+    rank = comm.Get_rank()
     folder = SweepDirectory(directory)
-    problem = _open_directory(sweep, folder, comm)
+    problem, lock = _open_directory(sweep, folder, comm)
     if problem is not None:
         if rank == 0:
             print(f"filsed_mpi {command}: error: {problem}", file=sys.stderr)
         return EXIT_USAGE
+    try:
+        return _run_in(sweep, folder, comm, verbose)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_in(sweep, folder, comm, verbose) -> int:
+    rank, size = comm.Get_rank(), comm.Get_size()
+    directory = folder.path
     handler = _log_to_file(folder, rank, verbose)
     try:
         if rank == 0:

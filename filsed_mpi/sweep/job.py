@@ -30,14 +30,19 @@ class SimulationJob:
         self.task = task
         self.directory = (directory if isinstance(directory, SweepDirectory)
                           else SweepDirectory(directory))
-        self.simulation = Simulation(task.config)
         self._checkpoint = self.directory.checkpoint_path(task.name)
-        state, used = load_newest(self._checkpoint, task.task_id)
+        self.simulation = None
+        state, used = load_newest(self._checkpoint, task.task_id, apply=self._restore)
         self.resumed_from = used
-        if state is not None:
-            self.simulation.load_state(state)
+        if state is None:  # none, or none that restores (a refused one may have half-loaded)
+            self.simulation = Simulation(task.config)
+        else:
             logger.info("%s: continuing from %s at t = %.6g tau_c, step %d", task.name, used,
                         self.simulation.time, self.simulation.integrator.iteration)
+
+    def _restore(self, state) -> None:
+        self.simulation = Simulation(self.task.config)
+        self.simulation.load_state(state)
 
     @property
     def steps(self) -> int:
