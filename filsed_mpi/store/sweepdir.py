@@ -169,8 +169,8 @@ class SweepDirectory:
         starts writing.
         """
         removed = 0
-        for sub in ("tasks", "checkpoints"):
-            folder = self.file(sub)
+        for sub in ("", "tasks", "checkpoints"):
+            folder = self.file(sub) if sub else self.path
             for entry in os.listdir(folder) if os.path.isdir(folder) else ():
                 if is_temporary(entry):
                     os.remove(os.path.join(folder, entry))

@@ -20,15 +20,13 @@ from ..store.lock import LockHeld
 from ..store.sweepdir import SweepDirectory
 from .job import SimulationJob
 from .runner import EXIT_INTERRUPTED, run_tasks
-from .spec import SweepError, describe, parse_sweep
+from .spec import DEFAULT_CHECKPOINT_SECONDS, SweepError, describe, parse_sweep
 
 logger = logging.getLogger(__name__)
 
 MANIFEST_FORMAT = 1
 EXIT_OK = 0
 EXIT_USAGE = 2
-#: Checkpoint interval when a sweep sets none, wall-clock seconds.
-DEFAULT_CHECKPOINT_SECONDS = 60.0
 
 
 class CampaignError(ValueError):

@@ -46,6 +46,8 @@ SWEEP_SCALARS = ("t_end",)
 SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end")
 CHECKPOINT_KEYS = ("every", "every_steps")
 DEFAULT_CHECKPOINT_SECONDS = 60.0
+#: Allowed wall-clock checkpoint intervals, seconds (one day at most).
+MIN_CHECKPOINT_SECONDS, MAX_CHECKPOINT_SECONDS = 1.0, 86400.0
 MAX_TASKS = 100_000
 
 #: The sweep ``python -m filsed_mpi`` runs without arguments (a copy is ``jobs/default.toml``):
@@ -237,6 +239,32 @@ def to_toml(spec: dict) -> str:
 
 def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     """Validate a parsed sweep mapping (see the module docstring for its tables)."""
+    scenes, sweep, run_fields, overrides, checkpoint = _tables(source, spec)
+    axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
+            for scene in scenes]
+    # count before building anything: a range table can describe any number of values
+    count = sum(len(B) * len(d) * len(pins) for _, _, _, B, d, pins, _ in axes)
+    if count > MAX_TASKS:
+        raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
+                                          f"split the sweep")
+    tasks = {}
+    for scene, origin, local_run, B_values, d_values, pins, t_end in axes:
+        for B in B_values:
+            for d in d_values:
+                for pin in pins:
+                    values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin,
+                                  t_end=t_end)
+                    config = _validated(source, origin, values)
+                    task = Task(config, task_identity(config), estimated_cost(config))
+                    tasks.setdefault(task.task_id, task)  # repeated values give one task
+    if not tasks:
+        raise SweepError(source, "sweep", "the product of the lists is empty: no task to run")
+    ordered = sorted(tasks.values(), key=lambda task: (-task.cost, task.task_id))
+    return Sweep(tuple(ordered), *checkpoint, source, text)
+
+
+def _tables(source, spec):
+    """The top-level tables, checked: ``(scenes, sweep, run fields, overrides, checkpoint)``."""
     if not isinstance(spec, dict):
         raise SweepError(source, "", f"must be a table, got {_kind(spec)}")
     _known(source, "", spec, ("sweep", "run", "checkpoint", "scene"))
@@ -246,7 +274,6 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     run = _table(source, "run", spec.get("run", {}))
     checkpoint = _table(source, "checkpoint", spec.get("checkpoint", {}))
     overrides = _table(source, "scene", spec.get("scene", {}))
-
     _known(source, "sweep", sweep, SWEEP_AXES + SWEEP_SCALARS)
     if "scenes" not in sweep:
         raise SweepError(source, "sweep.scenes", "missing: list the scenes to run")
@@ -264,52 +291,45 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
             raise SweepError(source, f"scene.{scene}",
                              f"overrides a scene not in sweep.scenes ({', '.join(scenes)})")
         _table(source, f"scene.{scene}", table)
+    return (scenes, sweep, _run_fields(source, "run", run), overrides,
+            _checkpoint(source, checkpoint))
 
-    run_fields = _run_fields(source, "run", run)
-    checkpoint_seconds, checkpoint_steps = _checkpoint(source, checkpoint)
 
-    tasks = {}
-    for scene in scenes:
-        local = dict(sweep)
-        local_run = dict(run_fields)
-        origin = {key: f"sweep.{key}" for key in sweep}
-        origin.update({key: f"run.{key}" for key in run_fields})
-        for key, value in overrides.get(scene, {}).items():
-            prefix = f"scene.{scene}.{key}"
-            if key in SWEEP_AXES[1:] + SWEEP_SCALARS:
-                local[key] = value
-            elif key == "scenes":
-                raise SweepError(source, prefix, "a scene override cannot list scenes")
-            else:
-                local_run.update(_run_fields(source, f"scene.{scene}", {key: value}))
-            origin[key] = prefix
-        two_filaments = SCENES[scene].needs_distance
-        B_values = _values(source, origin.get("B", "sweep.B"), local["B"])
-        if two_filaments:
-            if "d" not in local:
-                raise SweepError(source, "sweep.d", f"missing: scene {scene!r} needs distances d")
-            d_values = _values(source, origin["d"], local["d"])
-            pins = _bool_list(source, origin.get("pin_separation", "sweep.pin_separation"),
-                              local.get("pin_separation", False))
+def _scene_axes(source, scene, sweep, run_fields, override):
+    """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end)``.
+
+    ``origin`` maps each field to the dotted key it came from (for error messages). ``d`` and
+    ``pin_separation`` of ``[sweep]`` are ignored for one-filament scenes (one sweep serves all
+    scenes); set in a one-filament scene's own override they are a mistake.
+    """
+    local, local_run = dict(sweep), dict(run_fields)
+    origin = {key: f"sweep.{key}" for key in sweep}
+    origin.update({key: f"run.{key}" for key in run_fields})
+    two_filaments = SCENES[scene].needs_distance
+    for key, value in override.items():
+        prefix = f"scene.{scene}.{key}"
+        if key == "scenes":
+            raise SweepError(source, prefix, "a scene override cannot list scenes")
+        if key in ("d", "pin_separation") and not two_filaments:
+            raise SweepError(source, prefix, f"scene {scene!r} has one filament: it takes no "
+                                             f"{key}")
+        if key in SWEEP_AXES[1:] + SWEEP_SCALARS:
+            local[key] = value
         else:
-            d_values, pins = [None], [False]
-        t_end = _number(source, origin.get("t_end", "sweep.t_end"),
-                        local.get("t_end", SimulationConfig.t_end))
-        for B in B_values:
-            for d in d_values:
-                for pin in pins:
-                    values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin,
-                                  t_end=t_end)
-                    config = _validated(source, origin, values)
-                    task = Task(config, task_identity(config), estimated_cost(config))
-                    tasks.setdefault(task.task_id, task)  # repeated values give one task
-                    if len(tasks) > MAX_TASKS:
-                        raise SweepError(source, "sweep",
-                                         f"more than {MAX_TASKS} tasks; split the sweep")
-    if not tasks:
-        raise SweepError(source, "sweep", "the product of the lists is empty: no task to run")
-    ordered = sorted(tasks.values(), key=lambda task: (-task.cost, task.task_id))
-    return Sweep(tuple(ordered), checkpoint_seconds, checkpoint_steps, source, text)
+            local_run.update(_run_fields(source, f"scene.{scene}", {key: value}))
+        origin[key] = prefix
+    B_values = _values(source, origin.get("B", "sweep.B"), local["B"])
+    if two_filaments:
+        if "d" not in local:
+            raise SweepError(source, "sweep.d", f"missing: scene {scene!r} needs distances d")
+        d_values = _values(source, origin["d"], local["d"])
+        pins = _bool_list(source, origin.get("pin_separation", "sweep.pin_separation"),
+                          local.get("pin_separation", False))
+    else:
+        d_values, pins = [None], [False]
+    t_end = _number(source, origin.get("t_end", "sweep.t_end"),
+                    local.get("t_end", SimulationConfig.t_end))
+    return scene, origin, local_run, B_values, d_values, pins, t_end
 
 
 # ------------------------------------------------------------------------------------------
@@ -386,6 +406,9 @@ def _values(source, key, value):
         count = value["count"]
         if not isinstance(count, int) or isinstance(count, bool) or count < 1:
             raise SweepError(source, f"{key}.count", f"must be an integer >= 1, got {count!r}")
+        if count > MAX_TASKS:  # refused before the list is built
+            raise SweepError(source, f"{key}.count", f"must be <= {MAX_TASKS} (a sweep holds at "
+                                                     f"most {MAX_TASKS} tasks), got {count}")
         if logarithmic and (start <= 0 or stop <= 0):
             raise SweepError(source, key, "log_from and log_to must be > 0")
         if count == 1:
@@ -470,8 +493,14 @@ def _checkpoint(source, table):
             raise SweepError(source, "checkpoint.every_steps",
                              f"must be an integer >= 1, got {steps!r}")
         return None, steps
-    every = table.get("every", DEFAULT_CHECKPOINT_SECONDS)
-    return parse_duration(source, "checkpoint.every", every), None
+    every = parse_duration(source, "checkpoint.every",
+                           table.get("every", DEFAULT_CHECKPOINT_SECONDS))
+    if not MIN_CHECKPOINT_SECONDS <= every <= MAX_CHECKPOINT_SECONDS:
+        raise SweepError(source, "checkpoint.every",
+                         f"must be in [{MIN_CHECKPOINT_SECONDS:g} s, {MAX_CHECKPOINT_SECONDS:g} s]"
+                         f" (a checkpoint costs ~10 ms; more often only slows the run), got "
+                         f"{table.get('every')!r}")
+    return every, None
 
 
 def parse_duration(source, key, value) -> float:

@@ -1,0 +1,234 @@
+"""Fault injection: damaged files, hostile inputs and concurrent runs are detected and answered.
+
+Random damage uses fixed seeds, so every run tries the same cases. Each class of damage is
+applied to real files written by the package: bit flips anywhere in the file, truncation to
+any length. A damaged file must be refused (and, for a checkpoint, ``_prev`` used) or read back
+exactly as written; nothing may be read back changed, and no exception other than the
+package's own may escape. The figures (tried / refused / read back intact per class) are in
+docs/clusters.md, "Trust nothing on disk".
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.simulation.solver import Simulation
+from filsed_mpi.store.checkpoint import CheckpointError, load_checkpoint, load_newest, \
+    write_checkpoint
+
+CONFIG = SimulationConfig(scene="III", d=0.3, B=50.0, N=10, dt=0.02, t_end=0.6)
+#: Damaged copies tried per class and file kind (fast: files, not sweeps).
+CASES = 150
+
+
+def _damaged_copies(path, directory, seed, count=CASES):
+    """``count`` damaged copies of ``path``: half bit flips (1-8 bits), half truncations."""
+    data = open(path, "rb").read()
+    rng = np.random.default_rng(seed)
+    for k in range(count):
+        damaged = bytearray(data)
+        if k % 2 == 0:
+            kind = "flip"
+            for _ in range(int(rng.integers(1, 9))):
+                position = int(rng.integers(len(damaged)))
+                damaged[position] ^= 1 << int(rng.integers(8))
+        else:
+            kind = "truncate"
+            damaged = damaged[:int(rng.integers(len(damaged)))]
+        target = os.path.join(directory, f"damaged{k}.h5")
+        with open(target, "wb") as handle:
+            handle.write(bytes(damaged))
+        yield kind, target, bytes(damaged) == data
+
+
+def _stopped(iteration):
+    simulation = Simulation(CONFIG, stop_iteration=iteration)
+    simulation.run()
+    return simulation
+
+
+def _equal(x, y):
+    x, y = np.asarray(x), np.asarray(y)
+    if x.dtype.kind in "fc" and y.dtype.kind in "fc":
+        return x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True)
+    return x.dtype == y.dtype and np.array_equal(x, y)
+
+
+def _same_state(a, b):
+    """Bitwise the same state: keys, dtypes and values (NaN placeholders equal)."""
+    return set(a) == set(b) and all(_equal(a[k], b[k]) for k in a)
+
+
+def test_damaged_checkpoints_are_refused_or_read_back_exactly(tmp_path):
+    path = str(tmp_path / "t.ckpt.h5")
+    simulation = _stopped(11)
+    write_checkpoint(path, simulation.state(), "abc123", CONFIG.as_dict())
+    original = load_checkpoint(path, "abc123")
+    tally = {}
+    for kind, damaged, unchanged in _damaged_copies(path, tmp_path, seed=1):
+        try:
+            state = load_checkpoint(damaged, "abc123")
+        except CheckpointError:
+            verdict = "refused"
+        else:
+            # a flip in padding or in an unused byte leaves the state intact: it must be equal
+            assert _same_state(state, original), f"{kind} read back changed"
+            verdict = "intact"
+        tally[kind, verdict] = tally.get((kind, verdict), 0) + 1
+    assert sum(tally.values()) == CASES
+    assert tally.get(("truncate", "refused"), 0) >= CASES // 2 - 2  # (a cut after the end)
+
+
+def test_a_damaged_newest_checkpoint_falls_back_to_prev_whatever_the_damage(tmp_path):
+    """Every damaged newest checkpoint: ``load_newest`` gives the intact ``_prev`` or the
+    newest intact state, never an exception (72 of 1541 crashed before: RuntimeError)."""
+    older, newer = _stopped(5), _stopped(11)
+    good = str(tmp_path / "good.ckpt.h5")
+    write_checkpoint(good, older.state(), "abc123", CONFIG.as_dict())
+    write_checkpoint(good, newer.state(), "abc123", CONFIG.as_dict())
+    newest = load_checkpoint(good, "abc123")
+    previous = load_checkpoint(str(tmp_path / "good.ckpt_prev.h5"), "abc123")
+    work = tmp_path / "work"
+    work.mkdir()
+    outcomes = {"prev": 0, "newest": 0}
+    for kind, damaged, _ in _damaged_copies(good, tmp_path, seed=2):
+        path = str(work / "t.ckpt.h5")
+        shutil.copy(damaged, path)
+        shutil.copy(str(tmp_path / "good.ckpt_prev.h5"), str(work / "t.ckpt_prev.h5"))
+        restored = []
+        state, used = load_newest(path, "abc123",
+                                  apply=lambda s: restored.append(Simulation(CONFIG)
+                                                                  .load_state(s)))
+        assert state is not None and restored
+        if used.endswith("_prev.h5"):
+            assert _same_state(state, previous)
+            outcomes["prev"] += 1
+        else:
+            assert _same_state(state, newest)
+            outcomes["newest"] += 1
+    assert outcomes["prev"] > CASES // 2
+
+
+def test_a_checkpoint_that_verifies_but_does_not_restore_falls_back(tmp_path):
+    path = str(tmp_path / "t.ckpt.h5")
+    simulation = _stopped(5)
+    write_checkpoint(path, simulation.state(), "abc123", CONFIG.as_dict())
+    state = dict(simulation.state())
+    del state["solver/next_output"]  # written by another code version, say
+    write_checkpoint(path, state, "abc123", CONFIG.as_dict())
+
+    def restore(s):
+        Simulation(CONFIG).load_state(s)
+
+    loaded, used = load_newest(path, "abc123", apply=restore)
+    assert used.endswith("_prev.h5") and "solver/next_output" in loaded
+
+
+# ---------------------------------------------------------------------------------------------
+# the sweep directory: a lock, and what a killed run leaves
+
+SLOW_SWEEP = """
+[sweep]
+scenes = ["single"]
+B = [10, 100]
+t_end = 2
+[run]
+N = 10
+dt = 1e-4
+"""
+
+
+def _filsed(*arguments, cwd, timeout=120):
+    return subprocess.run([sys.executable, "-m", "filsed_mpi", *arguments], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_second_run_on_a_live_directory_is_refused_naming_the_holder(tmp_path):
+    (tmp_path / "s.toml").write_text(SLOW_SWEEP)
+    first = subprocess.Popen([sys.executable, "-m", "filsed_mpi", "run", "s.toml", "--out",
+                              "out"], cwd=tmp_path, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "out" / "sweep.json").exists():
+            assert time.monotonic() < deadline and first.poll() is None
+            time.sleep(0.1)
+        for command in (["run", "s.toml", "--out", "out"], ["resume", "out"]):
+            second = _filsed(*command, cwd=tmp_path)
+            assert second.returncode == 2, second.stderr
+            lines = second.stderr.strip().splitlines()
+            assert len(lines) == 1 and f"pid {first.pid}" in lines[0] and "host" in lines[0]
+            assert lines[0].startswith(f"filsed_mpi {command[0]}: error:")
+        logs = list((tmp_path / "out" / "logs").iterdir())
+        assert [p.name for p in logs] == ["rank0.log"]
+        first.kill()  # kill -9: the kernel drops the flock with the process
+        first.wait()
+        again = _filsed("resume", "out", cwd=tmp_path, timeout=300)
+        assert again.returncode == 0, again.stderr
+    finally:
+        if first.poll() is None:
+            first.kill()
+
+
+def test_a_directory_killed_before_its_manifest_is_taken(tmp_path):
+    (tmp_path / "s.toml").write_text(SLOW_SWEEP.replace("dt = 1e-4", "dt = 0.01"))
+    out = tmp_path / "out"
+    for sub in ("tasks", "checkpoints", "logs"):
+        (out / sub).mkdir(parents=True)
+    (out / ".lock").write_text("")
+    (out / ".sweep.json.tmp4242").write_text("{")
+    result = _filsed("run", "s.toml", "--out", "out", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert json.loads((out / "sweep.json").read_text())["tasks"]
+    assert not (out / ".sweep.json.tmp4242").exists()
+
+
+def test_a_directory_with_foreign_files_is_still_refused(tmp_path):
+    (tmp_path / "s.toml").write_text(SLOW_SWEEP)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "thesis.tex").write_text("mine")
+    result = _filsed("run", "s.toml", "--out", "out", cwd=tmp_path)
+    assert result.returncode == 2 and "not empty" in result.stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["thesis.tex"]
+
+
+# ---------------------------------------------------------------------------------------------
+# sweep files: limits checked before anything is built
+
+@pytest.mark.parametrize("table,key,fragment", [
+    ('B = { log_from = 0.1, log_to = 1e4, count = 1000000000000 }', "sweep.B.count",
+     "<= 100000"),
+    ('B = { log_from = 0.1, log_to = 1e4, count = 10000000 }', "sweep.B.count", "<= 100000"),
+    ('B = { log_from = 0.1, log_to = 1e4, count = 400 }\nd = { from = 0.2, to = 2, count = 400 }',
+     "sweep", "describes 160000 tasks"),
+])
+def test_huge_sweeps_are_refused_at_once(table, key, fragment):
+    from filsed_mpi.sweep.spec import SweepError, parse_sweep
+
+    text = f'[sweep]\nscenes = ["III"]\n{table}\n' + ("" if "d =" in table else "d = [0.5]\n")
+    started = time.perf_counter()
+    with pytest.raises(SweepError) as error:
+        parse_sweep(text)
+    assert time.perf_counter() - started < 1.0  # nothing was built (it took 10-30 s before)
+    assert error.value.key == key and fragment in str(error.value)
+
+
+@pytest.mark.parametrize("text,key", [
+    ('[sweep]\nscenes = ["single"]\nB = [1]\n[checkpoint]\nevery = 1e-300\n', "checkpoint.every"),
+    ('[sweep]\nscenes = ["single"]\nB = [1]\n[checkpoint]\nevery = "90d"\n', "checkpoint.every"),
+    ('[sweep]\nscenes = ["single"]\nB = [1]\n[scene.single]\nd = [0.5]\n', "scene.single.d"),
+    ('[sweep]\nscenes = ["single"]\nB = [1]\n[scene.single]\npin_separation = true\n',
+     "scene.single.pin_separation"),
+])
+def test_sweep_values_that_would_hang_or_be_ignored_are_refused(text, key):
+    from filsed_mpi.sweep.spec import SweepError, parse_sweep
+
+    with pytest.raises(SweepError) as error:
+        parse_sweep(text)
+    assert error.value.key == key
