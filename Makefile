@@ -36,7 +36,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 run: install
-	mpirun -n 2 $(PY) -m filsed_mpi default
+	mpirun -q -n 2 $(PY) -m filsed_mpi default
 
 test: install
 	$(PY) -m pytest -q
@@ -63,6 +63,6 @@ clean:
 # Every figure of the paper (docs/paper.md): the sweep, B*(d) by bisection in
 # rounds seeded by the sweep, then gather (report.md, exponents.csv, phase_diagram.csv, figures/).
 paper: install
-	mpirun -n 2 $(PY) -m filsed_mpi run jobs/paper.toml --out paper
-	mpirun -n 2 $(PY) -m filsed_mpi threshold --d 0.2 0.5 1 2 --seed paper --tol 0.1 --out paper/threshold
+	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper.toml --out paper
+	mpirun -q -n 2 $(PY) -m filsed_mpi threshold --d 0.2 0.5 1 2 --seed paper --tol 0.1 --out paper/threshold
 	$(PY) -m filsed_mpi gather paper

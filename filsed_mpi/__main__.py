@@ -19,6 +19,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
 import argparse  # noqa: E402
+import errno  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
@@ -28,10 +29,13 @@ from .model.mobility import MOBILITY_KINDS  # noqa: E402
 from .simulation.config import (CONTACT_MODES, DEFAULT_DT, DEFAULT_RTOL,  # noqa: E402
                                 INTEGRATOR_NAMES, ConfigError, SimulationConfig)
 from .simulation.scenes import SCENES  # noqa: E402
+from .store.atomic import OutputPathError, check_output_file, describe_os_error  # noqa: E402
 
 logger = logging.getLogger("filsed_mpi")
 
 EXIT_USAGE = 2
+#: A full disk or an I/O error: the environment, not the input, is at fault.
+EXIT_ENVIRONMENT = 1
 #: Exit status when stdout is a closed pipe (``status DIR | head``): 128 + SIGPIPE, as a shell
 #: reports a process killed by it.
 EXIT_BROKEN_PIPE = 141
@@ -193,6 +197,11 @@ def simulate(args) -> int:
         simulation = Simulation(config)
     except ConfigError as error:
         return _config_error("simulate", error)
+    if args.out is not None:
+        try:
+            check_output_file(args.out)
+        except OutputPathError as error:
+            return _error("simulate", f"--out: {error}")
     report = simulation.run()
     if args.out:
         write_run(args.out, simulation)
@@ -414,7 +423,23 @@ def _dispatch(argv) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    return args.handler(args)
+    try:
+        return args.handler(args)
+    except OSError as error:
+        if isinstance(error, BrokenPipeError) or _ranks() > 1 or args.verbose:
+            raise  # several ranks: abort_on_exception ends the job; -v: the whole traceback
+        print(f"filsed_mpi {args.command}: error: {describe_os_error(error)}", file=sys.stderr)
+        return EXIT_ENVIRONMENT if _environmental(error) else EXIT_USAGE
+
+
+def _ranks() -> int:
+    mpi = sys.modules.get("mpi4py.MPI")
+    return mpi.COMM_WORLD.Get_size() if mpi is not None and mpi.Is_initialized() else 1
+
+
+def _environmental(error: OSError) -> bool:
+    """A full disk or an I/O error: not the user's mistake (exit 1, not 2)."""
+    return "no space left" in describe_os_error(error) or error.errno == errno.EIO
 
 
 def abort_on_exception(run):
@@ -432,9 +457,15 @@ def abort_on_exception(run):
             runner = sys.modules.get("filsed_mpi.sweep.runner")
             task = runner.current_task_label() if runner is not None else None
             where = f" in task {task}" if task else ""
-            sys.stderr.write(f"filsed_mpi: unhandled exception on rank {rank}{where}, "
-                             f"aborting job\n")
-            traceback.print_exc()
+            error = sys.exc_info()[1]
+            verbose = "-v" in sys.argv or "--verbose" in sys.argv
+            if isinstance(error, OSError) and not verbose:  # one line; -v for the traceback
+                sys.stderr.write(f"filsed_mpi: rank {rank}{where}: {describe_os_error(error)}; "
+                                 f"aborting job (the last checkpoints stand: resume later)\n")
+            else:
+                sys.stderr.write(f"filsed_mpi: unhandled exception on rank {rank}{where}, "
+                                 f"aborting job\n")
+                traceback.print_exc()
             sys.stderr.flush()
             mpi.COMM_WORLD.Abort(1)
         raise

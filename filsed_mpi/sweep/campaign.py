@@ -16,6 +16,7 @@ import sys
 
 from .. import code_version
 from ..analysis.table import format_table, gather
+from ..store.atomic import describe_os_error
 from ..store.lock import LockHeld
 from ..store.sweepdir import SweepDirectory
 from .job import SimulationJob
@@ -84,30 +85,45 @@ def _log_to_file(folder, rank, verbose):
 def _open_directory(sweep, folder, comm):
     """Rank 0 checks, locks and prepares ``folder``; every rank learns the verdict.
 
-    Returns ``(problem, lock)``: ``problem`` is None when the run may go on; ``lock`` is the
-    held ``DirectoryLock`` on rank 0 (None elsewhere, or when refused).
+    Returns ``(problem, lock)``: ``problem`` is None when the run may go on, else one line
+    saying why not (an ``OSError`` of rank 0 too: said to every rank, so none waits); ``lock``
+    is the held ``DirectoryLock`` on rank 0 (None elsewhere, or when refused).
     """
     problem, lock = None, None
     if comm.Get_rank() == 0:
-        wanted = manifest(sweep)
-        problem = folder.compare(wanted)
-        if problem is None:
-            os.makedirs(folder.path, exist_ok=True)
-            try:
-                lock = folder.lock().acquire()
-            except LockHeld as held:
-                problem = f"{held}; wait for it, or stop it first"
-        if lock is not None:
-            problem = folder.compare(wanted)  # again, now that nobody else can change it
-            if problem is None:
-                folder.create(wanted, sweep.text)
-                removed = folder.clean(task.name for task in sweep.tasks)
-                if removed:
-                    logger.info("removed %d leftover file(s) of an interrupted run", removed)
-            else:
-                lock.release()
-                lock = None
+        try:
+            problem, lock = _prepare(sweep, folder)
+        except OSError as error:
+            problem = describe_os_error(error)
     return comm.bcast(problem), lock
+
+
+def _prepare(sweep, folder):
+    """Rank 0's half of ``_open_directory``: ``(problem, lock)``."""
+    if os.path.exists(folder.path) and not os.path.isdir(folder.path):
+        return f"{folder.path} exists and is not a directory: choose another --out", None
+    wanted = manifest(sweep)
+    problem = folder.compare(wanted)
+    if problem is not None:
+        return problem, None
+    os.makedirs(folder.path, exist_ok=True)
+    try:
+        lock = folder.lock().acquire()
+    except LockHeld as held:
+        return f"{held}; wait for it, or stop it first", None
+    try:
+        problem = folder.compare(wanted)  # again, now that nobody else can change it
+        if problem is None:
+            folder.create(wanted, sweep.text)
+            removed = folder.clean(task.name for task in sweep.tasks)
+            if removed:
+                logger.info("removed %d leftover file(s) of an interrupted run", removed)
+            return None, lock
+    except BaseException:
+        lock.release()
+        raise
+    lock.release()
+    return problem, None
 
 
 def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:
