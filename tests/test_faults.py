@@ -232,3 +232,45 @@ def test_sweep_values_that_would_hang_or_be_ignored_are_refused(text, key):
     with pytest.raises(SweepError) as error:
         parse_sweep(text)
     assert error.value.key == key
+
+
+# ---------------------------------------------------------------------------------------------
+# signals outside the work loop
+
+SIGNAL_DURING = """
+import os, signal, sys
+from filsed_mpi.__main__ import main
+from filsed_mpi.sweep import campaign
+from filsed_mpi.store.sweepdir import SweepDirectory
+where = sys.argv[1]
+if where == "gather":
+    original = campaign._print_gathered
+    def gathered(directory):
+        os.kill(os.getpid(), signal.SIGUSR1)
+        original(directory)
+    campaign._print_gathered = gathered
+else:
+    original = SweepDirectory.create
+    def create(self, *arguments):
+        original(self, *arguments)
+        os.kill(os.getpid(), signal.SIGUSR1)  # while the directory is being set up
+    SweepDirectory.create = create
+sys.exit(main(["run", "s.toml", "--out", "out"]))
+"""
+
+
+@pytest.mark.parametrize("where,status", [("gather", 0), ("start-up", 75)])
+def test_a_stop_signal_outside_the_work_loop_leaves_a_consistent_directory(tmp_path, where,
+                                                                          status):
+    (tmp_path / "s.toml").write_text(SLOW_SWEEP.replace("dt = 1e-4", "dt = 0.01"))
+    (tmp_path / "send_signal.py").write_text(SIGNAL_DURING)
+    result = subprocess.run([sys.executable, "send_signal.py", where], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == status, result.stderr  # not 138, killed by SIGUSR1
+    if where == "gather":
+        assert (tmp_path / "out" / "results.csv").exists() and "nothing to resume" in \
+            result.stderr
+    else:
+        assert "resume" in result.stderr
+        again = _filsed("resume", "out", cwd=tmp_path)
+        assert again.returncode == 0 and (tmp_path / "out" / "results.csv").exists()

@@ -20,7 +20,7 @@ from ..store.atomic import describe_os_error
 from ..store.lock import LockHeld
 from ..store.sweepdir import SweepDirectory
 from .job import SimulationJob
-from .runner import EXIT_INTERRUPTED, run_tasks
+from .runner import EXIT_INTERRUPTED, StopSignals, run_tasks
 from .spec import DEFAULT_CHECKPOINT_SECONDS, SweepError, describe, parse_sweep
 
 logger = logging.getLogger(__name__)
@@ -135,16 +135,18 @@ def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:
     comm = comm if comm is not None else world()
     rank = comm.Get_rank()
     folder = SweepDirectory(directory)
-    problem, lock = _open_directory(sweep, folder, comm)
-    if problem is not None:
-        if rank == 0:
-            print(f"filsed_mpi {command}: error: {problem}", file=sys.stderr)
-        return EXIT_USAGE
-    try:
-        return _run_in(sweep, folder, comm, verbose)
-    finally:
-        if lock is not None:
-            lock.release()
+    # the stop signals are caught from here to the end: start-up, the runner and the gather
+    with StopSignals():
+        problem, lock = _open_directory(sweep, folder, comm)
+        if problem is not None:
+            if rank == 0:
+                print(f"filsed_mpi {command}: error: {problem}", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            return _run_in(sweep, folder, comm, verbose)
+        finally:
+            if lock is not None:
+                lock.release()
 
 
 def _run_in(sweep, folder, comm, verbose) -> int:
@@ -172,7 +174,11 @@ def _run_in(sweep, folder, comm, verbose) -> int:
                       f"(exit status {EXIT_INTERRUPTED})", file=sys.stderr, flush=True)
             return EXIT_INTERRUPTED
         if rank == 0:
-            _print_gathered(directory)
+            _print_gathered(directory)  # a signal now waits for the gather (a second or so)
+            if StopSignals.received() is not None:
+                print(f"filsed_mpi: signal {StopSignals.received()} arrived after the last "
+                      f"task; the gather was finished first: nothing to resume",
+                      file=sys.stderr, flush=True)
         return EXIT_OK
     finally:
         logging.getLogger("filsed_mpi").removeHandler(handler)

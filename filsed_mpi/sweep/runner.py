@@ -112,19 +112,39 @@ def _handle_stop_signal(signum, frame):
         job.interrupt()
 
 
-def install_signal_handlers():
-    """Route the stop signals to a checkpoint-and-exit; returns the previous handlers."""
-    previous = {}
-    for name in STOP_SIGNALS:
-        number = getattr(signal, name, None)
-        if number is not None:
-            previous[number] = signal.signal(number, _handle_stop_signal)
-    return previous
+class StopSignals:
+    """``with StopSignals():`` routes the stop signals to checkpoint-and-stop while active.
 
+    Nested uses share one installation: the outermost installs the handlers (and forgets any
+    earlier signal), the inner ones only look, so a signal that arrives while a campaign starts
+    up (before the runner) or gathers (after it) is kept, never lost, and never kills the
+    process in the middle of a write. The outermost exit restores the previous handlers.
+    """
 
-def restore_signal_handlers(previous):
-    for number, handler in previous.items():
-        signal.signal(number, handler)
+    _depth = 0
+    _previous = {}
+
+    def __enter__(self):
+        if StopSignals._depth == 0:
+            _current["signal"] = None  # a new run (the module state outlives one call)
+            StopSignals._previous = {}
+            for name in STOP_SIGNALS:
+                number = getattr(signal, name, None)
+                if number is not None:
+                    StopSignals._previous[number] = signal.signal(number, _handle_stop_signal)
+        StopSignals._depth += 1
+        return self
+
+    def __exit__(self, *exc):
+        StopSignals._depth -= 1
+        if StopSignals._depth == 0:
+            for number, handler in StopSignals._previous.items():
+                signal.signal(number, handler)
+
+    @staticmethod
+    def received():
+        """The stop signal received while active (its number), or None."""
+        return _current["signal"]
 
 
 def _duration(seconds: float) -> str:
@@ -203,8 +223,7 @@ def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
                 len(pending))
     counters = Counters(comm)
     progress = Progress(len(pending), n_ranks, progress_stream) if rank == 0 else None
-    _current["signal"] = None  # a new run (the module state outlives one call)
-    previous_handlers = install_signal_handlers()
+    signals = StopSignals().__enter__()
     _current["parent"] = os.getppid() if n_ranks > 1 else None
     mine = {"computed": [], "failed": [], "checkpoint_seconds": 0.0, "work_seconds": 0.0}
     cpu_start = time.process_time()
@@ -230,7 +249,7 @@ def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
         if progress is not None:
             progress.report(counters, force=True)
     finally:
-        restore_signal_handlers(previous_handlers)
+        signals.__exit__(None, None, None)
     counters.free()
     mine["cpu_seconds"] = time.process_time() - cpu_start
     mine["status"] = EXIT_INTERRUPTED if stopped else 0
