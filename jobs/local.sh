@@ -19,7 +19,7 @@ if [ -f "$OUT/sweep.json" ]; then
 else
     arguments=(run "$SWEEP" --out "$OUT")
 fi
-mpirun -n "$NP" "$PY" -m filsed_mpi "${arguments[@]}" &
+mpirun -q -n "$NP" "$PY" -m filsed_mpi "${arguments[@]}" &
 pid=$!
 trap 'kill -USR1 "$pid" 2>/dev/null' INT TERM USR1
 while :; do

@@ -25,7 +25,7 @@ if [ -f "$OUT/sweep.json" ]; then
 else
     arguments=(run "$SWEEP" --out "$OUT")
 fi
-mpirun "$PY" -m filsed_mpi "${arguments[@]}" &
+mpirun -q "$PY" -m filsed_mpi "${arguments[@]}" &
 pid=$!
 ( sleep $((WALLTIME - MARGIN)); kill -USR1 "$pid" 2>/dev/null ) &
 timer=$!

@@ -22,7 +22,7 @@ import h5py
 import numpy as np
 
 from .. import code_version
-from .atomic import write_hdf5
+from .atomic import hdf5_image, write_bytes
 from ..simulation.observables import UNITS
 
 FORMAT_VERSION = 1
@@ -35,8 +35,15 @@ def derived_units(system) -> dict:
             "bead_mass": system.mass, "velocity_unit": system.velocity_unit}
 
 
-def write_run(path: str, simulation) -> None:
-    """Write a finished (or stopped) ``solver.Simulation`` to ``path``."""
+def write_run(path: str, simulation) -> bytes:
+    """Write a finished (or stopped) ``solver.Simulation`` to ``path``; returns the bytes."""
+    image = run_file_image(simulation)
+    write_bytes(path, image)
+    return image
+
+
+def run_file_image(simulation) -> bytes:
+    """The run file of ``simulation``, as bytes (built in memory, ``store.atomic``)."""
     config, system, report = simulation.config, simulation.system, simulation.report
     arrays = simulation.series.arrays()
 
@@ -76,7 +83,7 @@ def write_run(path: str, simulation) -> None:
                              data=simulation.integrator.velocities() / system.velocity_unit)
         final["velocities"].attrs["units"] = "L/tau_c"
 
-    write_hdf5(path, write)
+    return hdf5_image(write)
 
 
 def error_method(simulation) -> str:

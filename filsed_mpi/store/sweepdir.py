@@ -17,12 +17,32 @@
 
 Task names are the file stems; ``NAME`` is ``sweep.spec.Task.name``.
 """
+import datetime
 import json
 import os
+import re
 
+from . import integrity
 from .atomic import is_temporary, write_text
 from .checkpoint import previous_path
 from .lock import LOCK_NAME, DirectoryLock
+
+#: What a task name may look like: ``sweep.spec.Task.name`` (label and identity). Names come
+#: from ``sweep.json``, a file anyone can edit: a name with a path separator or a leading dot
+#: would read or write outside the directory, so every name is checked before it makes a path.
+SAFE_NAME = re.compile(r"[A-Za-z0-9_+=-][A-Za-z0-9_.+=-]{0,199}")
+
+
+class SweepDirectoryError(ValueError):
+    """A sweep directory whose manifest is missing, unreadable or malformed; one line."""
+
+
+def check_name(name) -> str:
+    """``name`` if it is a safe task name, else ``SweepDirectoryError``."""
+    if not isinstance(name, str) or not SAFE_NAME.fullmatch(name) or ".." in name:
+        raise SweepDirectoryError(f"unsafe task name {name!r} in the manifest (letters, digits "
+                                  f"and _.+=- only, no leading dot, no '..')")
+    return name
 
 #: Sub-directories of a sweep directory that hold no nested sweep.
 SUBDIRECTORIES = ("tasks", "checkpoints", "logs", "figures")
@@ -66,13 +86,13 @@ class SweepDirectory:
         return self.file("results.h5")
 
     def result_path(self, name: str) -> str:
-        return self.file("tasks", f"{name}.h5")
+        return self.file("tasks", f"{check_name(name)}.h5")
 
     def summary_path(self, name: str) -> str:
-        return self.file("tasks", f"{name}.json")
+        return self.file("tasks", f"{check_name(name)}.json")
 
     def checkpoint_path(self, name: str) -> str:
-        return self.file("checkpoints", f"{name}.ckpt.h5")
+        return self.file("checkpoints", f"{check_name(name)}.ckpt.h5")
 
     def lock(self) -> DirectoryLock:
         """The directory's exclusive lock (``store.lock``); the directory must exist."""
@@ -86,8 +106,37 @@ class SweepDirectory:
         """True once the manifest exists."""
         return os.path.exists(self.manifest_path)
 
+    def verify(self, name: str) -> str | None:
+        """None when the task's summary and run file are present and match their seal
+        (``store.integrity``); else the reason ("missing" when neither exists)."""
+        return integrity.verify(_read(self.summary_path(name), text=True),
+                                _read(self.result_path(name), text=False))
+
     def is_finished(self, name: str) -> bool:
-        return os.path.exists(self.result_path(name))
+        """Finished means verified: a damaged or half-present task is not finished.
+
+        Tasks finished by code before seals existed (unsealed summary, run file present) count
+        as finished; ``status`` and ``gather`` call them unverified.
+        """
+        problem = self.verify(name)
+        return problem is None or (problem.startswith("summary unsealed")
+                                   and os.path.exists(self.result_path(name)))
+
+    def quarantine(self, name: str, reason: str) -> list:
+        """Move a damaged task's files to ``quarantine/`` (kept for inspection, never read
+        again); returns the new paths. The task is then simply unfinished."""
+        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        moved = []
+        for path in (self.result_path(name), self.summary_path(name)):
+            if os.path.exists(path):
+                os.makedirs(self.file("quarantine"), exist_ok=True)
+                target = self.file("quarantine", f"{os.path.basename(path)}.{stamp}")
+                os.replace(path, target)
+                moved.append(target)
+        if moved:
+            with open(self.file("quarantine", "README.txt"), "a") as handle:
+                handle.write(f"{stamp} {name}: {reason}\n")
+        return moved
 
     def has_checkpoint(self, name: str) -> bool:
         path = self.checkpoint_path(name)
@@ -108,8 +157,27 @@ class SweepDirectory:
         return True
 
     def read_manifest(self) -> dict:
-        with open(self.manifest_path) as handle:
-            return json.load(handle)
+        """The manifest, checked: an object whose ``tasks`` map identities to entries with a
+        safe ``name`` and a ``parameters`` object. ``SweepDirectoryError`` in one line if not."""
+        path = self.manifest_path
+        try:
+            with open(path) as handle:
+                manifest = json.load(handle)
+        except FileNotFoundError:
+            raise SweepDirectoryError(f"{self.path}: not a sweep directory (no "
+                                      f"{self.MANIFEST})") from None
+        except (OSError, UnicodeDecodeError, ValueError) as error:
+            raise SweepDirectoryError(f"{path}: unreadable ({type(error).__name__}: "
+                                      f"{str(error).splitlines()[0]})") from None
+        tasks = manifest.get("tasks") if isinstance(manifest, dict) else None
+        if not isinstance(tasks, dict) or not tasks:
+            raise SweepDirectoryError(f"{path}: damaged (no task list); the sweep file is in "
+                                      f"{self.SPEC}: 'run {self.SPEC} --out NEW_DIR' recomputes")
+        for task_id, entry in tasks.items():
+            if not isinstance(entry, dict) or not isinstance(entry.get("parameters"), dict):
+                raise SweepDirectoryError(f"{path}: damaged entry for task {task_id!r}")
+            check_name(entry.get("name"))
+        return manifest
 
     def read_spec(self) -> str:
         with open(self.spec_path) as handle:
@@ -118,6 +186,15 @@ class SweepDirectory:
     def read_summary(self, name: str) -> dict:
         with open(self.summary_path(name)) as handle:
             return json.load(handle)
+
+    def damaged(self, names) -> dict:
+        """``{name: reason}`` of the tasks whose files exist but do not verify."""
+        out = {}
+        for name in names:
+            problem = self.verify(name)
+            if problem not in (None, "missing") and not self.is_finished(name):
+                out[name] = problem
+        return out
 
     # ------------------------------------------------------------------ changes
     def create(self, manifest: dict, spec_text: str) -> None:
@@ -195,3 +272,13 @@ def find_sweep_directories(root: str, recursive: bool = True) -> list:
         if SweepDirectory.MANIFEST in files:
             found.append(SweepDirectory(here))
     return found
+
+
+def _read(path, text):
+    try:
+        with open(path, "r" if text else "rb", **({"encoding": "utf-8"} if text else {})) as f:
+            return f.read()
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError):
+        return "" if text else b""  # unreadable: verify() reports it as damaged

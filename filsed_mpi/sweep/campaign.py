@@ -115,6 +115,7 @@ def _prepare(sweep, folder):
         problem = folder.compare(wanted)  # again, now that nobody else can change it
         if problem is None:
             folder.create(wanted, sweep.text)
+            _quarantine_damaged(folder, sweep)
             removed = folder.clean(task.name for task in sweep.tasks)
             if removed:
                 logger.info("removed %d leftover file(s) of an interrupted run", removed)
@@ -124,6 +125,15 @@ def _prepare(sweep, folder):
         raise
     lock.release()
     return problem, None
+
+
+def _quarantine_damaged(folder, sweep):
+    """Damaged or half-present results are moved aside, said by name, and recomputed."""
+    for name, reason in folder.damaged(task.name for task in sweep.tasks).items():
+        moved = folder.quarantine(name, reason)
+        print(f"filsed_mpi: task {name}: {reason}; moved to "
+              f"{os.path.dirname(moved[0]) if moved else 'quarantine/'}, it is computed again",
+              file=sys.stderr, flush=True)
 
 
 def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:

@@ -8,9 +8,10 @@ import json
 import logging
 
 from ..simulation.solver import Simulation
-from ..store.atomic import write_text
+from ..store.atomic import write_bytes, write_text
 from ..store.checkpoint import load_newest, remove_checkpoints, write_checkpoint
-from ..store.runfile import run_summary, write_run
+from ..store.integrity import seal, strict_document
+from ..store.runfile import run_file_image, run_summary
 from ..store.sweepdir import SweepDirectory
 
 logger = logging.getLogger(__name__)
@@ -80,12 +81,19 @@ class SimulationJob:
                          self.task.config.as_dict())
 
     def finish(self) -> None:
-        """Write the summary, then the result file (the 'finished' mark), drop checkpoints."""
+        """Write the sealed summary, then the run file (the 'finished' mark), drop checkpoints.
+
+        The summary carries the run file's SHA-256 (``store.integrity``), so either file
+        damaged or missing later makes the task unfinished again, never silently different.
+        """
+        image = run_file_image(self.simulation)
         summary = dict(run_summary(self.simulation), task_id=self.task.task_id,
                        name=self.task.name)
+        summary = seal(strict_document(json.loads(json.dumps(summary, default=_jsonable))),
+                       image)
         write_text(self.directory.summary_path(self.task.name),
-                   json.dumps(summary, indent=1, default=_jsonable) + "\n")
-        write_run(self.directory.result_path(self.task.name), self.simulation)
+                   json.dumps(summary, indent=1, allow_nan=False) + "\n")
+        write_bytes(self.directory.result_path(self.task.name), image)
         remove_checkpoints(self._checkpoint)
 
 
