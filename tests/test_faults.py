@@ -274,3 +274,90 @@ def test_a_stop_signal_outside_the_work_loop_leaves_a_consistent_directory(tmp_p
         assert "resume" in result.stderr
         again = _filsed("resume", "out", cwd=tmp_path)
         assert again.returncode == 0 and (tmp_path / "out" / "results.csv").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# finished results: sealed, verified, never trusted when damaged
+
+def _finished_task(directory):
+    """One finished task in a sweep directory through the real job: ``(folder, name)``."""
+    from filsed_mpi.store.sweepdir import SweepDirectory
+    from filsed_mpi.sweep.job import SimulationJob
+    from filsed_mpi.sweep.spec import parse_sweep
+
+    sweep = parse_sweep('[sweep]\nscenes = ["III"]\nB = [10]\nd = [0.5]\nt_end = 0.2\n'
+                        '[run]\nN = 10\ndt = 0.02\n')
+    task = sweep.tasks[0]
+    folder = SweepDirectory(directory)
+    job = SimulationJob(task, folder)
+    assert job.advance()
+    job.finish()
+    assert folder.verify(task.name) is None and folder.is_finished(task.name)
+    return folder, task.name
+
+
+@pytest.mark.parametrize("which", ["result", "summary"])
+def test_damaged_results_are_never_read_as_finished(tmp_path, which):
+    """328 of 500 bit flips in a result file changed what was read back, unnoticed, before."""
+    folder, name = _finished_task(tmp_path / "sweep")
+    path = folder.result_path(name) if which == "result" else folder.summary_path(name)
+    original = open(path, "rb").read()
+    caught = 0
+    for kind, damaged, unchanged in _damaged_copies(path, tmp_path, seed=3):
+        shutil.copy(damaged, path)
+        problem = folder.verify(name)
+        assert (problem is None) == unchanged, (kind, problem)
+        assert folder.is_finished(name) == unchanged
+        caught += problem is not None
+    open(path, "wb").write(original)
+    assert folder.verify(name) is None and caught >= CASES - 2
+
+
+def test_an_edited_outcome_a_deleted_or_a_truncated_file_is_caught(tmp_path):
+    folder, name = _finished_task(tmp_path / "sweep")
+    summary = open(folder.summary_path(name)).read()
+    open(folder.summary_path(name), "w").write(summary.replace('"completed"', '"collide"'))
+    assert "checksum mismatch" in folder.verify(name)
+    open(folder.summary_path(name), "w").write(summary[:len(summary) // 2])
+    assert "unreadable" in folder.verify(name)
+    os.remove(folder.summary_path(name))
+    assert "summary missing" in folder.verify(name) and not folder.is_finished(name)
+    open(folder.summary_path(name), "w").write(summary)
+    open(folder.result_path(name), "wb").truncate(0)
+    assert "truncated" in folder.verify(name)
+    os.remove(folder.result_path(name))
+    assert folder.verify(name) == "run file missing"
+    moved = folder.quarantine(name, "test")
+    assert len(moved) == 1 and folder.verify(name) == "missing"
+
+
+def test_summaries_are_strict_json(tmp_path):
+    folder, name = _finished_task(tmp_path / "sweep")
+    text = open(folder.summary_path(name)).read()
+    assert "NaN" not in text and "Infinity" not in text
+    summary = json.loads(text)
+    assert summary["contact_time"] is None  # no contact: null, not NaN
+
+
+@pytest.mark.parametrize("name", ["../../x/y", "/etc/passwd", ".hidden", "a/b", "", None, 7])
+def test_unsafe_task_names_from_the_manifest_are_refused(tmp_path, name):
+    from filsed_mpi.store.sweepdir import SweepDirectory, SweepDirectoryError
+
+    folder = SweepDirectory(tmp_path)
+    (tmp_path / "sweep.json").write_text(json.dumps(
+        {"tasks": {"abc": {"name": name, "parameters": {}}}}))
+    with pytest.raises(SweepDirectoryError):
+        folder.read_manifest()
+    with pytest.raises(SweepDirectoryError):
+        folder.result_path(name)
+
+
+@pytest.mark.parametrize("content", ["", "{", "{}", "[]", '{"tasks": {}}', '{"tasks": [1]}',
+                                     '{"tasks": {"a": 1}}'])
+def test_damaged_manifests_get_one_line_from_status_and_gather(tmp_path, content):
+    (tmp_path / "sweep.json").write_text(content)
+    for command in ("status", "gather"):
+        result = _filsed(command, str(tmp_path), cwd=tmp_path)
+        assert result.returncode == 2, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and "sweep.json" in lines[0], result.stderr

@@ -1,6 +1,6 @@
 """Self-describing HDF5 result files of one run, readable with plain h5py.
 
-Layout (``FORMAT_VERSION`` 1)::
+Layout (``FORMAT_VERSION`` 2; 2 adds the sealed summary beside the file, nothing inside)::
 
     /                 attrs: format_version, code_version, created (UTC), scene, outcome,
                       reason, steps, wall_time_s, max_bond_error, t_final_tau_c, contact_time,
@@ -25,7 +25,9 @@ from .. import code_version
 from .atomic import hdf5_image, write_bytes
 from ..simulation.observables import UNITS
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Run files from this format on have a sealed summary beside them (``store.integrity``).
+SEALED_SINCE_FORMAT = 2
 
 
 def derived_units(system) -> dict:

@@ -120,7 +120,7 @@ class SweepDirectory:
         """
         problem = self.verify(name)
         return problem is None or (problem.startswith("summary unsealed")
-                                   and os.path.exists(self.result_path(name)))
+                                   and _legacy_run_file(self.result_path(name)))
 
     def quarantine(self, name: str, reason: str) -> list:
         """Move a damaged task's files to ``quarantine/`` (kept for inspection, never read
@@ -282,3 +282,17 @@ def _read(path, text):
         return None
     except (OSError, UnicodeDecodeError):
         return "" if text else b""  # unreadable: verify() reports it as damaged
+
+
+def _legacy_run_file(path) -> bool:
+    """A readable run file of a format before seals (1): its unsealed summary is legacy, not
+    damage. Every later run file is sealed, so an unsealed summary beside it is damage."""
+    from .runfile import SEALED_SINCE_FORMAT
+
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as h5:
+            return int(h5.attrs["format_version"]) < SEALED_SINCE_FORMAT
+    except Exception:  # noqa: BLE001 (unreadable: not a legacy file we can trust)
+        return False
