@@ -183,8 +183,7 @@ def simulate(args) -> int:
 
     config = _config_from_args(args)
     try:
-        simulation = Simulation(config, integrator_options=(
-            {"order": args.order} if config.integrator == "implicit" else None))
+        simulation = Simulation(config)
     except ConfigError as error:
         return _config_error("simulate", error)
     report = simulation.run()

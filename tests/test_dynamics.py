@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.simulation.config import ConfigError, SimulationConfig
 from filsed_mpi.simulation.solver import Simulation
 
 PAPER_MASS = np.pi / (2 * 30**3)
@@ -189,8 +189,7 @@ def test_implicit_converges_at_its_order_in_dt(order):
     3.8-4.1 on this case); 4 tau_c so the frame moves several times during the run."""
     def final(dt):
         simulation = Simulation(SimulationConfig(scene="III", d=1.0, B=200.0, t_end=4.0, dt=dt,
-                                                 output_interval=0.2),
-                                integrator_options={"order": order})
+                                                 output_interval=0.2, order=order))
         assert simulation.run().outcome == "completed"
         arrays = simulation.series.arrays()
         return simulation.integrator.absolute_positions, arrays["A"][-1, 0], arrays["v"][-1, 0]
@@ -204,6 +203,28 @@ def test_implicit_converges_at_its_order_in_dt(order):
     errors = np.array(errors)
     observed_order = np.log2(errors[:-1] / errors[1:])
     assert np.all(np.abs(observed_order - order) < 0.25), observed_order
+
+
+def test_order_is_a_config_field_of_the_implicit_scheme_validated_once(monkeypatch):
+    """``order`` reaches both integrators; other values, and a non-default order for the
+    first-order schemes, are refused; ``Simulation`` validates once (``build`` does not)."""
+    simulation = Simulation(SimulationConfig(scene="single", t_end=0.02, dt=0.01, order=1))
+    assert simulation.integrator.order == 1
+    assert simulation.order == 1 and simulation.error_denominator == 1.0
+    for bad in (0, 3, 2.0, True, None):
+        with pytest.raises(ConfigError) as error:
+            SimulationConfig(order=bad).validate()
+        assert error.value.field == "order"
+    for integrator in ("inertial", "explicit"):
+        with pytest.raises(ConfigError, match="order: is for the implicit scheme only"):
+            SimulationConfig(integrator=integrator, order=1).validate()
+        SimulationConfig(integrator=integrator).validate()  # the default is accepted
+    calls = []
+    validate = SimulationConfig.validate
+    monkeypatch.setattr(SimulationConfig, "validate",
+                        lambda self: calls.append(self) or validate(self))
+    Simulation(SimulationConfig(scene="III", d=0.5, t_end=0.02))
+    assert len(calls) == 1
 
 
 def test_tilted_filament_turns_perpendicular_in_a_time_that_grows_like_1_over_B():

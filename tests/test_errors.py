@@ -57,8 +57,8 @@ def test_fixed_step_estimates_for_first_order_schemes():
     """BDF1 and the inertial scheme are first order: error = |main - shadow| / 1."""
     case = dict(scene="single", B=100.0)
     reference, _ = finish(SimulationConfig(**case, t_end=0.5, dt=1e-4, output_interval=0.5))
-    simulation = Simulation(SimulationConfig(**case, t_end=0.5, dt=0.01, output_interval=0.5),
-                            integrator_options={"order": 1})
+    simulation = Simulation(SimulationConfig(**case, t_end=0.5, dt=0.01, output_interval=0.5,
+                                             order=1))
     simulation.run()
     true, estimated = true_and_estimated(simulation, reference)
     for name in true:

@@ -2,8 +2,9 @@
 
 ``SimulationConfig`` is what a user (CLI) or a sweep task asks for, in user units (times in
 ``tau_c``). ``validate()`` checks everything before any work starts and raises ``ConfigError``
-naming the field and its allowed range. ``build()`` turns a valid config into the physics
-(``FilamentSystem``), the scene and the initial beads.
+naming the field and its allowed range; ``Simulation`` calls it once. ``build()`` turns a
+validated config into the physics (``FilamentSystem``), the scene and the initial beads, and
+does not check again.
 """
 import dataclasses
 import math
@@ -54,6 +55,9 @@ class SimulationConfig:
         (MODEL.md 7: a tilted filament turns perpendicular to the field). ``single`` only.
     integrator : {"implicit", "inertial", "explicit"}
         MODEL.md 4 (``explicit``: forward Euler on the overdamped limit, a benchmark baseline).
+    order : {1, 2}
+        Order of the implicit scheme: 1 backward Euler, 2 (default) variable-step BDF2. For
+        the inertial and explicit schemes (both first order) only the default is accepted.
     dt : float or None
         Fixed time step in ``tau_c``. ``None``: the implicit scheme steps adaptively (``rtol``),
         the inertial one uses the paper's ``1e-6``.
@@ -89,6 +93,7 @@ class SimulationConfig:
     pin_separation: bool = False
     tilt: float = 0.0
     integrator: str = "implicit"
+    order: int = 2
     dt: float | None = None
     rtol: float | None = None
     t_end: float = 1.0
@@ -131,6 +136,14 @@ class SimulationConfig:
 
     def validate(self) -> "SimulationConfig":
         """Raise ``ConfigError`` for the first invalid field; return ``self`` when valid."""
+        self._validate_kinds()
+        self._validate_physics()
+        self._validate_stepping()
+        self._validate_sampling()
+        self._validate_scene()
+        return self
+
+    def _validate_kinds(self) -> None:
         _choice("scene", self.scene, tuple(SCENES))
         _choice("mobility", self.mobility, tuple(MOBILITY_KINDS))
         _choice("integrator", self.integrator, INTEGRATOR_NAMES)
@@ -140,6 +153,8 @@ class SimulationConfig:
                                    f"(got {self.N!r})")
         if not 3 <= self.N <= MAX_BEADS_PER_FILAMENT:
             raise ConfigError("N", f"must be in [3, {MAX_BEADS_PER_FILAMENT}] (got {self.N})")
+
+    def _validate_physics(self) -> None:
         _positive("B", self.B)
         _positive("L", self.L)
         _positive("gamma0", self.gamma0)
@@ -149,6 +164,8 @@ class SimulationConfig:
             _positive("force", self.force)
         if self.bead_mass is not None:
             _positive("bead_mass", self.bead_mass)
+
+    def _validate_stepping(self) -> None:
         if self.dt is not None:
             _positive("dt", self.dt)
             if self.dt > self.t_end:
@@ -166,6 +183,15 @@ class SimulationConfig:
             _positive("rtol", self.rtol)
             if not 1e-10 <= self.rtol <= 0.1:
                 raise ConfigError("rtol", f"must be in [1e-10, 0.1] (got {self.rtol:g})")
+        if not isinstance(self.order, int) or isinstance(self.order, bool) \
+                or self.order not in (1, 2):
+            raise ConfigError("order", f"must be 1 (backward Euler) or 2 (BDF2) "
+                                       f"(got {self.order!r})")
+        if self.order != 2 and self.integrator != "implicit":
+            raise ConfigError("order", f"is for the implicit scheme only (the {self.integrator} "
+                                       f"scheme is first order; got {self.order})")
+
+    def _validate_sampling(self) -> None:
         if self.output_interval is not None:
             _positive("output_interval", self.output_interval)
             if self.output_interval > self.t_end:
@@ -176,6 +202,8 @@ class SimulationConfig:
             raise ConfigError("output_interval",
                               f"must be >= dt = {self.time_step:g} "
                               f"(got {self.sampling_interval:g})")
+
+    def _validate_scene(self) -> None:
         scene = SCENES[self.scene]
         if isinstance(self.tilt, bool) or not isinstance(self.tilt, (int, float)) \
                 or not abs(self.tilt) <= 1.5:
@@ -189,19 +217,20 @@ class SimulationConfig:
             if self.pin_separation:
                 raise ConfigError("pin_separation",
                                   f"scene {self.scene!r} has one filament: nothing to pin")
-        else:
-            if self.d is None:
-                raise ConfigError("d", f"scene {self.scene!r} needs the distance d (in L)")
-            _positive("d", self.d)
-            contact_distance = self.L / (self.N - 1)  # 2a: beads of radius a = b/2 touch
-            if self.d <= contact_distance:
-                raise ConfigError("d", f"must be > 2a = L/(N-1) = {contact_distance:.4g} L, "
-                                       f"else beads overlap at t = 0 (got {self.d:g})")
-        return self
+            return
+        if self.d is None:
+            raise ConfigError("d", f"scene {self.scene!r} needs the distance d (in L)")
+        _positive("d", self.d)
+        contact_distance = self.L / (self.N - 1)  # 2a: beads of radius a = b/2 touch
+        if self.d <= contact_distance:
+            raise ConfigError("d", f"must be > 2a = L/(N-1) = {contact_distance:.4g} L, "
+                                   f"else beads overlap at t = 0 (got {self.d:g})")
 
     def build(self):
-        """``(system, scene, initial_positions)`` of a valid config."""
-        self.validate()
+        """``(system, scene, initial_positions)`` of a config that ``validate()`` has passed.
+
+        Nothing is checked here: an invalid config gives undefined results, not ``ConfigError``.
+        """
         scene = SCENES[self.scene]
         positions = scene.initial_positions(self.N, self.L, self.d, float(self.tilt))
         separation = (0.0, 0.0, 0.0)

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .integrators import INTEGRATORS, IntegrationFailure
+from .integrators import IntegrationFailure, build_integrator
 from ..model.contacts import closest_nonbonded_pair
 from .observables import ObservableSeries
 from .config import SimulationConfig
@@ -80,8 +80,6 @@ class Simulation:
         Wall-clock budget in seconds of each ``run()`` call (lets a batch job checkpoint).
     stop_iteration : int, optional
         Budget of accepted main steps.
-    integrator_options : dict, optional
-        Passed to both integrators (e.g. ``order`` of the implicit scheme).
     """
 
     #: Smallest macro step, in tau_c, before a run is declared failed. Smooth dynamics never
@@ -100,14 +98,11 @@ class Simulation:
     #: that are shorter than this share of the run.
     MIN_BUDGET_SHARE = 1.0 / 64.0
 
-    def __init__(self, config: SimulationConfig, stop_wall_time=None, stop_iteration=None,
-                 integrator_options=None):
+    def __init__(self, config: SimulationConfig, stop_wall_time=None, stop_iteration=None):
         self.config = config.validate()
         self.system, self.scene, initial = config.build()
-        cls = INTEGRATORS[config.integrator]
-        options = integrator_options or {}
-        self.integrator = cls(self.system, initial, **options)
-        self.shadow = cls(self.system, initial, **options)
+        self.integrator = build_integrator(config, self.system, initial)
+        self.shadow = build_integrator(config, self.system, initial)
         self.estimate_errors = config.error_estimate
         self.order = getattr(self.integrator, "order", 1)
         self.series = ObservableSeries(self.scene, self.system)

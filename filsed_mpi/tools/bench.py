@@ -52,7 +52,7 @@ def per_step_cost(integrator: str, N: int, steps: int, repeat: int = 3) -> float
 
 def mobility_product_cost(N: int, repeat: int = 5) -> float:
     config = SimulationConfig(scene="III", B=10.0, d=0.5, N=N)
-    system, _, positions = config.build()
+    system, _, positions = config.validate().build()
     forces = np.array(system.external_forces)
     out = np.empty_like(forces)
     mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)

@@ -12,5 +12,14 @@ from .inertial import InertialIntegrator
 INTEGRATORS = {"implicit": ImplicitIntegrator, "inertial": InertialIntegrator,
                "explicit": ExplicitIntegrator}
 
+
+def build_integrator(config, system, positions) -> Integrator:
+    """The integrator ``config.integrator`` of ``system`` at ``positions`` (a validated
+    ``SimulationConfig``; the implicit scheme of its ``order``)."""
+    if config.integrator == "implicit":
+        return ImplicitIntegrator(system, positions, order=config.order)
+    return INTEGRATORS[config.integrator](system, positions)
+
+
 __all__ = ["Integrator", "IntegrationFailure", "ImplicitIntegrator", "InertialIntegrator",
-           "ExplicitIntegrator", "INTEGRATORS"]
+           "ExplicitIntegrator", "INTEGRATORS", "build_integrator"]
