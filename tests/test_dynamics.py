@@ -209,7 +209,7 @@ def test_order_is_a_config_field_of_the_implicit_scheme_validated_once(monkeypat
     """``order`` reaches both integrators; other values, and a non-default order for the
     first-order schemes, are refused; ``Simulation`` validates once (``build`` does not)."""
     simulation = Simulation(SimulationConfig(scene="single", t_end=0.02, dt=0.01, order=1))
-    assert simulation.integrator.order == 1
+    assert simulation.integrator.order == simulation.shadow.integrator.order == 1
     assert simulation.order == 1 and simulation.error_denominator == 1.0
     for bad in (0, 3, 2.0, True, None):
         with pytest.raises(ConfigError) as error:

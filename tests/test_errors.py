@@ -5,6 +5,7 @@ import pytest
 from filsed_mpi.simulation.integrators import IntegrationFailure
 from filsed_mpi.simulation.config import SimulationConfig
 from filsed_mpi.simulation.solver import Simulation
+from filsed_mpi.simulation.stepping import StepController
 
 
 def finish(config):
@@ -46,7 +47,7 @@ def test_adaptive_error_estimate_tracks_the_true_error(case):
 
 @pytest.mark.parametrize("case", CASES + [dict(scene="single", B=200.0, t_end=5.0)])
 def test_default_rtol_gives_A_and_v_to_about_1e4(case):
-    """ACCUMULATION in solver.py is calibrated so A and v land within ~rtol (0.2-2.3x seen)."""
+    """StepController.ACCUMULATION is calibrated so A and v land within ~rtol (0.2-2.3x seen)."""
     reference, _ = finish(SimulationConfig(**case, dt=2e-4, output_interval=case["t_end"]))
     simulation, _ = finish(SimulationConfig(**case))
     true, _ = true_and_estimated(simulation, reference)
@@ -138,3 +139,37 @@ def test_adaptive_failure_retries_smaller_then_gives_up_cleanly(monkeypatch):
     report = simulation.run()
     assert report.outcome == "completed"
     assert report.rejected > 0
+
+
+def test_step_controller_lands_on_outputs_grows_at_most_2x_and_clips_its_factors():
+    config = SimulationConfig(scene="single", t_end=1.0).validate()
+    system, _, _ = config.build()
+    control = StepController(config, system, order=2)
+    H = control.macro_step
+    assert H == system.from_tau_c(StepController.initial_step)
+    assert control.macro_length(0.5 * H) == 0.5 * H  # the rest of the interval, exactly
+    assert control.macro_length(1.5 * H) == 0.75 * H  # two halves rather than a sliver
+    assert control.judge(H, [0.0, float("nan")], None) == (True, 0.0)
+    assert control.macro_step == 2.0 * H  # no error: the largest growth
+    accepted, error = control.judge(H, [float("nan")] * 2, lambda: 1.0)  # the shadow's 1 L
+    assert not accepted and error > 1 and control.macro_step == 0.1 * H
+    control.taken(H)
+    control.macro_step = 10 * H
+    assert control.macro_length(100 * H) == 2 * H  # at most twice the last accepted step
+    assert control.retry_after_failure(H) and control.macro_step == H / 4
+    assert not control.retry_for_contact(system.from_tau_c(StepController.contact_resolution))
+    control.macro_step = 0.5 * system.from_tau_c(StepController.min_step)
+    assert control.collapsed
+    fixed = StepController(SimulationConfig(scene="single", t_end=1.0, dt=0.01).validate(),
+                           system, order=2)
+    interval = system.from_tau_c(0.05)
+    assert fixed.macro_length(interval) == interval / 3  # equal steps of at most 2 dt
+    assert not fixed.retry_after_failure(interval) and not fixed.retry_for_contact(interval)
+
+
+def test_without_the_shadow_every_estimate_is_nan_and_only_main_steps_are_solved():
+    simulation, report = finish(SimulationConfig(scene="single", B=10.0, t_end=0.1, dt=0.01,
+                                                 error_estimate=False))
+    assert report.outcome == "completed" and report.solves == report.steps == 10
+    assert all(np.isnan(values).all() for values in simulation.errors().values())
+    assert simulation.shadow.integrator.iteration == 0  # never stepped
