@@ -107,10 +107,16 @@ def test_integrators_agree_after_the_inertial_transient(scene, d):
 
 
 def test_pinned_separation_holds_the_centres_of_mass():
-    simulation = run(scene="III", d=0.3, B=10.0, t_end=1.0, dt=0.02, pin_separation=True)
-    com = simulation.series.arrays()["com_separation"]
-    np.testing.assert_allclose(com, 1.3, rtol=1e-12)
-    assert abs(simulation.series.arrays()["omega"][-1, 0]) > 0  # still free to rotate
+    """The pinned pair keeps the vector between its centres of mass (1.3 L along x), where the
+    free pair closes to 1.2 L in 1 tau_c; the pinned filaments still turn (omega = -+0.12)."""
+    options = dict(scene="III", d=0.3, B=10.0, t_end=1.0, dt=0.02)
+    pinned = run(**options, pin_separation=True)
+    np.testing.assert_allclose(pinned.series.arrays()["com_separation"], 1.3, rtol=1e-12)
+    centres = pinned.integrator.absolute_positions.reshape(2, -1, 3).mean(axis=1)
+    np.testing.assert_allclose(centres[1] - centres[0], [1.3, 0.0, 0.0], rtol=0, atol=1e-12)
+    assert run(**options).series.arrays()["com_separation"][-1] < 1.25  # what the pin holds
+    omega = pinned.series.arrays()["omega"][-1]
+    assert omega[0] < -0.05 and omega[1] > 0.05  # still free to rotate, in mirror image
 
 
 def test_pinned_separation_inertial():
