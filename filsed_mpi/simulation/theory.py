@@ -1,22 +1,19 @@
 r"""Straight rods at ``t = 0``: induced velocities and rotation, continuum and exact bead sums.
 
-What this is (MODEL.md 7, last item): the velocity that one straight filament, carrying the
-uniform external force, induces through the Oseen tensor (MODEL.md 2) on a second straight
-filament, for the scenes I, II, III of MODEL.md 5, plus an angular velocity, in the continuum
-limit (closed forms) and as the exact sums over the beads of MODEL.md 1 and 5.
+The velocity that one straight filament, carrying the uniform external force, induces through
+the Oseen tensor (MODEL.md 2) on a second straight filament, for the scenes I, II, III of
+MODEL.md 5 and the side-by-side pair V, and the angular velocity it causes (MODEL.md 7, last
+item): closed forms in the continuum limit, their far- and near-field expansions, and the exact
+sums over the beads of MODEL.md 1 and 5 with their discretisation error. ``tests/test_dynamics.py``
+compares the solver's ``t = 0`` velocities with these sums.
 
-About the paper's printed formulas
-----------------------------------
-The paper (Llopis, Pagonabarraga, Cosentino Lagomarsino, Lowe, Phys. Rev. E 2007,
-arXiv:0710.1558) has an appendix with these formulas, and MODEL.md 7 says at least one of them
-is wrong. **The printed formulas could not be found** with the tools available here: the
-stored copy of https://ar5iv.labs.arxiv.org/html/0710.1558 only comes back from its beginning
-(title, abstract, start of the introduction), never the appendix, and no other copy turned up in
-the page, documentation, code or issue collections. So nothing below quotes the paper, and
-nothing here says which printed formula is wrong or how. Everything is derived from scratch
-from MODEL.md 2 and checked against the exact bead sums (``tests/test_theory.py``). Whoever has
-the appendix can compare it with the formulas below; every one is checked against the exact
-bead sum for ``N -> infinity``.
+Derivation
+----------
+Every formula is derived from the Oseen tensor of MODEL.md 2 and checked against the exact bead
+sum for ``N -> infinity`` (``tests/test_theory.py``). None is quoted from the appendix of the
+paper (Llopis, Pagonabarraga, Cosentino Lagomarsino, Lowe, Phys. Rev. E 2007, arXiv:0710.1558),
+of which MODEL.md 7 says at least one printed formula is wrong; the formulas below are the
+reference to compare that appendix with, term by term.
 
 Conventions
 -----------
@@ -32,11 +29,10 @@ scene    rods                        centre of B relative to A
 ``V``    both along ``z`` (field)    ``(d, 0, 0)``: side by side, along the field
 =======  ==========================  ===========================================
 
-``V`` is not a scene of MODEL.md 5. It is here because MODEL.md 7 describes the appendix's
-angular velocity as "for side-by-side rods along the field". That phrase fits ``V`` (rods
-parallel to the field) or the pair ``II`` (rods stacked along the field). For ``II`` the
-rotation is zero by mirror symmetry, so the only rotations are in ``III`` and ``V``. Both are
-given, because the paper's meaning can't be checked without its text.
+``V`` is not a scene of MODEL.md 5. MODEL.md 7 describes the appendix's angular velocity as
+"for side-by-side rods along the field", which fits ``V`` (rods parallel to the field) or the
+pair ``II`` (rods stacked along the field). For ``II`` the rotation is zero by mirror symmetry,
+so the rotations are those of ``III`` and ``V``; both are given.
 
 Each rod has a uniform line force density ``f = F_e / L`` along ``-z``. ``s`` is the arc
 length from the receiver's centre, along its own axis (``+x`` for I-III, ``+z`` for V).
