@@ -5,8 +5,8 @@ import h5py
 import numpy as np
 import pytest
 
-from filsed_mpi.store.checkpoint import (CheckpointError, load_checkpoint, load_newest, previous_path,
-                                   write_checkpoint)
+from filsed_mpi.store.checkpoint import (CheckpointError, load_checkpoint, load_newest,
+                                         previous_path, write_checkpoint)
 from filsed_mpi.simulation.config import SimulationConfig
 from filsed_mpi.simulation.solver import Simulation
 

@@ -1,4 +1,4 @@
-"""The work-precision report on a small case (filsed_mpi/convergence.py)."""
+"""The work-precision report on a small case (filsed_mpi/tools/convergence.py)."""
 import numpy as np
 import pytest
 

@@ -68,7 +68,7 @@ def test_oseen_filament_bends_centre_leading():
 
 
 def test_steady_amplitude_grows_linearly_with_small_B():
-    """MODEL.md 7: A ~ B for B < 50. At B <= 2 the nonlinearity is O(A^2) ~ 1e-6 relative."""
+    """docs/model.md §7: A ~ B for B < 50. At B <= 2 the nonlinearity is O(A^2) ~ 1e-6 relative."""
     amplitudes = []
     for B in (0.5, 1.0, 2.0):
         # relaxation time of the slowest bending mode is about B/500 tau_c: 0.05 is steady
@@ -234,8 +234,8 @@ def test_order_is_a_config_field_of_the_implicit_scheme_validated_once(monkeypat
 
 
 def test_tilted_filament_turns_perpendicular_in_a_time_that_grows_like_1_over_B():
-    """MODEL.md 7. A straight tilted rod does not turn at all (Stokes reversibility: omega = 0
-    at t = 0); it turns back as it bends, at a rate proportional to B at small B. Measured
+    """docs/model.md §7. A straight tilted rod does not turn at all (Stokes reversibility:
+    omega = 0 at t = 0); it turns back as it bends, at a rate proportional to B at small B. Measured
     B t_1/e = 193.4, 193.4, 193.7 for B = 5, 10, 20 (216 at B = 100)."""
     products = []
     for B in (5.0, 10.0, 20.0):

@@ -1,4 +1,4 @@
-"""Kernels against plain-numpy references, finite differences and MODEL.md's stated values."""
+"""Kernels against plain-numpy references, finite differences and the values of docs/model.md."""
 import numpy as np
 import pytest
 
@@ -102,7 +102,7 @@ def test_mobility_matches_reference_and_is_symmetric(kind):
 
 
 def test_oseen_prefactor_is_the_papers():
-    """MODEL.md 2: (1/(8 pi eta r)) equals (3/(4 gamma0)) (a/b)/(r/b)."""
+    """docs/model.md §2: (1/(8 pi eta r)) equals (3/(4 gamma0)) (a/b)/(r/b)."""
     gamma0, b = 5.0, 1 / 29
     a = b / 2
     r = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 3 * b]])  # along z: (I + ee)_zz = 2
@@ -113,7 +113,7 @@ def test_oseen_prefactor_is_the_papers():
 
 
 def test_oseen_is_indefinite_and_rpy_is_positive_definite():
-    """MODEL.md 2: straight 30-bead chain, smallest Oseen eigenvalue about -0.04/gamma0."""
+    """docs/model.md §2: straight 30-bead chain, smallest Oseen eigenvalue about -0.04/gamma0."""
     gamma0, N = 5.0, 30
     a = 0.5 / (N - 1)
     r = SCENES["single"].initial_positions(N, 1.0)

@@ -1,4 +1,4 @@
-"""Stiff and extreme cases end with a classified outcome and no garbage (filsed_mpi/stability.py
+"""Stiff and extreme cases end with a classified outcome and no garbage (tools/stability.py
 runs the longer list: make stability)."""
 import pytest
 
@@ -34,7 +34,7 @@ def test_extreme_case_ends_cleanly(label, options, outcomes, max_steps):
 
 
 def test_oseen_floppy_filament_fails_with_a_diagnosis():
-    """Oseen's tension matrix turns singular as a floppy filament folds (MODEL.md 2: M is
+    """Oseen's tension matrix turns singular as a floppy filament folds (docs/model.md §2: M is
     indefinite): tensions and bead speeds diverge in finite time, the step collapses, and the
     run must stop with that reason and its last good state, not with garbage."""
     row = run_case("floppy, oseen", dict(scene="single", B=1e4, t_end=10.0))

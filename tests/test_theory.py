@@ -1,4 +1,4 @@
-"""Straight-rod theory (filsed_mpi.simulation.theory, MODEL.md 7): closed forms vs exact bead sums.
+"""Straight-rod theory (simulation.theory, docs/model.md §7): closed forms vs exact bead sums.
 
 The paper's printed appendix formulas could not be retrieved (see the theory module
 docstring), so there is no test of them here. Every closed form is tested against quadrature
@@ -19,7 +19,7 @@ NS = (30, 60, 120, 240)
 
 
 def eta_of(N):
-    """MODEL.md 1-2: a = b/2, eta = gamma0/(6 pi a); depends on N at fixed gamma0."""
+    """docs/model.md §1-2: a = b/2, eta = gamma0/(6 pi a); depends on N at fixed gamma0."""
     return GAMMA0 / (6.0 * np.pi * 0.5 * L / (N - 1))
 
 
@@ -363,7 +363,7 @@ def test_rigid_collinear_pair_rotates_like_the_kinematic_rate_to_leading_log():
 
 
 # ---------------------------------------------------------------------------------------------
-# Isolated rod (MODEL.md 3)
+# Isolated rod (docs/model.md §3)
 # ---------------------------------------------------------------------------------------------
 
 def test_isolated_rod_closed_form_equals_the_bead_sum():

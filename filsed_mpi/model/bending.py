@@ -1,4 +1,4 @@
-"""Bending elasticity of the discrete worm-like chain (MODEL.md 1).
+"""Bending elasticity of the discrete worm-like chain (docs/model.md §1).
 
 ``H_b = (kappa / b) sum_{i=2}^{N-1} (1 - cos theta_i)``, per filament, with ``theta_i`` the angle
 between consecutive bonds. ``bending_force`` is its exact analytic gradient, valid for any bond

@@ -1,4 +1,4 @@
-"""Inextensibility and the optional pinned separation (MODEL.md 1, 5).
+"""Inextensibility and the optional pinned separation (docs/model.md §1, §5).
 
 The holonomic constraints, in this order:
 

@@ -1,4 +1,4 @@
-"""Contact between beads (MODEL.md 2): the model has no excluded volume of its own.
+"""Contact between beads (docs/model.md §2): the model has no excluded volume of its own.
 
 Two beads overlap when their centres come closer than ``2a`` and they are not bonded neighbours
 (beads ``i`` and ``i+1`` of one filament sit at exactly ``b = 2a``). The solver checks this

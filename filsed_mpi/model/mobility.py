@@ -1,4 +1,4 @@
-"""Bead mobility tensors (MODEL.md 2): free draining, Oseen, Rotne-Prager-Yamakawa.
+"""Bead mobility tensors (docs/model.md §2): free draining, Oseen, Rotne-Prager-Yamakawa.
 
 The mobility ``M`` maps the non-friction forces on all beads to their velocities, ``v = M F``,
 as a dense ``(3n, 3n)`` matrix with bead ``i``'s Cartesian components at rows ``3i .. 3i+2``.
@@ -6,7 +6,7 @@ Self terms are ``I / gamma0``; pair terms are
 
 - ``"none"``  : zero (free draining);
 - ``"oseen"`` : ``(1 / (8 pi eta r)) (I + e e)``, with ``eta = gamma0 / (6 pi a)`` this is
-  ``(3 a / (4 gamma0 r)) (I + e e)``, MODEL.md 2 (not positive definite);
+  ``(3 a / (4 gamma0 r)) (I + e e)``, docs/model.md §2 (not positive definite);
 - ``"rpy"``   : ``(3 a / (4 gamma0 r)) [(1 + 2a^2/(3r^2)) I + (1 - 2a^2/r^2) e e]`` for
   ``r >= 2a`` and the overlap form ``(1/gamma0) [(1 - 9r/(32a)) I + (3r/(32a)) e e]`` below,
   positive definite at every distance (Rotne & Prager 1969, Yamakawa 1970).

@@ -1,4 +1,4 @@
-"""The overdamped constrained velocity (docs/model.md §4, item 2): one saddle-point solve.
+"""The overdamped constrained velocity (docs/model.md §4.2): one saddle-point solve.
 
 ``u = M(r) (F_e - K r + G(r)^T lambda)`` with ``G(r) u = 0``, where ``-K r`` is the bending force
 on the constraint manifold (``model.bending``) and ``lambda`` the tensions. With the multistep base
@@ -55,8 +55,9 @@ def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamm
                          mobility_kind, pin_separation):
     """Solve the saddle-point system of the module docstring.
 
-    ``bending_scale`` is ``kappa / b^3``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)`` (simulation units) and the constraint
-    multipliers (bond tensions in force units, then the pinning force if any).
+    ``bending_scale`` is ``kappa / b^3``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
+    (simulation units) and the constraint multipliers (bond tensions in force units, then the
+    pinning force if any).
     """
     n = n_fil * N
     n3 = 3 * n

@@ -18,11 +18,12 @@ INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
 CONTACT_MODES = ("stop", "repel")
 MAX_BEADS_PER_FILAMENT = 1000
 
-#: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (MODEL.md 4); the
-#: implicit scheme steps adaptively unless given a dt.
+#: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
+#: the implicit scheme steps adaptively unless given a dt.
 DEFAULT_DT = {"implicit": 0.01, "inertial": 1e-6, "explicit": 1e-7}
-#: Local error tolerance of the adaptive implicit scheme (see solver.py for the norm); chosen
-#: so that A and v come out good to about 1e-4 relative (README, convergence command).
+#: Local error tolerance of the adaptive implicit scheme (see ``stepping.StepController`` for
+#: the norm); chosen so that A and v come out good to about 1e-4 relative (docs/numerics.md,
+#: "Adaptive step control"; the ``convergence`` command).
 DEFAULT_RTOL = 1e-4
 
 
@@ -36,25 +37,26 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """One simulation. Lengths in ``L``-units, times in ``tau_c`` (MODEL.md 3).
+    """One simulation. Lengths in ``L``-units, times in ``tau_c`` (docs/model.md §3).
 
     Parameters
     ----------
     scene : {"single", "I", "II", "III"}
-        MODEL.md 5.
+        docs/model.md §5.
     B : float
         Flexibility ``F_e L^2 / kappa``, > 0.
     d : float or None
         Starting distance of the closest beads of the two filaments (two-filament scenes only).
     N, L, gamma0, force, mobility, bead_mass
-        See ``problem.FilamentSystem``.
+        See ``system.FilamentSystem``.
     pin_separation : bool
         Hold the centre-of-mass separation at its initial value (two-filament scenes only).
     tilt : float
         Initial angle of a single filament in the ``x-z`` plane, radians, ``|tilt| <= 1.5``
-        (MODEL.md 7: a tilted filament turns perpendicular to the field). ``single`` only.
+        (docs/model.md §7: a tilted filament turns perpendicular to the field). ``single`` only.
     integrator : {"implicit", "inertial", "explicit"}
-        MODEL.md 4 (``explicit``: forward Euler on the overdamped limit, a benchmark baseline).
+        docs/model.md §4 (``explicit``: forward Euler on the overdamped limit, a benchmark
+        baseline).
     order : {1, 2}
         Order of the implicit scheme: 1 backward Euler, 2 (default) variable-step BDF2. For
         the inertial and explicit schemes (both first order) only the default is accepted.
@@ -71,14 +73,14 @@ class SimulationConfig:
         ``t_end / 100`` (or ``2 dt`` if larger: a macro step is two steps). With fixed steps an
         interval shorter than ``2 dt`` makes the steps shorter than ``dt``.
     contact : {"stop", "repel"}
-        What a contact of beads does (MODEL.md 2): ``stop`` ends the run as ``collide``;
+        What a contact of beads does (docs/model.md §2): ``stop`` ends the run as ``collide``;
         ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on.
     steric_strength : float
         Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
         the external force pushes two beads into each other by ``a / steric_strength``
         (default 100: 1% of a radius).
     error_estimate : bool
-        Run the shadow trajectory that gives every result its error (solver.py). Only
+        Run the shadow trajectory that gives every result its error (``stepping``). Only
         benchmarks of the fixed-step baselines switch it off; adaptive steps need it.
     """
 

@@ -1,4 +1,4 @@
-"""Observables of MODEL.md 6, computed from a state (positions and bead velocities) only.
+"""Observables of docs/model.md §6, computed from a state (positions and bead velocities) only.
 
 Units on output: lengths in ``L``, velocities in ``L / tau_c``, angles in radians, rates in
 ``1 / tau_c``. Conventions:
@@ -9,7 +9,7 @@ Units on output: lengths in ``L``, velocities in ``L / tau_c``, angles in radian
   part of the orientation. ``omega = d tilt / dt``, from the bead velocities (not differences).
 - ``D``: deformation asymmetry ``(Delta_1 - Delta_N) / (Delta_1 + Delta_N)`` measured in the
   filament's own frame (the tilt rotated away), with the lowest point located continuously by a
-  parabola through the lowest bead and its neighbours (MODEL.md 6 explains why the literal,
+  parabola through the lowest bead and its neighbours (docs/model.md §6 explains why the literal,
   lowest-bead definition is unusable). ``D = 0`` for a filament with no extent along the field.
 - ``v_r`` (scene II): ``|v_2z| - |v_1z|``, filament 2 being the upper one.
 - ``v_x`` (scene III): ``v_1x - v_2x``, positive when the filaments approach.

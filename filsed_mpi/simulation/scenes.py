@@ -1,4 +1,4 @@
-"""The scenes of MODEL.md 5 as data: initial beads, filament count, what is observed.
+"""The scenes of docs/model.md §5 as data: initial beads, filament count, what is observed.
 
 Every filament starts straight along ``x``, at rest, perpendicular to the field (``-z``). In
 every two-filament scene the closest beads of different filaments start exactly ``d`` apart:
@@ -14,7 +14,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Scene:
-    """One geometry of MODEL.md 5.
+    """One geometry of docs/model.md §5.
 
     ``pair_observables`` are computed only for two filaments; ``filament_observables`` for each.
     """

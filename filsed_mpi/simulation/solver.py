@@ -8,9 +8,9 @@ error estimate (``stepping.RichardsonShadow``) and the contact checks are its co
 ``stepping``. Output stays outside the loop (``store.runfile.write_run``).
 
 Outcomes (``RunReport.outcome``): ``completed`` (reached ``t_end``), ``collide`` (first contact
-of non-bonded beads, MODEL.md 2, with its time), ``failed`` (numerical failure, with the reason;
-the last good state is kept), ``stopped`` (wall-time or iteration budget reached, or a stop
-requested, first).
+of non-bonded beads, docs/model.md §2, with its time), ``failed`` (numerical failure, with the
+reason; the last good state is kept), ``stopped`` (wall-time or iteration budget reached, or a
+stop requested, first).
 """
 import logging
 import time as wallclock

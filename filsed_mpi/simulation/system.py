@@ -1,12 +1,12 @@
-"""What is solved: the filament model of MODEL.md 1-3 with its derived units.
+"""What is solved: the filament model of docs/model.md §1-3 with its derived units.
 
 A ``FilamentSystem`` holds the constants the kernels need and nothing about how they are
 integrated. Simulation units: lengths in ``L``-units as given (``L = 1`` by default), forces in
-the chosen force scale ``F_e``; all user-facing times are in ``tau_c`` (MODEL.md 3).
+the chosen force scale ``F_e``; all user-facing times are in ``tau_c`` (docs/model.md §3).
 
-Defaults follow the paper (MODEL.md 3): ``N = 30``, ``L = 1``, ``gamma0 = 5``. The force scale
-only sets the clock: by default ``F_e = xi_perp L / (1 time unit)`` so that one simulation time
-unit is exactly ``tau_c``; then ``kappa = F_e L^2 / B``.
+Defaults follow the paper (docs/model.md §3): ``N = 30``, ``L = 1``, ``gamma0 = 5``. The force
+scale only sets the clock: by default ``F_e = xi_perp L / (1 time unit)`` so that one simulation
+time unit is exactly ``tau_c``; then ``kappa = F_e L^2 / B``.
 """
 from dataclasses import dataclass, field
 
@@ -28,7 +28,7 @@ class FilamentSystem:
     N : int
         Beads per filament, ``N >= 3``.
     B : float
-        Elasto-gravitational number ``F_e L^2 / kappa`` (MODEL.md 3).
+        Elasto-gravitational number ``F_e L^2 / kappa`` (docs/model.md §3).
     L : float
         Contour length ``(N - 1) b``.
     gamma0 : float
@@ -36,7 +36,7 @@ class FilamentSystem:
     force : float or None
         Total external force ``F_e`` on one filament; ``None`` picks ``tau_c = 1`` time unit.
     mobility : str
-        ``"oseen"`` (paper), ``"rpy"`` or ``"none"`` (free draining), MODEL.md 2.
+        ``"oseen"`` (paper), ``"rpy"`` or ``"none"`` (free draining), docs/model.md §2.
     pin_separation : bool
         Hold the centre-of-mass separation of two filaments at ``separation_target``.
     separation_target : tuple of float
@@ -82,7 +82,7 @@ class FilamentSystem:
 
     @property
     def xi_perp(self) -> float:
-        """Perpendicular friction of a rod, ``4 pi eta L / ln(L / b)`` (MODEL.md 3)."""
+        """Perpendicular friction of a rod, ``4 pi eta L / ln(L / b)`` (docs/model.md §3)."""
         return 4.0 * np.pi * self.eta * self.L / np.log(self.L / self.b)
 
     @property
@@ -107,7 +107,7 @@ class FilamentSystem:
 
     @property
     def free_draining_velocity(self) -> float:
-        """``F_e / (N gamma0)`` (MODEL.md 3), in simulation units."""
+        """``F_e / (N gamma0)`` (docs/model.md §3), in simulation units."""
         return self.total_force / (self.N * self.gamma0)
 
     @property

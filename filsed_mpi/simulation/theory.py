@@ -1,24 +1,24 @@
 r"""Straight rods at ``t = 0``: induced velocities and rotation, continuum and exact bead sums.
 
 The velocity that one straight filament, carrying the uniform external force, induces through
-the Oseen tensor (MODEL.md 2) on a second straight filament, for the scenes I, II, III of
-MODEL.md 5 and the side-by-side pair V, and the angular velocity it causes (MODEL.md 7, last
-item): closed forms in the continuum limit, their far- and near-field expansions, and the exact
-sums over the beads of MODEL.md 1 and 5 with their discretisation error. ``tests/test_dynamics.py``
-compares the solver's ``t = 0`` velocities with these sums.
+the Oseen tensor (docs/model.md §2) on a second straight filament, for the scenes I, II, III of
+docs/model.md §5 and the side-by-side pair V, and the angular velocity it causes (docs/model.md
+§7, last item): closed forms in the continuum limit, their far- and near-field expansions, and
+the exact sums over the beads of docs/model.md §1 and §5 with their discretisation error.
+``tests/test_dynamics.py`` compares the solver's ``t = 0`` velocities with these sums.
 
 Derivation
 ----------
-Every formula is derived from the Oseen tensor of MODEL.md 2 and checked against the exact bead
-sum for ``N -> infinity`` (``tests/test_theory.py``). None is quoted from the appendix of the
-paper (Llopis, Pagonabarraga, Cosentino Lagomarsino, Lowe, Phys. Rev. E 2007, arXiv:0710.1558),
-of which MODEL.md 7 says at least one printed formula is wrong; the formulas below are the
-reference to compare that appendix with, term by term.
+Every formula is derived from the Oseen tensor of docs/model.md §2 and checked against the
+exact bead sum for ``N -> infinity`` (``tests/test_theory.py``). None is quoted from the
+appendix of the paper (Llopis, Pagonabarraga, Cosentino Lagomarsino, Lowe, Phys. Rev. E 2007,
+arXiv:0710.1558), of which docs/model.md §7 says at least one printed formula is wrong; the
+formulas below are the reference to compare that appendix with, term by term.
 
 Conventions
 -----------
 Rod A (the *source*) is centred at the origin; rod B (the *receiver*) is displaced by
-(MODEL.md 5):
+(docs/model.md §5):
 
 =======  ==========================  ===========================================
 scene    rods                        centre of B relative to A
@@ -29,20 +29,20 @@ scene    rods                        centre of B relative to A
 ``V``    both along ``z`` (field)    ``(d, 0, 0)``: side by side, along the field
 =======  ==========================  ===========================================
 
-``V`` is not a scene of MODEL.md 5. MODEL.md 7 describes the appendix's angular velocity as
-"for side-by-side rods along the field", which fits ``V`` (rods parallel to the field) or the
-pair ``II`` (rods stacked along the field). For ``II`` the rotation is zero by mirror symmetry,
-so the rotations are those of ``III`` and ``V``; both are given.
+``V`` is not a scene of docs/model.md §5. docs/model.md §7 describes the appendix's angular
+velocity as "for side-by-side rods along the field", which fits ``V`` (rods parallel to the
+field) or the pair ``II`` (rods stacked along the field). For ``II`` the rotation is zero by
+mirror symmetry, so the rotations are those of ``III`` and ``V``; both are given.
 
 Each rod has a uniform line force density ``f = F_e / L`` along ``-z``. ``s`` is the arc
 length from the receiver's centre, along its own axis (``+x`` for I-III, ``+z`` for V).
 Velocities are signed. Since the force points down, the sedimentation velocity ``v_z`` is
 negative.
 
-Bead layout (MODEL.md 1, 5): beads at ``s_i = -L/2 + i b``, ``i = 0..N-1``, ``b = L/(N-1)``,
-radius ``a = b/2``, ``eta = gamma0 / (6 pi a)``, force ``F_e / N`` per bead. In III the
-centres are ``L + d`` apart, so the facing end *beads' centres* are ``d`` apart, the same as the
-gap between the facing ends of the continuum segments.
+Bead layout (docs/model.md §1, §5): beads at ``s_i = -L/2 + i b``, ``i = 0..N-1``,
+``b = L/(N-1)``, radius ``a = b/2``, ``eta = gamma0 / (6 pi a)``, force ``F_e / N`` per bead.
+In III the centres are ``L + d`` apart, so the facing end *beads' centres* are ``d`` apart, the
+same as the gap between the facing ends of the continuum segments.
 
 Mean induced sedimentation velocity (continuum)
 -----------------------------------------------
@@ -88,7 +88,7 @@ With ``p = s + L/2`` and ``m = s - L/2``:
 Angular velocity
 ----------------
 ``omega`` is the rate of change of the receiver's orientation angle ``theta`` in the ``x-z``
-plane (MODEL.md 6). ``theta = atan2(t_z, t_x)`` for the tangent ``t`` pointing from bead 0 to
+plane (docs/model.md §6). ``theta = atan2(t_z, t_x)`` for the tangent ``t`` pointing from bead 0 to
 bead N-1. So ``omega > 0`` turns ``+x`` toward ``+z``, and ``omega = -Omega_y``. The
 *kinematic* (least-squares rigid-rotation) rate of a velocity field along the rod is
 ``omega = (12/L^3) int s (n . v(s)) ds``, with ``n = (-t_z, 0, t_x)`` (for a bead chain:
@@ -102,8 +102,9 @@ holds for ``v_z`` in I; in II and V it does not (see below).
   opposite way by mirror symmetry. Far: ``F_e/(8 pi eta D^2) (1 + 2 L^2/(5 D^2))``, i.e. the
   ``d^-2`` the paper reports. Near: finite,
   ``omega(0) = 3 F_e (ln 2 - 1/2)/(2 pi eta L^2)``, approached as
-  ``omega(0) + (3 F_e d/(4 pi eta L^3)) (3 ln 2 - 1 - ln(L/d))``. The ``d^-1/2`` of MODEL.md 7
-  at small ``d`` belongs to the later, deformed dynamics. A straight pair doesn't show it.
+  ``omega(0) + (3 F_e d/(4 pi eta L^3)) (3 ln 2 - 1 - ln(L/d))``. The ``d^-1/2`` of
+  docs/model.md §7 at small ``d`` belongs to the later, deformed dynamics. A straight pair
+  doesn't show it.
 * V   : ``omega = (3 F_e d/(pi eta L^4)) [(L/2) asinh(L/d) - S + d]`` > 0. B's top end leans
   toward A. Far: ``F_e/(8 pi eta d^2) (1 - 3 L^2/(5 d^2))``. Near:
   ``(3 F_e d/(pi eta L^3)) [ln(2L/d)/2 - 1 + d/L]``, which goes to 0 like ``d ln(1/d)``.
@@ -140,7 +141,7 @@ interior error is exponentially small, ``~exp(-2 pi d/b)``, for I, II and V. In 
 sharpest at the facing ends, so the ``O(N^-2)`` term carries ``b^2/(L d)``. The angular
 velocity also converges at first order.
 
-Isolated rod (MODEL.md 3)
+Isolated rod (docs/model.md §3)
 -------------------------
 The mean bead velocity of a straight chain with ``a = b/2``, self term plus intra-rod Oseen,
 has a closed form, ``v = (F_e/(N gamma0)) [1 + (3/4)(H_{N-1} - 1 + 1/N)]``, where ``H_n`` is
@@ -185,7 +186,7 @@ def receiver_offset(geometry, d, L):
 def straight_pair_positions(geometry, d, N, L):
     """Bead positions of the straight pair, shape ``(2N, 3)``: rod A first, then rod B.
 
-    Beads at ``s_i = -L/2 + i b``, ``b = L/(N-1)``, along :func:`rod_axis` (MODEL.md 1, 5).
+    Beads at ``s_i = -L/2 + i b``, ``b = L/(N-1)``, along :func:`rod_axis` (docs/model.md §1, §5).
     """
     s = np.linspace(-0.5 * L, 0.5 * L, N)
     rod = s[:, None] * rod_axis(geometry)[None, :]
@@ -200,13 +201,13 @@ def _bead_constants(N, L, gamma0):
 
 
 # --------------------------------------------------------------------------------------------
-# Oseen kernels (MODEL.md 2), vectorised
+# Oseen kernels (docs/model.md §2), vectorised
 # --------------------------------------------------------------------------------------------
 
 def oseen_velocity(targets, sources, forces, eta):
     """Velocity at ``targets`` ``(n, 3)`` from point forces ``forces`` at ``sources`` ``(m, 3)``.
 
-    ``u(r) = sum_j (1/(8 pi eta R_j)) (I + e_j e_j) . F_j`` (MODEL.md 2). Targets must not
+    ``u(r) = sum_j (1/(8 pi eta R_j)) (I + e_j e_j) . F_j`` (docs/model.md §2). Targets must not
     coincide with sources. Units: force / (viscosity * length) = velocity.
     """
     R = targets[:, None, :] - sources[None, :, :]
@@ -218,7 +219,7 @@ def oseen_velocity(targets, sources, forces, eta):
 
 
 def oseen_mobility(positions, gamma0, a):
-    """Dense Oseen mobility ``(3n, 3n)`` of MODEL.md 2 (the project's kernel)."""
+    """Dense Oseen mobility ``(3n, 3n)`` of docs/model.md §2 (the project's kernel)."""
     return mobility(positions, gamma0, a, OSEEN)
 
 
@@ -238,7 +239,7 @@ def induced_velocity_continuum(geometry, d, L, force_per_length, eta):
     Parameters
     ----------
     geometry : {"I", "II", "III", "V"}
-        Layout of the module table (MODEL.md 5; ``V`` = side by side along the field).
+        Layout of the module table (docs/model.md §5; ``V`` = side by side along the field).
     d : float or array
         Distance (length): centre-line distance for I, II, V, gap between the facing ends for III.
     L : float
@@ -449,7 +450,8 @@ def induced_velocity_profile_bead_sum(geometry, d, N, L, gamma0, total_force):
         Distance as in :func:`induced_velocity_continuum`. In III, between the facing end beads'
         centres.
     N : int
-        Beads per rod; ``b = L/(N-1)``, ``a = b/2``, ``eta = gamma0/(6 pi a)`` (MODEL.md 1, 2).
+        Beads per rod; ``b = L/(N-1)``, ``a = b/2``, ``eta = gamma0/(6 pi a)``
+        (docs/model.md §1, §2).
     L, gamma0 : float
         Rod length, bead friction.
     total_force : float
@@ -512,7 +514,7 @@ def _external_forces(n_beads, N, total_force):
 def inextensible_initial_velocities(positions, N, L, gamma0, total_force):
     """Bead velocities at ``t = 0`` of straight inextensible filaments (overdamped, Oseen).
 
-    ``v = M (F_e + J^T lambda)`` with ``J v = 0`` for every bond (MODEL.md 1, 4.2). Bending
+    ``v = M (F_e + J^T lambda)`` with ``J v = 0`` for every bond (docs/model.md §1, §4.2). Bending
     forces vanish on straight chains. ``positions`` ``(k N, 3)``: ``k`` straight filaments of
     ``N`` beads each, bond length ``L/(N-1)``. Returns ``(k N, 3)`` velocities.
     """
@@ -532,7 +534,7 @@ def rigid_pair_response(positions, N, L, gamma0, total_force):
 
     Solves ``M F = K Y`` and ``K^T F = K^T F_e``: all beads move rigidly, and the internal
     forces are free. ``Y`` holds each rod's ``(U, Omega)`` about its centroid. Uses the full
-    Oseen ``M`` (MODEL.md 2): self terms, intra-rod and inter-rod. The system is solved as a
+    Oseen ``M`` (docs/model.md §2): self terms, intra-rod and inter-rod. The system is solved as a
     saddle point, so no positive definiteness is assumed. A straight chain's spin about its own
     axis moves no bead: it is a null mode and is left out (``Omega . t = 0``).
 
@@ -573,7 +575,7 @@ def rigid_pair_response(positions, N, L, gamma0, total_force):
 
 
 # --------------------------------------------------------------------------------------------
-# Isolated straight rod (MODEL.md 3)
+# Isolated straight rod (docs/model.md §3)
 # --------------------------------------------------------------------------------------------
 
 def isolated_rod_velocity_bead_sum(N, L, gamma0, total_force):
@@ -591,7 +593,7 @@ def isolated_rod_velocity_bead_sum(N, L, gamma0, total_force):
 def isolated_rod_velocity_slender_body(L, b, eta, total_force):
     """Slender-body (leading-log) speed ``F_e/xi_perp = F_e ln(L/b)/(4 pi eta L)`` = ``L/tau_c``.
 
-    This is the estimate MODEL.md 3 uses to define ``tau_c``. Positive number; motion along
+    This is the estimate docs/model.md §3 uses to define ``tau_c``. Positive number; motion along
     ``-z``.
     """
     return total_force * np.log(L / b) / (4.0 * np.pi * eta * L)

@@ -70,7 +70,8 @@ def scaling(Ns=(30, 60, 120, 240), echo=print) -> dict:
     for N in Ns:
         floor = mobility_product_cost(N)
         row = {"N": N, "beads": 2 * N, "oseen_product_s": floor}
-        for integrator, steps in (("implicit", 20 if N <= 60 else 4), ("inertial", 200 if N <= 60 else 20)):
+        for integrator, steps in (("implicit", 20 if N <= 60 else 4),
+                                  ("inertial", 200 if N <= 60 else 20)):
             cost = per_step_cost(integrator, N, steps, repeat=3 if N <= 120 else 1)
             row[f"{integrator}_step_s"] = cost
             row[f"{integrator}_over_product"] = cost / floor

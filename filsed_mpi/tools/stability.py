@@ -4,7 +4,7 @@ Every case must end with a classified outcome and no garbage: finite positions, 
 below 1e-10, bounded bending energy, and a reason when it did not complete. The fast ones are
 also in ``tests/test_stability.py``; this runs the whole list and writes a table.
 
-Findings the cases document (README, "Stiff and extreme cases"):
+Findings the cases document (docs/numerics.md, "Stiff and extreme cases"):
 
 - with the paper's Oseen mobility, beads of different filaments (or of one folding filament)
   that come within about 1.4 b make the tension matrix ``G M G^T`` singular: tensions and bead

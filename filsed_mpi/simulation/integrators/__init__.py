@@ -1,4 +1,4 @@
-"""Time integrators of MODEL.md 4 behind one interface (``Integrator``).
+"""Time integrators of docs/model.md §4 behind one interface (``Integrator``).
 
 - ``inertial``: the paper's scheme, bead inertia + friction + HI, SHAKE-type bond constraints.
 - ``implicit``: the overdamped limit, bending implicit, one saddle-point solve per step.

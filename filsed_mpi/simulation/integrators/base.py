@@ -32,11 +32,12 @@ class Integrator(ABC):
     system : FilamentSystem
         The physics: constants and derived units.
     positions : ndarray, shape (n, 3)
-        Initial bead positions; they must satisfy the constraints (MODEL.md 5 starts).
+        Initial bead positions; they must satisfy the constraints (docs/model.md §5 starts).
     """
 
     name = "abstract"
-    #: Relative bond-length tolerance of every constraint solve (MODEL.md 1 asks below 1e-10).
+    #: Relative bond-length tolerance of every constraint solve (docs/model.md §1 asks below
+    #: 1e-10).
     bond_rtol = 1e-13
     max_constraint_iterations = 50
     #: The frame follows the sedimenting beads once their centre is this far (in L) from it.

@@ -1,9 +1,9 @@
 """Explicit overdamped stepping: the baseline the implicit scheme is measured against.
 
 Forward Euler on ``dr/dt = M (F_e + F_B + G^T lambda)`` with the exact instantaneous
-velocity of each state (``implicit.instantaneous_velocity``), then the projection onto exact
+velocity of each state (``model.velocity.instantaneous_velocity``), then the projection onto exact
 bond lengths. First order; stable only for ``dt`` below ``~2 / lambda_max`` of the stiffest
-bending mode, ``dt ~ gamma0 b^3 / (8 kappa)`` (MODEL.md 4), which is what makes it slow.
+bending mode, ``dt ~ gamma0 b^3 / (8 kappa)`` (docs/model.md §4.3), which is what makes it slow.
 """
 import numpy as np
 

@@ -1,4 +1,4 @@
-"""Overdamped, inextensible dynamics with implicit bending (docs/model.md §4, item 2).
+"""Overdamped, inextensible dynamics with implicit bending (docs/model.md §4.2).
 
 ``dr/dt = M(r) (F_e - K r + G(r)^T lambda)`` with ``G(r) dr/dt = 0``: the constrained velocity
 of ``model.velocity``. One step is one linear saddle-point solve (``constrained_velocity``) with
@@ -150,7 +150,7 @@ class ImplicitIntegrator(Integrator):
     def diagnose(self) -> str:
         """Why the dynamics may be unresolvable here: bead speeds and the tension problem.
 
-        With an indefinite mobility (Oseen, MODEL.md 2) the tension matrix ``G M G^T`` is
+        With an indefinite mobility (Oseen, docs/model.md §2) the tension matrix ``G M G^T`` is
         indefinite too; where an eigenvalue crosses zero the tensions, and with them the bead
         speeds, diverge in finite time, and no step size follows the motion.
         """

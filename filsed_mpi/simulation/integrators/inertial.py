@@ -1,4 +1,4 @@
-"""The paper's scheme (MODEL.md 4, item 1): bead inertia, friction with HI, exact bond lengths.
+"""The paper's scheme (docs/model.md §4.1): bead inertia, friction with HI, exact bond lengths.
 
 ``m dv/dt = F - gamma0 (v - v^H)`` with ``v^H = Omega F`` the Oseen flow of the other beads and
 ``F = F_B + F_C + F_e`` the non-friction force; since ``M = I/gamma0 + Omega`` this is
@@ -28,7 +28,7 @@ from ...model.constraints import (constraint_jacobian_times, constraint_values,
 from ...model.mobility import mobility_matrix
 from .base import IntegrationFailure, Integrator
 
-#: The paper's time step, in simulation units (MODEL.md 4).
+#: The paper's time step, in simulation units (docs/model.md §4.1).
 PAPER_DT = 1e-6
 
 
@@ -67,7 +67,7 @@ def inertial_step(positions, velocities, tensions, dt, mass, external, n_fil, N,
 
 
 class InertialIntegrator(Integrator):
-    """The paper's molecular-dynamics scheme; starts at rest (MODEL.md 5)."""
+    """The paper's molecular-dynamics scheme; starts at rest (docs/model.md §5)."""
 
     name = "inertial"
 
@@ -83,8 +83,8 @@ class InertialIntegrator(Integrator):
         try:
             r, v, lam, iterations = inertial_step(
                 self.positions, self.bead_velocities, self.tensions, dt, m.mass,
-                m.forces_without_bending(self.positions), m.n_fil, m.N, m.kappa, m.b, m.gamma0, m.a, m.mobility_kind,
-                m.pin_separation, m.separation, self.constraint_rtol,
+                m.forces_without_bending(self.positions), m.n_fil, m.N, m.kappa, m.b, m.gamma0,
+                m.a, m.mobility_kind, m.pin_separation, m.separation, self.constraint_rtol,
                 self.max_constraint_iterations)
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"constraint solve failed: {error}") from error
