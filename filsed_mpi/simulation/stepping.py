@@ -37,13 +37,8 @@ import math
 import numpy as np
 
 from ..model.contacts import closest_nonbonded_pair
-from .integrators import IntegrationFailure
+from .integrators import IntegrationFailure, largest_bead_norm
 from .observables import ObservableSeries
-
-
-def largest_bead_norm(vectors: np.ndarray) -> float:
-    """The largest Euclidean norm of the rows of ``vectors`` ``(n, 3)``: one per bead."""
-    return float(np.sqrt((vectors**2).sum(axis=1)).max())
 
 
 def section(state: dict, prefix: str) -> dict:

@@ -22,6 +22,7 @@ import time as wallclock
 import numpy as np
 
 from ..simulation.config import SimulationConfig
+from ..simulation.integrators import largest_bead_norm
 from ..analysis.plots import new_figure, save_figure
 from ..simulation.solver import Simulation
 
@@ -45,7 +46,7 @@ def _errors(simulation, reference) -> dict:
                  - reference.integrator.absolute_positions)
     return {"error_A": abs(a["A"][-1, 0] / r["A"][-1, 0] - 1.0),
             "error_v": abs(a["v"][-1, 0] / r["v"][-1, 0] - 1.0),
-            "error_position_L": float(np.sqrt((positions**2).sum(axis=1)).max()),
+            "error_position_L": largest_bead_norm(positions),
             "estimated_error_A": simulation.final_errors()["A_error"][0] / r["A"][-1, 0]}
 
 

@@ -4,7 +4,7 @@
 - ``implicit``: the overdamped limit, bending implicit, one saddle-point solve per step.
 - ``explicit``: forward Euler on the overdamped limit, the stiff baseline for benchmarks.
 """
-from .base import Integrator, IntegrationFailure
+from .base import Integrator, IntegrationFailure, largest_bead_norm
 from .explicit import ExplicitIntegrator
 from .implicit import ImplicitIntegrator
 from .inertial import InertialIntegrator
@@ -22,4 +22,4 @@ def build_integrator(config, system, positions) -> Integrator:
 
 
 __all__ = ["Integrator", "IntegrationFailure", "ImplicitIntegrator", "InertialIntegrator",
-           "ExplicitIntegrator", "INTEGRATORS", "build_integrator"]
+           "ExplicitIntegrator", "INTEGRATORS", "build_integrator", "largest_bead_norm"]

@@ -12,6 +12,12 @@ class IntegrationFailure(RuntimeError):
     """A step could not be completed (singular solve, non-finite state, projection failed)."""
 
 
+def largest_bead_norm(vectors: np.ndarray) -> float:
+    """The largest Euclidean norm of the rows of ``vectors`` ``(n, 3)``: the norm of bead
+    displacements and errors throughout (local errors, the shadow's, the measured ones)."""
+    return float(np.sqrt((vectors**2).sum(axis=1)).max())
+
+
 def overdamped_velocity(system, positions) -> np.ndarray:
     """Exact constrained bead velocities ``(n, 3)`` of the overdamped model at ``positions``."""
     try:

@@ -18,7 +18,7 @@ from ...model.bending import bending_stiffness
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
 from ...model.mobility import mobility
 from ...model.velocity import constrained_velocity
-from .base import IntegrationFailure, Integrator, overdamped_velocity
+from .base import IntegrationFailure, Integrator, largest_bead_norm, overdamped_velocity
 
 
 def milne_error_factor(h0, h1, h2):
@@ -120,7 +120,7 @@ class ImplicitIntegrator(Integrator):
             return float("nan")
         raw = factor * (new_positions - predicted)
         filtered = self._filter_stiff(raw, h)
-        return float(np.sqrt((filtered**2).sum(axis=1)).max())
+        return largest_bead_norm(filtered)
 
     def _filter_stiff(self, error, h):
         """``(I + h K / gamma0)^-1 error``: Shampine's filter of a local error estimate.
@@ -155,7 +155,6 @@ class ImplicitIntegrator(Integrator):
         speeds, diverge in finite time, and no step size follows the motion.
         """
         m = self.system
-        n3 = 3 * m.n_beads
         M = mobility(self.positions, m.gamma0, m.a, m.mobility_kind)
         W = times_constraint_transpose(M, self.positions, m.n_fil, m.N, m.pin_separation)
         GW = constraint_jacobian_times(self.positions, W, m.n_fil, m.N, m.pin_separation)
