@@ -91,7 +91,7 @@ class Simulation:
         self.config = config.validate()
         self.system, self.scene, initial = config.build()
         self.integrator = build_integrator(config, self.system, initial)
-        self.order = getattr(self.integrator, "order", 1)
+        self.order = self.integrator.order
         self.shadow = RichardsonShadow(build_integrator(config, self.system, initial),
                                        self.scene, self.system, self.order,
                                        config.error_estimate)

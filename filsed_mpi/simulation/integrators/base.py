@@ -42,6 +42,8 @@ class Integrator(ABC):
     """
 
     name = "abstract"
+    #: Order ``p`` of the scheme: the error estimate divides by ``2^p - 1`` (``stepping``).
+    order = 1
     #: Relative bond-length tolerance of every constraint solve (docs/model.md §1 asks below
     #: 1e-10).
     bond_rtol = 1e-13

@@ -14,7 +14,6 @@ class ExplicitIntegrator(Integrator):
     """Forward Euler with projection (benchmarks and tests only)."""
 
     name = "explicit"
-    order = 1
 
     def step(self, dt: float) -> None:
         new_positions = self.positions + dt * self.velocities()
