@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from filsed_mpi.simulation.config import SimulationConfig
+from filsed_mpi.simulation.config import ConfigError, SimulationConfig
 from filsed_mpi.simulation.solver import Simulation
 
 PAPER_MASS = np.pi / (2 * 30**3)
@@ -68,7 +68,7 @@ def test_oseen_filament_bends_centre_leading():
 
 
 def test_steady_amplitude_grows_linearly_with_small_B():
-    """MODEL.md 7: A ~ B for B < 50. At B <= 2 the nonlinearity is O(A^2) ~ 1e-6 relative."""
+    """docs/model.md §7: A ~ B for B < 50. At B <= 2 the nonlinearity is O(A^2) ~ 1e-6 relative."""
     amplitudes = []
     for B in (0.5, 1.0, 2.0):
         # relaxation time of the slowest bending mode is about B/500 tau_c: 0.05 is steady
@@ -107,10 +107,16 @@ def test_integrators_agree_after_the_inertial_transient(scene, d):
 
 
 def test_pinned_separation_holds_the_centres_of_mass():
-    simulation = run(scene="III", d=0.3, B=10.0, t_end=1.0, dt=0.02, pin_separation=True)
-    com = simulation.series.arrays()["com_separation"]
-    np.testing.assert_allclose(com, 1.3, rtol=1e-12)
-    assert abs(simulation.series.arrays()["omega"][-1, 0]) > 0  # still free to rotate
+    """The pinned pair keeps the vector between its centres of mass (1.3 L along x), where the
+    free pair closes to 1.2 L in 1 tau_c; the pinned filaments still turn (omega = -+0.12)."""
+    options = dict(scene="III", d=0.3, B=10.0, t_end=1.0, dt=0.02)
+    pinned = run(**options, pin_separation=True)
+    np.testing.assert_allclose(pinned.series.arrays()["com_separation"], 1.3, rtol=1e-12)
+    centres = pinned.integrator.absolute_positions.reshape(2, -1, 3).mean(axis=1)
+    np.testing.assert_allclose(centres[1] - centres[0], [1.3, 0.0, 0.0], rtol=0, atol=1e-12)
+    assert run(**options).series.arrays()["com_separation"][-1] < 1.25  # what the pin holds
+    omega = pinned.series.arrays()["omega"][-1]
+    assert omega[0] < -0.05 and omega[1] > 0.05  # still free to rotate, in mirror image
 
 
 def test_pinned_separation_inertial():
@@ -189,8 +195,7 @@ def test_implicit_converges_at_its_order_in_dt(order):
     3.8-4.1 on this case); 4 tau_c so the frame moves several times during the run."""
     def final(dt):
         simulation = Simulation(SimulationConfig(scene="III", d=1.0, B=200.0, t_end=4.0, dt=dt,
-                                                 output_interval=0.2),
-                                integrator_options={"order": order})
+                                                 output_interval=0.2, order=order))
         assert simulation.run().outcome == "completed"
         arrays = simulation.series.arrays()
         return simulation.integrator.absolute_positions, arrays["A"][-1, 0], arrays["v"][-1, 0]
@@ -206,9 +211,31 @@ def test_implicit_converges_at_its_order_in_dt(order):
     assert np.all(np.abs(observed_order - order) < 0.25), observed_order
 
 
+def test_order_is_a_config_field_of_the_implicit_scheme_validated_once(monkeypatch):
+    """``order`` reaches both integrators; other values, and a non-default order for the
+    first-order schemes, are refused; ``Simulation`` validates once (``build`` does not)."""
+    simulation = Simulation(SimulationConfig(scene="single", t_end=0.02, dt=0.01, order=1))
+    assert simulation.integrator.order == simulation.shadow.integrator.order == 1
+    assert simulation.order == 1 and simulation.error_denominator == 1.0
+    for bad in (0, 3, 2.0, True, None):
+        with pytest.raises(ConfigError) as error:
+            SimulationConfig(order=bad).validate()
+        assert error.value.field == "order"
+    for integrator in ("inertial", "explicit"):
+        with pytest.raises(ConfigError, match="order: is for the implicit scheme only"):
+            SimulationConfig(integrator=integrator, order=1).validate()
+        SimulationConfig(integrator=integrator).validate()  # the default is accepted
+    calls = []
+    validate = SimulationConfig.validate
+    monkeypatch.setattr(SimulationConfig, "validate",
+                        lambda self: calls.append(self) or validate(self))
+    Simulation(SimulationConfig(scene="III", d=0.5, t_end=0.02))
+    assert len(calls) == 1
+
+
 def test_tilted_filament_turns_perpendicular_in_a_time_that_grows_like_1_over_B():
-    """MODEL.md 7. A straight tilted rod does not turn at all (Stokes reversibility: omega = 0
-    at t = 0); it turns back as it bends, at a rate proportional to B at small B. Measured
+    """docs/model.md §7. A straight tilted rod does not turn at all (Stokes reversibility:
+    omega = 0 at t = 0); it turns back as it bends, at a rate proportional to B at small B. Measured
     B t_1/e = 193.4, 193.4, 193.7 for B = 5, 10, 20 (216 at B = 100)."""
     products = []
     for B in (5.0, 10.0, 20.0):

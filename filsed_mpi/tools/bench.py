@@ -52,7 +52,7 @@ def per_step_cost(integrator: str, N: int, steps: int, repeat: int = 3) -> float
 
 def mobility_product_cost(N: int, repeat: int = 5) -> float:
     config = SimulationConfig(scene="III", B=10.0, d=0.5, N=N)
-    system, _, positions = config.build()
+    system, _, positions = config.validate().build()
     forces = np.array(system.external_forces)
     out = np.empty_like(forces)
     mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
@@ -70,7 +70,8 @@ def scaling(Ns=(30, 60, 120, 240), echo=print) -> dict:
     for N in Ns:
         floor = mobility_product_cost(N)
         row = {"N": N, "beads": 2 * N, "oseen_product_s": floor}
-        for integrator, steps in (("implicit", 20 if N <= 60 else 4), ("inertial", 200 if N <= 60 else 20)):
+        for integrator, steps in (("implicit", 20 if N <= 60 else 4),
+                                  ("inertial", 200 if N <= 60 else 20)):
             cost = per_step_cost(integrator, N, steps, repeat=3 if N <= 120 else 1)
             row[f"{integrator}_step_s"] = cost
             row[f"{integrator}_over_product"] = cost / floor

@@ -1,10 +1,10 @@
-"""Time integrators of MODEL.md 4 behind one interface (``Integrator``).
+"""Time integrators of docs/model.md §4 behind one interface (``Integrator``).
 
 - ``inertial``: the paper's scheme, bead inertia + friction + HI, SHAKE-type bond constraints.
 - ``implicit``: the overdamped limit, bending implicit, one saddle-point solve per step.
 - ``explicit``: forward Euler on the overdamped limit, the stiff baseline for benchmarks.
 """
-from .base import Integrator, IntegrationFailure
+from .base import Integrator, IntegrationFailure, largest_bead_norm
 from .explicit import ExplicitIntegrator
 from .implicit import ImplicitIntegrator
 from .inertial import InertialIntegrator
@@ -12,5 +12,14 @@ from .inertial import InertialIntegrator
 INTEGRATORS = {"implicit": ImplicitIntegrator, "inertial": InertialIntegrator,
                "explicit": ExplicitIntegrator}
 
+
+def build_integrator(config, system, positions) -> Integrator:
+    """The integrator ``config.integrator`` of ``system`` at ``positions`` (a validated
+    ``SimulationConfig``; the implicit scheme of its ``order``)."""
+    if config.integrator == "implicit":
+        return ImplicitIntegrator(system, positions, order=config.order)
+    return INTEGRATORS[config.integrator](system, positions)
+
+
 __all__ = ["Integrator", "IntegrationFailure", "ImplicitIntegrator", "InertialIntegrator",
-           "ExplicitIntegrator", "INTEGRATORS"]
+           "ExplicitIntegrator", "INTEGRATORS", "build_integrator", "largest_bead_norm"]

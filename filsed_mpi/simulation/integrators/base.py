@@ -12,6 +12,12 @@ class IntegrationFailure(RuntimeError):
     """A step could not be completed (singular solve, non-finite state, projection failed)."""
 
 
+def largest_bead_norm(vectors: np.ndarray) -> float:
+    """The largest Euclidean norm of the rows of ``vectors`` ``(n, 3)``: the norm of bead
+    displacements and errors throughout (local errors, the shadow's, the measured ones)."""
+    return float(np.sqrt((vectors**2).sum(axis=1)).max())
+
+
 def overdamped_velocity(system, positions) -> np.ndarray:
     """Exact constrained bead velocities ``(n, 3)`` of the overdamped model at ``positions``."""
     try:
@@ -32,11 +38,14 @@ class Integrator(ABC):
     system : FilamentSystem
         The physics: constants and derived units.
     positions : ndarray, shape (n, 3)
-        Initial bead positions; they must satisfy the constraints (MODEL.md 5 starts).
+        Initial bead positions; they must satisfy the constraints (docs/model.md §5 starts).
     """
 
     name = "abstract"
-    #: Relative bond-length tolerance of every constraint solve (MODEL.md 1 asks below 1e-10).
+    #: Order ``p`` of the scheme: the error estimate divides by ``2^p - 1`` (``stepping``).
+    order = 1
+    #: Relative bond-length tolerance of every constraint solve (docs/model.md §1 asks below
+    #: 1e-10).
     bond_rtol = 1e-13
     max_constraint_iterations = 50
     #: The frame follows the sedimenting beads once their centre is this far (in L) from it.

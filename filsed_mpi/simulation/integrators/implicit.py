@@ -1,4 +1,4 @@
-"""Overdamped, inextensible dynamics with implicit bending (docs/model.md §4, item 2).
+"""Overdamped, inextensible dynamics with implicit bending (docs/model.md §4.2).
 
 ``dr/dt = M(r) (F_e - K r + G(r)^T lambda)`` with ``G(r) dr/dt = 0``: the constrained velocity
 of ``model.velocity``. One step is one linear saddle-point solve (``constrained_velocity``) with
@@ -18,7 +18,7 @@ from ...model.bending import bending_stiffness
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
 from ...model.mobility import mobility
 from ...model.velocity import constrained_velocity
-from .base import IntegrationFailure, Integrator, overdamped_velocity
+from .base import IntegrationFailure, Integrator, largest_bead_norm, overdamped_velocity
 
 
 def milne_error_factor(h0, h1, h2):
@@ -120,7 +120,7 @@ class ImplicitIntegrator(Integrator):
             return float("nan")
         raw = factor * (new_positions - predicted)
         filtered = self._filter_stiff(raw, h)
-        return float(np.sqrt((filtered**2).sum(axis=1)).max())
+        return largest_bead_norm(filtered)
 
     def _filter_stiff(self, error, h):
         """``(I + h K / gamma0)^-1 error``: Shampine's filter of a local error estimate.
@@ -150,12 +150,11 @@ class ImplicitIntegrator(Integrator):
     def diagnose(self) -> str:
         """Why the dynamics may be unresolvable here: bead speeds and the tension problem.
 
-        With an indefinite mobility (Oseen, MODEL.md 2) the tension matrix ``G M G^T`` is
+        With an indefinite mobility (Oseen, docs/model.md §2) the tension matrix ``G M G^T`` is
         indefinite too; where an eigenvalue crosses zero the tensions, and with them the bead
         speeds, diverge in finite time, and no step size follows the motion.
         """
         m = self.system
-        n3 = 3 * m.n_beads
         M = mobility(self.positions, m.gamma0, m.a, m.mobility_kind)
         W = times_constraint_transpose(M, self.positions, m.n_fil, m.N, m.pin_separation)
         GW = constraint_jacobian_times(self.positions, W, m.n_fil, m.N, m.pin_separation)
