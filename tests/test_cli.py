@@ -25,6 +25,7 @@ BAD_INPUT = [
     (["--pin-separation"], "--pin-separation"),
     (["--output-interval", "0.001", "--dt", "0.01"], "--output-interval"),
     (["--tilt", "2"], "--tilt"),
+    (["--integrator", "inertial", "--order", "1"], "--order"),
     (["--scene", "I", "--d", "0.5", "--tilt", "0.3"], "--tilt"),
 ]
 

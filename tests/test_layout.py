@@ -13,7 +13,6 @@ the graph: ``python tests/test_layout.py [PACKAGE_DIR]``.
 import ast
 import os
 import sys
-from collections import defaultdict
 
 PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "filsed_mpi")
 
