@@ -25,7 +25,7 @@ import os
 import h5py
 import numpy as np
 
-from ..store.atomic import write_hdf5, write_text
+from ..store import atomic
 
 logger = logging.getLogger(__name__)
 
@@ -135,7 +135,7 @@ def write_csv(path: str, table: ResultsTable) -> None:
     for row in table.rows:
         writer.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v)
                          for k, v in row.items()})
-    write_text(path, buffer.getvalue())
+    atomic.write_text(path, buffer.getvalue())
 
 
 def write_hdf5(path: str, table: ResultsTable) -> None:
@@ -157,7 +157,7 @@ def write_hdf5(path: str, table: ResultsTable) -> None:
             if base in table.units:
                 group[name].attrs["units"] = table.units[base]
 
-    write_hdf5(path, write)
+    atomic.write_hdf5(path, write)
 
 
 def format_table(table: ResultsTable, columns=None, limit=None) -> str:
