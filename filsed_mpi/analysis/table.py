@@ -1,8 +1,8 @@
 """Results of a sweep directory -> one table (``results.csv`` and ``results.h5``).
 
-``gather(directory)`` reads every task's summary (``tasks/NAME.json``, ``results.run_summary``
-plus ``task_id`` and ``name``) and returns a ``ResultsTable`` with one row per task of the
-sweep, in parameter order. Columns, all generic:
+``gather(directory)`` reads every task's summary (``tasks/NAME.json``: ``store.runfile.run_summary``
+plus ``task_id`` and ``name``; every path from ``store.sweepdir.SweepDirectory``) and returns a
+``ResultsTable`` with one row per task of the sweep, in parameter order. Columns, all generic:
 
 - ``name``, ``task_id``; every ``SimulationConfig`` field under its own name (``scene``, ``B``,
   ``d``, ...);
@@ -13,7 +13,7 @@ sweep, in parameter order. Columns, all generic:
   flattened as ``key.subkey``, lists as ``key_1``, ``key_2``.
 
 Tasks without a result yet get ``outcome`` ``unfinished`` (a checkpoint exists) or ``pending``.
-Later extensions (power-law fits, phase diagrams) build on the returned table.
+``analysis.measure.collect`` builds the report's rows on this table.
 """
 import csv
 import io
@@ -26,6 +26,7 @@ import h5py
 import numpy as np
 
 from ..store import atomic
+from ..store.sweepdir import SweepDirectory
 
 logger = logging.getLogger(__name__)
 
@@ -92,35 +93,28 @@ def _sort_key(row):
             number(row.get("d")), bool(row.get("pin_separation")), str(row.get("task_id")))
 
 
-def gather(directory: str, write: bool = True) -> ResultsTable:
-    """The table of a sweep directory; also writes ``results.csv`` and ``results.h5`` there."""
-    manifest_path = os.path.join(directory, "sweep.json")
-    with open(manifest_path) as handle:
-        manifest = json.load(handle)
+def gather(directory, write: bool = True) -> ResultsTable:
+    """The table of a sweep directory (a path or a ``SweepDirectory``); also writes
+    ``results.csv`` and ``results.h5`` there."""
+    sweep = directory if isinstance(directory, SweepDirectory) else SweepDirectory(directory)
     rows, units = [], {}
-    for task_id, entry in manifest["tasks"].items():
+    for task_id, entry in sweep.read_manifest()["tasks"].items():
         name = entry["name"]
-        summary_file = os.path.join(directory, "tasks", f"{name}.json")
-        result_file = os.path.join(directory, "tasks", f"{name}.h5")
-        if os.path.exists(result_file) and os.path.exists(summary_file):
-            with open(summary_file) as handle:
-                summary = json.load(handle)
+        if sweep.is_finished(name) and os.path.exists(sweep.summary_path(name)):
+            summary = sweep.read_summary(name)
             units.update(summary.get("units", {}))
             rows.append(summary_row(summary))
         else:
-            checkpoint = os.path.join(directory, "checkpoints", f"{name}.ckpt.h5")
-            has_checkpoint = (os.path.exists(checkpoint)
-                              or os.path.exists(checkpoint.replace(".ckpt.h5", ".ckpt_prev.h5")))
             rows.append(dict(name=name, task_id=task_id, **entry["parameters"],
-                             outcome="unfinished" if has_checkpoint else "pending"))
+                             outcome="unfinished" if sweep.has_checkpoint(name) else "pending"))
     rows.sort(key=_sort_key)
     columns = []
     for row in rows:
         columns.extend(key for key in row if key not in columns)
     table = ResultsTable(columns, rows, units)
     if write:
-        write_csv(os.path.join(directory, "results.csv"), table)
-        write_hdf5(os.path.join(directory, "results.h5"), table)
+        write_csv(sweep.table_csv, table)
+        write_hdf5(sweep.table_h5, table)
     counts = {}
     for row in rows:
         counts[row.get("outcome")] = counts.get(row.get("outcome"), 0) + 1
