@@ -79,6 +79,25 @@ def write_run(path: str, simulation) -> None:
     write_hdf5(path, write)
 
 
+def read_series(path: str) -> dict:
+    """``{name: array}`` of a run file's ``/timeseries`` (``t`` and every observable) and
+    ``/errors`` (``NAME_error``)."""
+    out = {}
+    with h5py.File(path, "r") as h5:
+        for name in h5["timeseries"]:
+            out[name] = h5["timeseries"][name][:]
+        if "errors" in h5:
+            for name in h5["errors"]:
+                out[name] = h5["errors"][name][:]
+    return out
+
+
+def read_final_positions(path: str) -> np.ndarray:
+    """``/final/positions`` of a run file: the bead positions ``(n_beads, 3)`` at the end, in L."""
+    with h5py.File(path, "r") as h5:
+        return h5["final/positions"][:]
+
+
 def error_method(simulation) -> str:
     return (f"Richardson against a shadow run at twice the step, scheme order "
             f"{simulation.order}: error = |main - shadow| / {simulation.error_denominator:g}")

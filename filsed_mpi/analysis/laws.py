@@ -1,0 +1,497 @@
+"""The paper's power laws and claims (docs/model.md §7) as two tables, with their fits and verdicts.
+
+- ``LAWS``: one ``Law`` row per power law ``quantity ~ x^p``: scene, observable, measurement
+  (``measure.value_at``: ``final``, ``short``, ``tail``), abscissa, the paper's
+  exponent, the end of ``x`` it is stated at. ``all_exponents`` fits every law the sweep covers,
+  per ``B`` (``fits.fit_power_law`` / ``fits.fit_deviation``, automatic asymptotic window), with
+  the runs' Richardson error estimates as ``yerr`` (floored at ``REL_ERROR_FLOOR`` relative).
+- ``CLAIMS``: one ``Claim`` row per claim of the paper, in its order: the text, what measures it
+  (a ``LAWS`` key, or a function of the ``Evidence`` that returns a ``Finding``) and the rule
+  that turns the finding into a verdict. ``claims`` judges them all; a claim without data says
+  so (``Claim.no_data``), it is never left out.
+
+Verdict rule of a law: *reproduced* when ``|p - p_paper| <= max(half-width of ci95,
+|window_shift|, 0.1 |p_paper|)``; the simulations are deterministic, so statistical intervals
+are tiny and the window shift (the exponent's change when one more pre-asymptotic point is
+included) and a 10% allowance stand for the systematic error. Otherwise *contradicted*. A claim
+made of one law per ``B`` is *reproduced* (or *contradicted*) when every fitted ``B`` is,
+*partly reproduced* when they differ, *no fit* when none could be fitted.
+
+Scene III laws are stated in the gap ``d`` (docs/model.md §5); they are also fitted against the
+centre distance ``d + L`` (``exponent_vs_centre_distance``), the distance a far field decays
+with: on the window ``d = 3..8 L`` a law ``(d + L)^p`` has a local exponent ``p d / (d + L)``
+in ``d``, about ``0.83 p``. Only the runs of the sweep itself (not the threshold rounds) enter
+the fits.
+"""
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from . import fits
+from .measure import T_SHORT, Runs, shape_minima, value_at
+
+#: Smallest relative error passed to the fits as ``yerr``. The runs' Richardson estimates
+#: measure the time-stepping error only (not the N = 30 discretisation) and fall to 1e-10
+#: relative; weights spanning that range make the weighted normal equations singular. The
+#: solver's default error budget (rtol 1e-4) is the floor.
+REL_ERROR_FLOOR = 1e-4
+
+
+@dataclass(frozen=True)
+class Law:
+    """One power law of docs/model.md §7: ``quantity ~ x^expected`` in ``scene``."""
+
+    key: str
+    scene: str
+    quantity: str        # series name
+    when: str            # measure.value_at: "final", "short" or "tail"
+    x: str               # "B" or "d"
+    expected: float
+    asymptote: str = "large"
+    deviation: bool = False
+    pinned: bool = False
+    pair_mean: bool = False
+    main_only: bool = True   # the sweep itself, not the sweeps nested in it
+    ylabel: str = ""         # axis label of the figure (default plots.LABELS[quantity])
+    text: str = ""
+
+
+LAWS = (
+    Law("A(B)", "single", "A", "final", "B", 1.0, "small", text="A ~ B for B < 50"),
+    Law("A/A0-1 (I)", "I", "A", "final", "d", -3.0, deviation=True, text="A - A0 ~ d^-3"),
+    Law("v/v0-1 (I)", "I", "v", "final", "d", -1.0, deviation=True, text="v - v0 ~ d^-1"),
+    Law("v_r (II)", "II", "v_r", "short", "d", -2.0, text="v_r ~ d^-2"),
+    Law("v/v0-1 (II)", "II", "v", "short", "d", -1.0, deviation=True, pair_mean=True,
+        text="v - v0 ~ d^-1"),
+    Law("D (III)", "III", "D", "short", "d", -2.0, text="D ~ d^-2 (short times)"),
+    Law("A/A0-1 (III)", "III", "A", "short", "d", -2.0, deviation=True,
+        text="A - A0 ~ d^-2 (short times)"),
+    Law("v_s/v0-1 (III)", "III", "v", "short", "d", -1.0, deviation=True,
+        text="v_s - v0 ~ d^-1, nearly independent of B"),
+    Law("omega far (III pinned)", "III", "omega", "short", "d", -2.0, pinned=True,
+        text="omega ~ d^-2 far"),
+    Law("omega near (III pinned)", "III", "omega", "short", "d", -0.5, "small", pinned=True,
+        text="omega ~ d^-1/2 near"),
+    Law("v_x (III)", "III", "v_x", "tail", "d", -1.0, text="v_x ~ d^-1 (long times)"),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# exponents
+
+def law_rows(runs: Runs, law, B=None):
+    """The finished, usable runs ``law`` is measured on (at ``B``, if given)."""
+    return runs.select(law.scene, pinned=law.pinned if law.scene != "single" else None,
+                       B=B, main_only=law.main_only)
+
+
+def law_points(runs, law, B=None):
+    """``x, y, yerr`` (and the reference ``y0, y0err`` for deviations) of ``law`` at ``B``."""
+    points = []
+    for row in law_rows(runs, law, B):
+        value, error = value_at(runs.series(row), law.quantity, law.when, law.pair_mean)
+        if law.deviation:
+            ref, ref_err = runs.reference(row, law.quantity, law.when)
+        else:
+            ref, ref_err = math.nan, math.nan
+        points.append((float(row[law.x]), value, error, ref, ref_err))
+    points.sort()
+    return np.array(points, dtype=float).reshape(-1, 5)
+
+
+def fit_law(runs, law, B=None, shift=0.0):
+    """``(PowerLawFit or None, reason, points)`` for ``law`` at ``B``; ``shift`` is added to
+    the abscissa (``shift = L`` fits scene III against the centre distance ``d + L``)."""
+    points = law_points(runs, law, B)
+    x, y, e, y0, e0 = points.T if points.size else (np.array([]),) * 5
+    x = x + shift
+    good = np.isfinite(x) & np.isfinite(y) & (np.isfinite(y0) if law.deviation else True)
+    x, y, e, y0, e0 = x[good], y[good], e[good], y0[good], e0[good]
+    yerr = (np.maximum(e, REL_ERROR_FLOOR * np.abs(y))
+            if e.size and np.all(np.isfinite(e)) else None)
+    if law.deviation and yerr is not None:
+        e0 = np.maximum(np.where(np.isfinite(e0), e0, 0.0), REL_ERROR_FLOOR * np.abs(y0))
+    try:
+        if law.deviation:
+            y0err = e0 if yerr is not None else None
+            fit = fits.fit_deviation(x, y, y0, yerr=yerr, reference_err=y0err,
+                                     expected=law.expected, asymptote=law.asymptote)
+        else:
+            fit = fits.fit_power_law(x, y, yerr=yerr, expected=law.expected,
+                                     asymptote=law.asymptote)
+    except (fits.FitError, np.linalg.LinAlgError) as error:
+        return None, str(error).split(";")[0], (x, y, e, y0, e0)
+    return fit, "", (x, y, e, y0, e0)
+
+
+def verdict(fit, expected):
+    """``reproduced`` / ``contradicted`` by the rule of the module docstring."""
+    if fit is None:
+        return "no fit"
+    half = 0.5 * (fit.ci95[1] - fit.ci95[0])
+    shift = abs(fit.window_shift) if math.isfinite(fit.window_shift) else 0.0
+    allowed = max(half, shift, 0.1 * abs(expected))
+    return "reproduced" if abs(fit.exponent - expected) <= allowed else "contradicted"
+
+
+def all_exponents(runs):
+    """One row per law and ``B`` (scene ``single``: one row), with the fit object."""
+    results = []
+    for law in LAWS:
+        if law.scene == "single":
+            B_values = [None]
+        else:
+            B_values = sorted({float(r["B"]) for r in law_rows(runs, law)})
+        for B in B_values:
+            fit, reason, points = fit_law(runs, law, B)
+            if fit is None and len(points[0]) == 0:
+                continue
+            centre = None
+            if law.scene == "III" and law.x == "d" and fit is not None:
+                # collinear rods: the gap d is not the distance the far field decays with;
+                # the centres are d + L apart (L = 1 in the units of d)
+                centre, _, _ = fit_law(runs, law, B, shift=1.0)
+            results.append(dict(law=law, B=B, fit=fit, reason=reason, points=points,
+                                verdict=verdict(fit, law.expected), centre_fit=centre))
+    return results
+
+
+def fmt(value, digits=3):
+    """``value`` to ``digits`` significant digits; ``-`` for None and non-finite floats."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
+
+
+# ---------------------------------------------------------------------------------------------
+# claims: what each one is judged on
+
+@dataclass(frozen=True)
+class Evidence:
+    """Everything a claim may be judged on: the runs, ``all_exponents(runs)`` and the phase
+    diagram (``measure.phase_points``)."""
+
+    runs: Runs
+    exponents: list
+    points: list
+    brackets: dict
+
+
+@dataclass(frozen=True)
+class Finding:
+    """What a claim's measurement found: ``value`` for its rule (None: no data), the lines
+    the report shows, and a ``verdict`` that overrides the rule (e.g. ``no fit``)."""
+
+    value: object
+    lines: list
+    verdict: str | None = None
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper: its ``text``; ``measure``, a ``LAWS`` key (the claim is that
+    law's fits, one per ``B``) or ``Evidence -> Finding``; ``rule``, ``Finding.value ->
+    verdict`` (not for law keys); the verdict ``no_data`` when nothing measures it; ``notes``,
+    ``Evidence -> lines`` shown after a law's fits."""
+
+    text: str
+    measure: object
+    rule: Callable | None = None
+    no_data: str = "no data"
+    notes: Callable | None = None
+
+
+def law_lines(exponents, key):
+    """One line per fit of law ``key``: exponent, window, shift, verdict."""
+    lines = []
+    for r in exponents:
+        if r["law"].key != key:
+            continue
+        fit = r["fit"]
+        where = "" if r["B"] is None else f"B = {r['B']:g}: "
+        if fit is None:
+            lines.append(f"{where}no fit ({r['reason']})")
+        else:
+            centre = r.get("centre_fit")
+            extra = ("" if centre is None else
+                     f"; against the centre distance d + L: p = {centre.exponent:.3f} "
+                     f"± {centre.stderr:.3f}, {verdict(centre, r['law'].expected)}")
+            lines.append(f"{where}p = {fit.exponent:.3f} ± {fit.stderr:.3f} on "
+                         f"[{fit.window[0]:g}, {fit.window[1]:g}] ({fit.n_points} pts, "
+                         f"shift {fmt(fit.window_shift, 2)}{extra}) -> {r['verdict']}")
+    return lines
+
+
+def combined(verdicts):
+    """The verdict of a law over its ``B``: the fits' verdicts (``no fit`` ones ignored)."""
+    fitted = {v for v in verdicts if v != "no fit"}
+    if not fitted:
+        return "no fit"
+    if len(fitted) == 1:
+        return fitted.pop()
+    return "partly reproduced"
+
+
+def holds_if(test):
+    """The rule ``reproduced`` if ``test(value)``, else ``contradicted``."""
+    return lambda value: "reproduced" if test(value) else "contradicted"
+
+
+def per_B(test):
+    """The rule over per-``B`` values (increasing ``B``): ``reproduced`` if ``test`` holds at
+    every ``B``, ``contradicted`` at none, ``reproduced at small B only`` if at the smallest,
+    else ``partly``."""
+    def rule(values):
+        held = [bool(test(v)) for v in values]
+        if all(held):
+            return "reproduced"
+        if not any(held):
+            return "contradicted"
+        return "reproduced at small B only" if held[0] else "partly"
+    return rule
+
+
+def _singles(ev):
+    return sorted(ev.runs.select("single"), key=lambda r: r["B"])
+
+
+def saturation_exponent(ev):
+    """``A(B)`` of the straight single runs and the local exponent ``d ln A / d ln B``
+    between ``B = 200`` and the largest ``B <= 1500``."""
+    singles = _singles(ev)
+    if not singles:
+        return None
+    A = {float(r["B"]): value_at(ev.runs.series(r), "A", "final")[0] for r in singles}
+    Bs = sorted(A)
+    lines = ["A(B) = " + ", ".join(f"{B:g}: {A[B]:.3f}" for B in Bs)]
+    upper = [B for B in Bs if 200 < B <= 1500]
+    if not (200.0 in A and upper and A[200.0] > 0):
+        return Finding(None, lines)
+    slope = math.log(A[upper[-1]] / A[200.0]) / math.log(upper[-1] / 200.0)
+    lines.append(f"local exponent d ln A / d ln B between B = 200 and {upper[-1]:g}: "
+                 f"{slope:.3f} (1 in the linear regime)")
+    above = [B for B in Bs if B > 1500]
+    if above:
+        lines.append("beyond: " + ", ".join(f"A({B:g}) = {A[B]:.3f}" for B in above)
+                     + " (a second rise; the W shapes of the paper would show here)")
+    return Finding(slope, lines)
+
+
+def first_W_shape(ev):
+    """The smallest ``B`` whose final shape has two minima (``inf``: none)."""
+    singles = _singles(ev)
+    if not singles:
+        return None
+    minima = {float(r["B"]): shape_minima(r["_path"]) for r in singles}
+    W = [B for B, n in minima.items() if n >= 2]
+    return Finding(min(W) if W else math.inf,
+                   ["minima of the final shape: " + ", ".join(f"{B:g}: {n}" for B, n in
+                                                              sorted(minima.items()))])
+
+
+def centre_distance_change(ev):
+    """Per ``B`` (increasing): the largest relative change of the centre distance over a
+    scene-I run."""
+    rows = ev.runs.select("I")
+    if not rows:
+        return None
+    worst, lines = [], []
+    for B in sorted({float(r["B"]) for r in rows}):
+        changes = []
+        for r in ev.runs.select("I", B=B):
+            sep = ev.runs.series(r).get("com_separation")
+            if sep is not None and sep.size:
+                changes.append((abs(sep[-1] / sep[0] - 1.0), float(r["d"]), sep[-1]))
+        change = max(changes)
+        worst.append(change[0])
+        lines.append(f"B = {B:g}: largest relative change of the centre distance over the "
+                     f"run {change[0]:.3g} (d = {change[1]:g} -> {change[2]:.3g} L)")
+    return Finding(worst, lines)
+
+
+def deviation_signs(key, name):
+    """Notes: the sign of the fitted deviation of law ``key`` at each ``B``."""
+    def notes(ev):
+        signs = [r["fit"].sign for r in ev.exponents
+                 if r["law"].key == key and r["fit"] is not None]
+        if not signs:
+            return []
+        return [f"sign of {name}: " + ", ".join("+" if s > 0 else "-" for s in signs)]
+    return notes
+
+
+def _scene_II(ev):
+    return ev.runs.select("II")
+
+
+def pair_approach(ev):
+    """Per scene-II run: the change of the centre distance over the run (< 0: approach)."""
+    rows = _scene_II(ev)
+    if not rows:
+        return None
+    changes = [ev.runs.series(r)["com_separation"][-1] - ev.runs.series(r)["com_separation"][0]
+               for r in rows]
+    approach = sum(c < 0 for c in changes)
+    collided = sum(r.get("outcome") == "collide" for r in rows)
+    return Finding(changes, [f"{approach}/{len(rows)} runs approach (centre distance falls); "
+                             f"{collided} collided within t_end = {rows[0]['t_end']:g} tau_c"])
+
+
+def relative_velocity(ev):
+    """Per scene-II run: ``v_r`` at ``T_SHORT`` (> 0: the upper filament is faster)."""
+    rows = _scene_II(ev)
+    if not rows:
+        return None
+    v_r = [value_at(ev.runs.series(r), "v_r", "short")[0] for r in rows]
+    return Finding(v_r, [f"v_r > 0 at t = {T_SHORT:g} in {sum(v > 0 for v in v_r)}/{len(rows)} "
+                         f"runs"])
+
+
+def bending_difference(ev):
+    """Per scene-II run: ``A_upper - A_lower`` at the sample at or after ``T_SHORT``."""
+    rows = _scene_II(ev)
+    if not rows:
+        return None
+    differences = []
+    for r in rows:
+        s = ev.runs.series(r)
+        A = s["A"][min(int(np.searchsorted(s["t"], T_SHORT)), len(s["t"]) - 1)]
+        differences.append(A[1] - A[0])
+    more = sum(a > 0 for a in differences)
+    return Finding(differences, [
+        f"A_upper - A_lower at t = {T_SHORT:g}: {more}/{len(rows)} runs positive, "
+        f"range [{min(differences):.2e}, {max(differences):.2e}] L"])
+
+
+def upper_bends(differences):
+    """Rule: which filament bends more, or that it depends."""
+    more = sum(a > 0 for a in differences)
+    return ("upper bends more" if more == len(differences) else
+            "upper bends less" if more == 0 else "depends on B, d")
+
+
+def exponent_spread(key):
+    """Measure: the spread over ``B`` of the fitted exponents of law ``key``."""
+    def measure(ev):
+        results = [r for r in ev.exponents if r["law"].key == key]
+        exps = [r["fit"].exponent for r in results if r["fit"] is not None]
+        if not results:
+            return None
+        if not exps:
+            return Finding(None, [f"no exponent of {key} fitted"], verdict="no fit")
+        spread = max(exps) - min(exps)
+        return Finding(spread, [f"exponents over B span {min(exps):.3f} .. {max(exps):.3f} "
+                                f"(spread {spread:.3f})"])
+    return measure
+
+
+def _outcomes(ev, names, B_max=None, B_min=None):
+    chosen = [p for p in ev.points if (B_max is None or p["B"] <= B_max)
+              and (B_min is None or p["B"] >= B_min)]
+    return sum(p["outcome"] in names for p in chosen), len(chosen)
+
+
+def small_B_approach(ev):
+    """Free scene-III runs with ``B <= 5``: how many approach or collide, of how many."""
+    if not ev.points:
+        return None
+    k, n = _outcomes(ev, ("approach", "collide"), B_max=5)
+    return Finding((k, n) if n else None, [f"{k}/{n} runs with B <= 5 approach or collide"])
+
+
+def threshold_brackets(ev):
+    """The bracket of ``B*(d)`` per ``d``; the value is how many are closed."""
+    if not ev.brackets:
+        return None
+    lines, found = [], 0
+    for d, b in sorted(ev.brackets.items()):
+        if b.lo is not None and b.hi is not None:
+            found += 1
+            lines.append(f"d = {d:g}: B* in [{b.lo:.4g}, {b.hi:.4g}] (ratio {b.ratio:.3f}, "
+                         f"estimate {b.estimate:.4g}{'' if b.monotone else ', non-monotone'})")
+        else:
+            lines.append(f"d = {d:g}: open (lo {b.lo}, hi {b.hi}; "
+                         f"unclassified {list(b.unclassified)[:4]})")
+    return Finding(found, lines)
+
+
+def large_B_unsteady(ev):
+    """Free scene-III runs with ``B >= 1000``: how many are unsteady (and failed)."""
+    if not ev.points:
+        return None
+    k, n = _outcomes(ev, ("unsteady",), B_min=1000)
+    f, _ = _outcomes(ev, ("failed",), B_min=1000)
+    return Finding(k if n else None,
+                   [f"{k}/{n} runs with B >= 1000 unsteady, {f} failed (Oseen singularity)"])
+
+
+#: The claims of docs/model.md §7, point by point, in the paper's order.
+CLAIMS = (
+    Claim("Single filament: A grows linearly with B for B < 50", "A(B)"),
+    Claim("Single filament: A saturates near B ~ 200", saturation_exponent,
+          holds_if(lambda slope: slope < 0.3)),
+    Claim("Single filament: W-shaped shapes (two minima) beyond saturation", first_W_shape,
+          lambda B: "not seen" if B == math.inf else "reproduced" if B >= 200
+          else "contradicted"),
+    Claim("Tilted filament turns perpendicular in a time ~ 1/B",
+          lambda ev: Finding(None, ["every scene starts straight and horizontal "
+                                    "(docs/model.md §5); no tilted start"]),
+          no_data="not tested"),
+    Claim("Scene I: the filaments keep their separation d", centre_distance_change,
+          per_B(lambda change: change < 0.05)),
+    Claim("Scene I: A changes with d as d^-3", "A/A0-1 (I)"),
+    Claim("Scene I: v increases above v0 as d^-1", "v/v0-1 (I)",
+          notes=deviation_signs("v/v0-1 (I)", "v - v0")),
+    Claim("Scene II: the filaments approach and eventually collide", pair_approach,
+          holds_if(lambda changes: all(c < 0 for c in changes))),
+    Claim("Scene II: v_r ~ d^-2", "v_r (II)"),
+    Claim("Scene II: v ~ d^-1", "v/v0-1 (II)"),
+    Claim("Scene II: the upper filament moves faster", relative_velocity,
+          holds_if(lambda v_r: all(v > 0 for v in v_r))),
+    Claim("Scene II: the upper filament bends less (one place) / more (another)",
+          bending_difference, upper_bends),
+    Claim("Scene III short times: D ~ d^-2", "D (III)"),
+    Claim("Scene III short times: A changes as d^-2", "A/A0-1 (III)"),
+    Claim("Scene III short times: v_s - v0 ~ d^-1", "v_s/v0-1 (III)"),
+    Claim("Scene III short times: v_s - v0 nearly independent of B",
+          exponent_spread("v_s/v0-1 (III)"), holds_if(lambda spread: spread <= 0.2)),
+    Claim("Scene III long times: at small B the filaments approach", small_B_approach,
+          holds_if(lambda kn: kn[0] == kn[1])),
+    Claim("Scene III: omega ~ d^-2 far (pinned)", "omega far (III pinned)"),
+    Claim("Scene III: omega ~ d^-1/2 near (pinned)", "omega near (III pinned)"),
+    Claim("Scene III: v_x ~ d^-1", "v_x (III)"),
+    Claim("Scene III: above a threshold B*(d) the filaments separate", threshold_brackets,
+          holds_if(lambda closed: closed > 0)),
+    Claim("Scene III: at very large B the motion is unsteady", large_B_unsteady,
+          lambda unsteady: "reproduced" if unsteady else "not seen"),
+)
+
+
+def judge(claim, ev):
+    """``(text, verdict, [detail lines])`` of one claim."""
+    if isinstance(claim.measure, str):
+        results = [r for r in ev.exponents if r["law"].key == claim.measure]
+        lines = law_lines(ev.exponents, claim.measure)
+        if claim.notes is not None:
+            lines += claim.notes(ev)
+        verdict_text = (combined([r["verdict"] for r in results]) if results
+                        else claim.no_data)
+        return claim.text, verdict_text, lines
+    finding = claim.measure(ev)
+    if finding is None:
+        return claim.text, claim.no_data, []
+    if finding.verdict is not None:
+        verdict_text = finding.verdict
+    elif finding.value is None:
+        verdict_text = claim.no_data
+    else:
+        verdict_text = claim.rule(finding.value)
+    return claim.text, verdict_text, list(finding.lines)
+
+
+def claims(runs, exponents, points, brackets):
+    """``[(claim, verdict, [detail lines])]`` for every row of ``CLAIMS``."""
+    ev = Evidence(runs, exponents, points, brackets)
+    return [judge(claim, ev) for claim in CLAIMS]
