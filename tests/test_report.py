@@ -1,17 +1,20 @@
-"""The paper's report from a sweep directory (report.py) and the threshold driver
-(threshold.py): a small real sweep end to end, a partial sweep, figures, a stubbed bisection
-and one real round under mpirun."""
+"""The paper's report from a sweep directory (filsed_mpi/analysis/report.py, measure.py,
+laws.py) and the threshold driver (filsed_mpi/sweep/threshold.py): a small real sweep end to
+end, a partial sweep, figures, tilted filaments, a stubbed bisection and one real round under
+mpirun."""
 import csv
+import math
 import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
 from mpi_helpers import run_mpi
 
-from filsed_mpi.analysis import report
+from filsed_mpi.analysis import measure, report
 
 from filsed_mpi.sweep import threshold
 from filsed_mpi.__main__ import main
@@ -66,6 +69,11 @@ def test_end_to_end_report_has_the_exponent_table(small_sweep, small_report):
     phase = list(csv.DictReader(open(small_sweep / "phase_diagram.csv")))
     assert len(phase) == 4 and {p["d"] for p in phase} == {"0.3", "0.5", "1", "2"}
     assert not small_report["missing"]
+    # every claim of the paper is listed; one without data says what would measure it
+    verdicts = {claim: verdict for claim, verdict, _ in small_report["claims"]}
+    assert verdicts["Tilted filament turns perpendicular in a time ~ 1/B"] == \
+        "no data (add single runs with tilt)"
+    assert "not tested" not in text
 
 
 def test_figures_are_written_and_have_the_expected_axes(small_sweep, small_report):
@@ -146,3 +154,53 @@ def test_failed_runs_are_listed_and_their_own_phase(tmp_path):
     assert "## Failed tasks" in (directory / "report.md").read_text()
     assert [p["outcome"] for p in result["points"]] == ["failed"]
     assert all(r["fit"] is None for r in result["exponents"])
+
+
+#: Tilted single filaments (N = 10): t_turn = 193.5/B tau_c at small B (commit d2bd130).
+TILTED = """
+[sweep]
+scenes = ["single"]
+B = [10, 20, 40, 80]
+t_end = 25.0
+[run]
+N = 10
+tilt = 0.3
+output_interval = 0.1
+"""
+
+
+def test_turning_time_is_the_interpolated_fall_of_the_tilt_to_1_over_e():
+    t = np.linspace(0.0, 10.0, 11)
+    # linear in t: the interpolation is exact, t = 10 (1 - 1/e)
+    assert measure.turning_time(t, 0.3 * (1.0 - t / 10.0)) == pytest.approx(10 * (1 - 1 / math.e))
+    # exponential, sampled at tau / 10: within the interpolation error of a convex curve
+    t = np.linspace(0.0, 30.0, 301)
+    assert measure.turning_time(t, -0.2 * np.exp(-t / 4.0)) == pytest.approx(4.0, rel=2e-3)
+    assert math.isnan(measure.turning_time(t[:20], 0.2 * np.exp(-t[:20] / 4.0)))  # too short
+    assert math.isnan(measure.turning_time(t, np.zeros_like(t)))  # not tilted
+
+
+def test_tilted_runs_give_the_turning_time_law_and_stay_out_of_the_references(small_sweep,
+                                                                             small_report,
+                                                                             tmp_path):
+    """A tilted sweep nested in the main one: t_turn ~ B^-1 is fitted and judged; the
+    straight single runs stay the references of the deviations."""
+    tree = tmp_path / "with_tilt"
+    shutil.copytree(small_sweep, tree)
+    run_sweep_subprocess(TILTED, tree / "tilt")
+    result = report.write_report(str(tree))
+    verdicts = {claim: (verdict, lines) for claim, verdict, lines in result["claims"]}
+    verdict, lines = verdicts["Tilted filament turns perpendicular in a time ~ 1/B"]
+    assert verdict == "reproduced", lines
+    (turn,) = [r for r in result["exponents"] if r["law"].key == "t_turn(B)"]
+    assert abs(turn["fit"].exponent + 1.0) < 0.1 and turn["fit"].n_points == 4
+    x, t_turn = turn["points"][0], turn["points"][1]
+    np.testing.assert_allclose(x, [10, 20, 40, 80])
+    np.testing.assert_allclose(x * t_turn, 193.5, rtol=0.1)  # B t_turn, tau_c
+    assert any(line.startswith("B t_turn") for line in lines)
+    assert "t_turn_B" in result["figures"]
+    rows = {(r["quantity"], r["B"]): r for r in csv.DictReader(open(tree / "exponents.csv"))}
+    assert rows[("t_turn(B)", "all")]["scene"] == "single tilted"
+    full = {(r["quantity"], r["B"]): r for r in csv.DictReader(open(small_sweep
+                                                                    / "exponents.csv"))}
+    assert {key: row for key, row in rows.items() if key[0] != "t_turn(B)"} == full

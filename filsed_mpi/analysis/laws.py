@@ -1,7 +1,7 @@
 """The paper's power laws and claims (docs/model.md §7) as two tables, with their fits and verdicts.
 
 - ``LAWS``: one ``Law`` row per power law ``quantity ~ x^p``: scene, observable, measurement
-  (``measure.value_at``: ``final``, ``short``, ``tail``), abscissa, the paper's
+  (``measure.value_at``: ``final``, ``short``, ``tail``, ``turn``), abscissa, the paper's
   exponent, the end of ``x`` it is stated at. ``all_exponents`` fits every law the sweep covers,
   per ``B`` (``fits.fit_power_law`` / ``fits.fit_deviation``, automatic asymptotic window), with
   the runs' Richardson error estimates as ``yerr`` (floored at ``REL_ERROR_FLOOR`` relative).
@@ -21,7 +21,8 @@ Scene III laws are stated in the gap ``d`` (docs/model.md §5); they are also fi
 centre distance ``d + L`` (``exponent_vs_centre_distance``), the distance a far field decays
 with: on the window ``d = 3..8 L`` a law ``(d + L)^p`` has a local exponent ``p d / (d + L)``
 in ``d``, about ``0.83 p``. Only the runs of the sweep itself (not the threshold rounds) enter
-the fits.
+the fits, except the turning time of tilted filaments, which takes the tilted single runs of
+every sweep in the tree (a tilt sweep run into ``DIR/tilt/``, say, next to the main one).
 """
 import math
 from dataclasses import dataclass
@@ -46,13 +47,14 @@ class Law:
     key: str
     scene: str
     quantity: str        # series name
-    when: str            # measure.value_at: "final", "short" or "tail"
+    when: str            # measure.value_at: "final", "short", "tail" or "turn"
     x: str               # "B" or "d"
     expected: float
     asymptote: str = "large"
     deviation: bool = False
     pinned: bool = False
     pair_mean: bool = False
+    tilted: bool = False     # tilted single-filament runs (else straight starts only)
     main_only: bool = True   # the sweep itself, not the sweeps nested in it
     ylabel: str = ""         # axis label of the figure (default plots.LABELS[quantity])
     text: str = ""
@@ -60,6 +62,9 @@ class Law:
 
 LAWS = (
     Law("A(B)", "single", "A", "final", "B", 1.0, "small", text="A ~ B for B < 50"),
+    Law("t_turn(B)", "single", "tilt", "turn", "B", -1.0, "small", tilted=True,
+        main_only=False, ylabel=r"$t_\mathrm{turn}$ [$\tau_c$]",
+        text="tilted filament turns perpendicular in t_turn ~ 1/B"),
     Law("A/A0-1 (I)", "I", "A", "final", "d", -3.0, deviation=True, text="A - A0 ~ d^-3"),
     Law("v/v0-1 (I)", "I", "v", "final", "d", -1.0, deviation=True, text="v - v0 ~ d^-1"),
     Law("v_r (II)", "II", "v_r", "short", "d", -2.0, text="v_r ~ d^-2"),
@@ -84,7 +89,7 @@ LAWS = (
 def law_rows(runs: Runs, law, B=None):
     """The finished, usable runs ``law`` is measured on (at ``B``, if given)."""
     return runs.select(law.scene, pinned=law.pinned if law.scene != "single" else None,
-                       B=B, main_only=law.main_only)
+                       B=B, main_only=law.main_only, tilted=law.tilted)
 
 
 def law_points(runs, law, B=None):
@@ -291,6 +296,27 @@ def first_W_shape(ev):
                                                               sorted(minima.items()))])
 
 
+def turning_notes(ev):
+    """The turning time of every tilted single run, and ``B t_turn``."""
+    rows = sorted(ev.runs.select("single", tilted=True), key=lambda r: r["B"])
+    if not rows:
+        return ["no single run with tilt != 0 in the sweep or the sweeps nested in it (run "
+                "one, e.g. scenes = [\"single\"] with [run] tilt = 0.3, into a folder inside "
+                "this one)"]
+    times = [(float(r["B"]), value_at(ev.runs.series(r), "tilt", "turn")[0]) for r in rows]
+    turned = [(B, t) for B, t in times if math.isfinite(t)]
+    lines = [f"t_turn, the time for the tilt to fall to 1/e of its start "
+             f"({fmt(float(rows[0]['tilt']))} rad), interpolated: "
+             + ", ".join(f"B = {B:g}: {t:.4g}" for B, t in turned)]
+    if turned:
+        lines.append("B t_turn (constant for t_turn ~ 1/B): "
+                     + ", ".join(f"{B * t:.4g}" for B, t in turned))
+    late = [B for B, t in times if not math.isfinite(t)]
+    if late:
+        lines.append("not turned by t_end: B = " + ", ".join(f"{B:g}" for B in late))
+    return lines
+
+
 def centre_distance_change(ev):
     """Per ``B`` (increasing): the largest relative change of the centre distance over a
     scene-I run."""
@@ -435,10 +461,8 @@ CLAIMS = (
     Claim("Single filament: W-shaped shapes (two minima) beyond saturation", first_W_shape,
           lambda B: "not seen" if B == math.inf else "reproduced" if B >= 200
           else "contradicted"),
-    Claim("Tilted filament turns perpendicular in a time ~ 1/B",
-          lambda ev: Finding(None, ["every scene starts straight and horizontal "
-                                    "(docs/model.md §5); no tilted start"]),
-          no_data="not tested"),
+    Claim("Tilted filament turns perpendicular in a time ~ 1/B", "t_turn(B)",
+          no_data="no data (add single runs with tilt)", notes=turning_notes),
     Claim("Scene I: the filaments keep their separation d", centre_distance_change,
           per_B(lambda change: change < 0.05)),
     Claim("Scene I: A changes with d as d^-3", "A/A0-1 (I)"),

@@ -17,12 +17,19 @@ Measurements (units of docs/model.md §3; filament 1 unless said)
   have grown from zero) and short against the approach time (the pair has moved by a few per
   cent of ``d``). Scene III ``D``, ``A``, ``v_s``; scene II ``v_r`` and ``v`` (mean of both
   filaments); pinned scene III ``omega``. A run that ended before ``T_SHORT`` gives no point.
-- *deviations* (``A/A0 - 1``, ``v/v0 - 1``): ``A0``, ``v0`` from the ``single`` run with the same ``B``, ``N`` and mobility (``Runs.reference``), taken at the same
+- *deviations* (``A/A0 - 1``, ``v/v0 - 1``): ``A0``, ``v0`` from the straight (untilted)
+  ``single`` run with the same ``B``, ``N`` and mobility (``Runs.reference``), taken at the same
   time as the pair's value (the last sample for steady values, ``T_SHORT`` for short-time
   ones): the deviation then measures the neighbour alone, not the isolated filament's own
   transient.
 - *long time* (``tail``) ``v_x``: mean of ``v_x`` over the tail (last half) of the run, the
   window ``phases.classify_pair`` judges the outcome on.
+- *turning time* (``turn``) of a tilted single filament (``simulate --tilt``, the config field
+  ``tilt``): the first time at which its tilt, ``observables.tilt_angle``, has fallen to
+  ``1/e`` of its starting value, interpolated linearly between the two samples around the
+  crossing (``turning_time``); NaN when the run ends before. A straight tilted rod does not
+  turn (``omega(0) = 0``); it turns back as it bends, so this time grows like ``1/B`` at small
+  ``B`` (docs/model.md §7).
 - *outcome* of a free scene-III run (``classify_run``): ``failed`` for a run that failed
   numerically (its own category, never dropped), else ``phases.classify_pair`` of its series;
   ``phase_points`` lists them and brackets ``B*(d)`` per ``d`` (``phases.threshold_bracket``).
@@ -68,6 +75,11 @@ def collect(directory, write_table=True, recursive=True):
     return rows
 
 
+def is_tilted(row) -> bool:
+    """Whether a task started tilted (``tilt != 0``; rows from before the field count as 0)."""
+    return bool(row.get("tilt"))
+
+
 class Runs:
     """Finished runs with lazily read series."""
 
@@ -80,9 +92,10 @@ class Runs:
             self._series[row["_path"]] = read_series(row["_path"])
         return self._series[row["_path"]]
 
-    def select(self, scene, pinned=None, B=None, d=None, usable=True, main_only=False):
+    def select(self, scene, pinned=None, B=None, d=None, usable=True, main_only=False,
+               tilted=False):
         """Finished rows of ``scene``; ``usable`` drops failed runs, ``main_only`` the nested
-        sweeps."""
+        sweeps; ``tilted``: False the straight starts only, True the tilted ones, None both."""
         out = []
         for row in self.rows:
             if row.get("scene") != scene or row["_path"] is None:
@@ -92,6 +105,8 @@ class Runs:
             if usable and row.get("outcome") == "failed":
                 continue
             if pinned is not None and bool(row.get("pin_separation")) != pinned:
+                continue
+            if tilted is not None and is_tilted(row) != tilted:
                 continue
             if B is not None and not _same(row.get("B"), B):
                 continue
@@ -147,7 +162,27 @@ def value_at(series, name, when, pair_mean=False):
         tail = t >= t[-1] - 0.5 * (t[-1] - t[0])
         return (_pick(np.mean(y[tail], axis=0), pair_mean),
                 math.nan if e is None else _pick(np.max(e[tail], axis=0), pair_mean))
+    if when == "turn":
+        y = np.asarray(y, dtype=float)
+        return turning_time(t, y[:, 0] if y.ndim > 1 else y), math.nan
     raise ValueError(f"unknown measurement {when!r}")
+
+
+def turning_time(t, tilt, fraction=1.0 / math.e):
+    """The first time at which ``tilt / tilt[0]`` falls to ``fraction`` (default ``1/e``),
+    interpolated linearly between the samples around the crossing, in the units of ``t``;
+    NaN if it never does within the series or the series starts untilted."""
+    t = np.asarray(t, dtype=float)
+    tilt = np.asarray(tilt, dtype=float)
+    if t.size == 0 or not (np.isfinite(tilt[0]) and tilt[0] != 0.0):
+        return math.nan
+    ratio = tilt / tilt[0]
+    below = np.flatnonzero(ratio <= fraction)
+    if below.size == 0:
+        return math.nan
+    k = int(below[0])  # >= 1: ratio[0] = 1 > fraction
+    w = (ratio[k - 1] - fraction) / (ratio[k - 1] - ratio[k])
+    return float(t[k - 1] + w * (t[k] - t[k - 1]))
 
 
 def shape_minima(path):

@@ -47,7 +47,7 @@ THRESHOLD_COLUMNS = ("d", "B_lo", "B_hi", "ratio", "estimate", "resolved", "mono
 
 
 def _scene_label(law):
-    return law.scene + (" pinned" if law.pinned else "")
+    return law.scene + (" pinned" if law.pinned else "") + (" tilted" if law.tilted else "")
 
 
 def exponent_row(result):
