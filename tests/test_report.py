@@ -93,7 +93,7 @@ def test_figures_are_written_and_have_the_expected_axes(small_sweep, small_repor
     assert any("fit" in text.get_text() for text in ax.get_legend().get_texts())
 
 
-def test_partial_sweep_lists_the_missing_tasks(small_sweep, tmp_path, capsys):
+def test_partial_sweep_lists_the_missing_tasks(small_sweep, small_report, tmp_path, capsys):
     partial = tmp_path / "partial"
     shutil.copytree(small_sweep, partial)
     removed = sorted((partial / "tasks").glob("I-B1-*.h5"))[:2]
@@ -106,8 +106,17 @@ def test_partial_sweep_lists_the_missing_tasks(small_sweep, tmp_path, capsys):
     for path in removed:
         assert f"missing: {path.stem} (pending)" in out
         assert path.stem in text.split("## Missing tasks")[1].split("##")[0]
-    rows = list(csv.DictReader(open(partial / "exponents.csv")))
-    assert rows  # the rest is still fitted
+    # the rest is still fitted, to the same numbers; scene I at B = 1 keeps 2 of its 4 d
+    full = {(r["quantity"], r["B"]): r for r in csv.DictReader(open(small_sweep
+                                                                    / "exponents.csv"))}
+    rows = {(r["quantity"], r["B"]): r for r in csv.DictReader(open(partial / "exponents.csv"))}
+    assert rows.keys() == full.keys()
+    for key, row in rows.items():
+        if row["scene"] == "I":
+            assert row["exponent"] == "" and row["n_usable"] == "2", row
+        else:
+            assert row == full[key]
+    assert any(row["exponent"] for row in rows.values())
 
 
 def test_threshold_driver_finds_a_known_threshold_on_a_stub():
@@ -135,7 +144,7 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "threshold: round 0, d = 0.5" in result.stdout
     assert len(list((out / "d0.5" / "round00" / "tasks").glob("*.h5"))) == 2
-    points, brackets = report.phase_points(report.Runs(report.collect(str(out))))
+    points, brackets = measure.phase_points(measure.Runs(measure.collect(str(out))))
     assert sorted(p["B"] for p in points) == [1.0, 2000.0]
     again = run_mpi(2, arguments, timeout=120)  # the same plan: resumes, nothing recomputed
     assert again.returncode == 0, again.stderr
