@@ -146,9 +146,13 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
     assert len(list((out / "d0.5" / "round00" / "tasks").glob("*.h5"))) == 2
     points, brackets = measure.phase_points(measure.Runs(measure.collect(str(out))))
     assert sorted(p["B"] for p in points) == [1.0, 2000.0]
+    results = sorted((out / "d0.5" / "round00" / "tasks").iterdir())
+    written = {path.name: path.stat().st_mtime_ns for path in results}
     again = run_mpi(2, arguments, timeout=120)  # the same plan: resumes, nothing recomputed
     assert again.returncode == 0, again.stderr
     assert again.stdout.count("threshold: round 0") == result.stdout.count("threshold: round 0")
+    assert {path.name: path.stat().st_mtime_ns
+            for path in (out / "d0.5" / "round00" / "tasks").iterdir()} == written
 
 
 def test_failed_runs_are_listed_and_their_own_phase(tmp_path):
