@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from filsed_mpi.analysis.fits import FitError, asymptotic_window, deviation, fit_deviation, fit_power_law
 
@@ -174,3 +175,26 @@ def test_row_for_a_table_has_no_arrays_and_is_deterministic():
     assert row["ci95"] == second.ci95
     assert math.isfinite(row["z_expected"])
     assert first.label().startswith("p = -1.0") or first.label().startswith("p = -0.9")
+
+
+def test_regression_intervals_are_student_t_or_normal_and_the_window_test_is_a_t_test():
+    """Without errors: Student t with n - 2 degrees of freedom around the slope, and the
+    curvature test is a two-sided t test with n - 3; with known errors: normal quantiles."""
+    rng = np.random.default_rng(11)
+    x = np.geomspace(1.0, 10.0, 7)
+    y = noisy_power_law(x, -2.0, 0.05, rng)
+    fit = fit_power_law(x, y, window=(0.0, np.inf), n_bootstrap=0)
+    for interval, level in ((fit.ci68_t, 0.6827), (fit.ci95_t, 0.95)):
+        q = stats.t.ppf(0.5 + level / 2, x.size - 2)
+        np.testing.assert_allclose(interval, (fit.exponent - q * fit.stderr,
+                                              fit.exponent + q * fit.stderr), rtol=1e-12)
+    u, v = np.log(x), np.log(y)
+    X = np.column_stack([np.ones_like(u), u, (u - u.mean()) ** 2])
+    coef, rss, *_ = np.linalg.lstsq(X, v, rcond=None)
+    se_c = math.sqrt(rss[0] / (x.size - 3) * np.linalg.inv(X.T @ X)[2, 2])
+    assert fit.curvature_pvalue == pytest.approx(2 * stats.t.sf(abs(coef[2]) / se_c, x.size - 3),
+                                                 rel=1e-9)
+    known = fit_power_law(x, y, yerr=0.05 * y, window=(0.0, np.inf), n_bootstrap=0)
+    q = stats.norm.ppf(0.975)
+    np.testing.assert_allclose(known.ci95_t, (known.exponent - q * known.stderr,
+                                              known.exponent + q * known.stderr), rtol=1e-12)

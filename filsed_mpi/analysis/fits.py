@@ -58,6 +58,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from scipy import stats
 
 logger = logging.getLogger(__name__)
 
@@ -173,33 +174,6 @@ class PowerLawFit:
 
 
 # ---------------------------------------------------------------------------------------------
-# distributions without scipy.stats (kept light; scipy.special is available with numba)
-
-def _student_t_sf2(t: float, dof: int) -> float:
-    """Two-sided p value ``P(|T| > |t|)`` of Student's t with ``dof`` degrees of freedom."""
-    from scipy.special import betainc
-    t = abs(float(t))
-    if not np.isfinite(t):
-        return 0.0
-    return float(betainc(0.5 * dof, 0.5, dof / (dof + t * t)))
-
-
-def _normal_sf2(z: float) -> float:
-    """Two-sided p value of a standard normal."""
-    return float(math.erfc(abs(z) / math.sqrt(2.0)))
-
-
-def _chi2_sf(x: float, dof: int) -> float:
-    from scipy.special import gammaincc
-    return float(gammaincc(0.5 * dof, 0.5 * x))
-
-
-def _student_t_quantile(q: float, dof: int) -> float:
-    from scipy.special import stdtrit
-    return float(stdtrit(dof, q))
-
-
-# ---------------------------------------------------------------------------------------------
 # weighted linear regression in log-log
 
 def _design(u: np.ndarray, quadratic: bool) -> np.ndarray:
@@ -232,9 +206,9 @@ def _curvature_test(u, v, w, known_sigma: bool) -> float:
     k = len(u)
     coef, cov, rss, _ = _wls(u, v, w, quadratic=True)
     if known_sigma:
-        p_curv = _normal_sf2(coef[2] / math.sqrt(cov[2, 2]))
+        p_curv = 2.0 * float(stats.norm.sf(abs(coef[2]) / math.sqrt(cov[2, 2])))
         _, _, rss_line, _ = _wls(u, v, w)
-        p_chi2 = _chi2_sf(rss_line, k - 2)
+        p_chi2 = float(stats.chi2.sf(rss_line, k - 2))
         return min(p_curv, p_chi2)
     dof = k - 3
     variance = rss / dof
@@ -242,7 +216,7 @@ def _curvature_test(u, v, w, known_sigma: bool) -> float:
         # an exact parabola or line: curved iff the coefficient is not round-off
         scale = max(1.0, float(np.abs(v).max()))
         return 1.0 if abs(coef[2]) <= 1e-12 * scale else 0.0
-    return _student_t_sf2(coef[2] / math.sqrt(variance * cov[2, 2]), dof)
+    return 2.0 * float(stats.t.sf(abs(coef[2]) / math.sqrt(variance * cov[2, 2]), dof))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -455,13 +429,11 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
     coef, se, _, reduced_chi2 = _line_fit(u, v, w, known)
     slope, se_slope = float(coef[1]), float(se[1])
     residual_std = float(np.std(v - coef[0] - coef[1] * u, ddof=2))
-    if known:
-        quantile = lambda q: float(np.sqrt(2.0) * _erfinv(2.0 * q - 1.0))  # noqa: E731
-    else:
-        quantile = lambda q: _student_t_quantile(q, k - 2)  # noqa: E731
+    # quantiles of the regression intervals: normal with known errors, else Student t
+    distribution = stats.norm() if known else stats.t(k - 2)
     intervals = {}
     for name, level in (("68", 0.6827), ("95", 0.95)):
-        q = quantile(0.5 + level / 2)
+        q = float(distribution.ppf(0.5 + level / 2))
         intervals["t" + name] = (slope - q * se_slope, slope + q * se_slope)
     if n_bootstrap > 0 and se_slope > 0.0:
         generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -501,11 +473,6 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
 
 def _floats(pair):
     return tuple(float(value) for value in pair)
-
-
-def _erfinv(y: float) -> float:
-    from scipy.special import erfinv
-    return float(erfinv(y))
 
 
 def deviation(y, reference, *, relative=True, yerr=None, reference_err=None):
