@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from filsed_mpi.analysis.fits import FitError, asymptotic_window, deviation, fit_deviation, fit_power_law
+from filsed_mpi.analysis.fits import (FitError, asymptotic_window, deviation, fit_deviation,
+                                      fit_power_law)
 
 
 def noisy_power_law(x, exponent, sigma, rng, prefactor=2.0):
@@ -89,7 +90,7 @@ def test_window_ignores_a_saturation_at_small_x():
 def test_slow_correction_bias_stays_at_the_noise_level():
     # 1 / (1 + x^2): the correction decays only as x^-2 against 1% noise. Where it drops below
     # what the curvature test resolves it still biases the slope by ~ the statistical error:
-    # the known limit of any window rule (MODEL.md 7 laws are tested with their own windows)
+    # the known limit of any window rule (docs/model.md §7 laws are tested with their own windows)
     rng = np.random.default_rng(4)
     x = np.geomspace(0.05, 20.0, 26)
     y = 1.0 / (1.0 + x**2) * np.exp(0.01 * rng.standard_normal(x.size))
@@ -100,7 +101,7 @@ def test_slow_correction_bias_stays_at_the_noise_level():
 
 
 def test_law_stated_at_small_x_uses_the_small_end():
-    # A ~ B for small B, saturating at large B (MODEL.md 7, single filament)
+    # A ~ B for small B, saturating at large B (docs/model.md §7, single filament)
     rng = np.random.default_rng(5)
     B = np.geomspace(1.0, 1000.0, 25)
     A = 0.01 * B / (1.0 + (B / 100.0) ** 2) ** 0.5 * np.exp(0.01 * rng.standard_normal(B.size))
@@ -122,7 +123,7 @@ def test_known_errors_sharpen_the_window_on_nearly_deterministic_data():
 
 
 def test_deviation_from_isolated_filament_and_its_sign():
-    # v = v0 (1 + 0.4 / d) above v0; A = A0 (1 - 0.2 d^-3) below A0 (MODEL.md 7, scene I)
+    # v = v0 (1 + 0.4 / d) above v0; A = A0 (1 - 0.2 d^-3) below A0 (docs/model.md §7, scene I)
     rng = np.random.default_rng(8)
     d = np.geomspace(0.5, 8.0, 12)
     v0, A0 = 1.5, 0.3

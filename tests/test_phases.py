@@ -1,11 +1,13 @@
-"""Scene-III outcomes and the B*(d) bisection (filsed_mpi.analysis.phases) on analytic trajectories."""
+"""Scene-III outcomes and the B*(d) bisection (filsed_mpi.analysis.phases) on analytic
+trajectories."""
 import math
 
 import numpy as np
 import pytest
 
 from filsed_mpi.analysis.phases import (NonMonotoneError, PhaseThresholds, bisect_threshold,
-                               classify_pair, next_points, threshold_bracket, turning_points)
+                                        classify_pair, next_points, threshold_bracket,
+                                        turning_points)
 
 T = np.linspace(0.0, 20.0, 201)   # tau_c, output every 0.1 tau_c
 L_PAIR = 1.0                      # com distance minus the gap: d = 0.5 starts at 1.5 L

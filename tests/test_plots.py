@@ -5,7 +5,7 @@ from matplotlib.figure import Figure
 
 from filsed_mpi.analysis.fits import fit_deviation, fit_power_law
 from filsed_mpi.analysis.plots import (LABELS, amplitude_vs_B, deviation_figure, phase_diagram,
-                              power_law_figure, save_figure, time_series_figure)
+                                       power_law_figure, save_figure, time_series_figure)
 
 
 def legend_texts(ax):

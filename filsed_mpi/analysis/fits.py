@@ -1,6 +1,6 @@
 """Power-law fits ``y = C x^p`` of gathered observables, with honest uncertainties.
 
-The laws of MODEL.md 7 are asymptotic: ``A - A0 ~ d^-3`` and ``v - v0 ~ d^-1`` (scene I),
+The laws of docs/model.md §7 are asymptotic: ``A - A0 ~ d^-3`` and ``v - v0 ~ d^-1`` (scene I),
 ``v_r ~ d^-2`` (scene II), ``D ~ d^-2`` (scene III) hold at large ``d``; ``A ~ B`` holds at
 small ``B`` (single filament). A fit therefore needs (i) a window, chosen by a rule and not by
 hand, over which the data are in the asymptotic regime, and (ii) an uncertainty of the exponent
@@ -33,11 +33,11 @@ window's statistics instead of noisy pairwise slopes, so noise alone does not sh
 bend is rejected once it exceeds the noise; taking the largest passing window minimises the
 variance among windows that show no bias. Limit: a correction that decays slowly (relative
 size ``x^-2`` against 1% scatter, say) can pass the test where it still biases the exponent by
-about one standard error; ``window_shift`` and a comparison with ``ci95`` show it. On noise-free data (deterministic simulations) any
-bend is significant and the rule falls back to the trailing windows where the bend is below
-round-off or to the smallest window: then compare ``exponent`` with ``window_shift`` (the change
-of the exponent when one more pre-asymptotic point is included), which measures the systematic
-error the regression cannot see.
+about one standard error; ``window_shift`` and a comparison with ``ci95`` show it. On
+noise-free data (deterministic simulations) any bend is significant and the rule falls back to
+the trailing windows where the bend is below round-off or to the smallest window: then compare
+``exponent`` with ``window_shift`` (the change of the exponent when one more pre-asymptotic
+point is included), which measures the systematic error the regression cannot see.
 
 Uncertainty
 -----------
@@ -112,7 +112,7 @@ class PowerLawFit:
     reduced_chi2 : float
         Only with ``yerr``; NaN otherwise.
     expected : float or None
-        Exponent to compare with (e.g. the paper's, MODEL.md 7).
+        Exponent to compare with (e.g. the paper's, docs/model.md §7).
     asymptote : str
         ``"large"`` or ``"small"``: which end of ``x`` the law is stated at.
     n_bootstrap : int
@@ -375,7 +375,7 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
         Absolute standard errors of ``y`` (e.g. from the runs' error estimates). Enables the
         weighted fit with known variances.
     expected : float, optional
-        Exponent to compare with (MODEL.md 7), carried into the result.
+        Exponent to compare with (docs/model.md §7), carried into the result.
     asymptote : {"large", "small"}
         End of ``x`` at which the law is stated.
     min_points : int
@@ -462,8 +462,8 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
     return PowerLawFit(
         exponent=slope, stderr=se_slope, ci68=_floats(hull["68"]), ci95=_floats(hull["95"]),
         ci68_bootstrap=_floats(intervals["b68"]), ci95_bootstrap=_floats(intervals["b95"]),
-        ci68_t=_floats(intervals["t68"]), ci95_t=_floats(intervals["t95"]), prefactor=float(np.exp(coef[0])),
-        log_prefactor_stderr=float(se[0]), sign=sign,
+        ci68_t=_floats(intervals["t68"]), ci95_t=_floats(intervals["t95"]),
+        prefactor=float(np.exp(coef[0])), log_prefactor_stderr=float(se[0]), sign=sign,
         window=(float(x_arr[idx].min()), float(x_arr[idx].max())), n_points=int(k),
         n_usable=int(candidates.size), mask=mask, window_accepted=bool(accepted),
         curvature_pvalue=float(pvalue), window_shift=shift, residual_std=residual_std,
@@ -481,7 +481,7 @@ def deviation(y, reference, *, relative=True, yerr=None, reference_err=None):
     Parameters
     ----------
     y : array_like
-        Observable of the pair (e.g. ``A`` or ``v``, MODEL.md 6) at each distance.
+        Observable of the pair (e.g. ``A`` or ``v``, docs/model.md §6) at each distance.
     reference : float or array_like
         The isolated filament's value ``A0`` or ``v0(B)`` (broadcast against ``y``).
     relative : bool
@@ -517,7 +517,7 @@ def fit_deviation(x, y, reference, *, relative=True, yerr=None, reference_err=No
     """Fit ``|y / y0 - 1|`` (or ``|y - y0|``) against ``x``: e.g. ``|v / v0 - 1| ~ d^-1``.
 
     The sign of the deviation (``+1`` when ``y > y0``, e.g. a pair sedimenting faster than
-    the isolated filament, MODEL.md 7) is ``PowerLawFit.sign``. Points where the deviation is
+    the isolated filament, docs/model.md §7) is ``PowerLawFit.sign``. Points where the deviation is
     exactly zero cannot be fitted in log-log and raise ``FitError``.
 
     Parameters

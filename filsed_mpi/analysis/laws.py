@@ -1,4 +1,4 @@
-"""The paper's power laws and claims (docs/model.md §7) as two tables, with their fits and verdicts.
+"""The paper's power laws and claims (docs/model.md §7) as two tables, their fits, verdicts.
 
 - ``LAWS``: one ``Law`` row per power law ``quantity ~ x^p``: scene, observable, measurement
   (``measure.value_at``: ``final``, ``short``, ``tail``, ``turn``), abscissa, the paper's

@@ -25,7 +25,7 @@ Measurements (units of docs/model.md §3; filament 1 unless said)
 - *long time* (``tail``) ``v_x``: mean of ``v_x`` over the tail (last half) of the run, the
   window ``phases.classify_pair`` judges the outcome on.
 - *turning time* (``turn``) of a tilted single filament (``simulate --tilt``, the config field
-  ``tilt``): the first time at which its tilt, ``observables.tilt_angle``, has fallen to
+  ``tilt``): the first time at which its tilt, ``simulation.observables.tilt_angle``, has fallen to
   ``1/e`` of its starting value, interpolated linearly between the two samples around the
   crossing (``turning_time``); NaN when the run ends before. A straight tilted rod does not
   turn (``omega(0) = 0``); it turns back as it bends, so this time grows like ``1/B`` at small

@@ -1,13 +1,16 @@
-"""Outcomes of the collinear pair (scene III, MODEL.md 5-6) and the threshold ``B*(d)``.
+"""Outcomes of the collinear pair (scene III, docs/model.md §5-6) and the threshold ``B*(d)``.
 
-Two pure pieces for the gather step, no files, no MPI:
+Two pure pieces, no files, no MPI:
 
-- ``classify_pair`` turns one scene-III trajectory (time series of MODEL.md 6) into one of
-  ``approach``, ``separate``, ``collide``, ``unsteady`` or ``undecided``;
-- ``threshold_bracket`` / ``next_points`` / ``bisect_threshold`` locate ``B*(d)`` (MODEL.md 7:
-  below it the pair tilts, rotates and approaches; above it the filaments separate) by
-  bisection in ``log B``. A sweep runner calls ``next_points(known, tol, n=free_ranks,
-  pending=running)`` whenever ranks are free and hands the proposed ``B`` out as tasks.
+- ``classify_pair`` turns one scene-III trajectory (time series of docs/model.md §6) into one
+  of ``approach``, ``separate``, ``collide``, ``unsteady`` or ``undecided``
+  (``analysis.measure.classify_run`` applies it to a run, for the report's phase diagram);
+- ``threshold_bracket`` / ``next_points`` / ``bisect_threshold`` locate ``B*(d)``
+  (docs/model.md §7: below it the pair tilts, rotates and approaches; above it the filaments
+  separate) by bisection in ``log B``. The threshold driver (``sweep.threshold``) runs it in
+  rounds: per ``d``, ``next_points(known, tol, n=ranks)`` proposes the ``B`` of the next round,
+  one ordinary sweep, and the classified runs join ``known``; ``bisect_threshold`` is the
+  serial form, one evaluation at a time.
 
 Classification rule (``classify_pair``; thresholds in ``PhaseThresholds``)
 ---------------------------------------------------------------------------
@@ -17,7 +20,7 @@ duration, because every pair starts with a transient (at ``B = 1000, d = 0.5`` t
 mass first approach by 0.04 L, then separate for good). In order:
 
 1. ``collide`` if the run's outcome flag is ``"collide"`` (it stopped at the first contact,
-   MODEL.md 2) or, with ``contact_distance`` set, the closest-bead separation reached it.
+   docs/model.md §2) or, with ``contact_distance`` set, the closest-bead separation reached it.
 2. ``undecided`` if the run ``failed`` or the tail holds fewer than ``min_tail_samples``
    (default 8) samples.
 3. ``unsteady`` if, in the tail, any of these oscillates at least ``min_reversals`` (default 2)
@@ -33,7 +36,7 @@ mass first approach by 0.04 L, then separate for good). In order:
    significant if ``|m| > trend_sigmas * se`` (``trend_sigmas = 3``) *and* the change over the
    tail ``|m| T_tail`` exceeds ``min_relative_change`` (0.5%) of the mean distance. ``m < 0``
    is ``approach``, ``m > 0`` ``separate``. If ``v_x`` is given, its tail mean must agree
-   (``v_x > 0`` approaching, MODEL.md 6) or be within ``+-h_v`` of zero; a significant
+   (``v_x > 0`` approaching, docs/model.md §6) or be within ``+-h_v`` of zero; a significant
    disagreement gives ``undecided``.
 5. ``undecided`` otherwise (no significant drift: run longer).
 
@@ -176,11 +179,11 @@ def classify_pair(t, com_separation, separation=None, tilt=None, v_x=None,
     separation : array_like, (n,), optional
         Closest beads of different filaments, ``L`` (used for the contact test).
     tilt : array_like, (n,) or (n, 2), optional
-        Tilt of each filament, rad (MODEL.md 6, ``observables.tilt_angle``).
+        Tilt of each filament, rad (docs/model.md §6, ``simulation.observables.tilt_angle``).
     v_x : array_like, (n,), optional
         Relative axial velocity, ``L / tau_c``, positive when approaching.
     run_outcome : str
-        The run's flag (``solver.OUTCOMES``): ``completed``, ``collide``, ``failed``,
+        The run's flag (``simulation.solver.OUTCOMES``): ``completed``, ``collide``, ``failed``,
         ``stopped``.
     thresholds : PhaseThresholds
 

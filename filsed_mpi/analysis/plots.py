@@ -1,8 +1,8 @@
-"""Publication figures from gathered results (plain arrays and tables), MODEL.md 6-7.
+"""Publication figures from gathered results (plain arrays and tables), docs/model.md §6-7.
 
 Every function takes arrays, returns a ``matplotlib.figure.Figure`` built without pyplot (no
 display, no global figure state; rendering through the Agg canvas), and saves it as PNG and PDF
-when ``path`` is given. Units follow MODEL.md 3: lengths in ``L``, times in ``tau_c``,
+when ``path`` is given. Units follow docs/model.md §3: lengths in ``L``, times in ``tau_c``,
 velocities in ``L / tau_c``; ``B = F_e L^2 / kappa`` is dimensionless. Power laws are drawn on
 log-log axes with the fitted law (``fits.PowerLawFit``) over its window, its exponent with the
 standard error in the legend, and the paper's exponent as a dashed reference line.
@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 logger = logging.getLogger(__name__)
 
-#: Axis labels with units (MODEL.md 3, 6).
+#: Axis labels with units (docs/model.md §3, §6).
 LABELS = {
     "B": r"$B = F_e L^2/\kappa$",
     "d": r"$d$ [$L$]",
@@ -30,7 +30,7 @@ LABELS = {
     "separation": r"separation [$L$]",
 }
 
-#: Marker, colour and legend text per scene-III outcome (MODEL.md 6).
+#: Marker, colour and legend text per scene-III outcome (docs/model.md §6).
 OUTCOME_STYLE = {
     "approach": dict(marker="v", color="tab:blue", label="approach"),
     "collide": dict(marker="x", color="tab:purple", label="collide"),
@@ -99,7 +99,7 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
     yerr : array_like, optional
         Error bars of ``y``.
     expected : float, optional
-        Reference exponent (MODEL.md 7); defaults to ``fit.expected``.
+        Reference exponent (docs/model.md §7); defaults to ``fit.expected``.
     data_label : str
     ax : matplotlib.axes.Axes, optional
         Draw into it (panel of a larger figure) instead of a new figure.
@@ -143,7 +143,7 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
 
 
 def amplitude_vs_B(B, A, fit=None, *, expected=1.0, yerr=None, path=None):
-    """Single filament: bending amplitude ``A`` (``L``) against ``B`` (MODEL.md 7).
+    """Single filament: bending amplitude ``A`` (``L``) against ``B`` (docs/model.md §7).
 
     Log-log; the linear regime ``A ~ B`` (``B < 50``) is the reference line, the saturation
     near ``B ~ 200`` shows as points outside the fit window (use
