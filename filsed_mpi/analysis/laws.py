@@ -348,47 +348,50 @@ def deviation_signs(key, name):
     return notes
 
 
-def _scene_II(ev):
-    return ev.runs.select("II")
+def per_run(scene, value_of, describe):
+    """Measure: ``value_of(runs, row)`` of every run of ``scene`` (the finding's value, a list)
+    and ``describe(values, rows)``, the lines."""
+    def measure(ev):
+        rows = ev.runs.select(scene)
+        if not rows:
+            return None
+        values = [value_of(ev.runs, row) for row in rows]
+        return Finding(values, describe(values, rows))
+    return measure
 
 
-def pair_approach(ev):
-    """Per scene-II run: the change of the centre distance over the run (< 0: approach)."""
-    rows = _scene_II(ev)
-    if not rows:
-        return None
-    changes = [ev.runs.series(r)["com_separation"][-1] - ev.runs.series(r)["com_separation"][0]
-               for r in rows]
-    approach = sum(c < 0 for c in changes)
+def centre_distance_drift(runs, row):
+    """The change of the centre distance over the run, ``L`` (< 0: approach)."""
+    separation = runs.series(row)["com_separation"]
+    return separation[-1] - separation[0]
+
+
+def approach_lines(changes, rows):
     collided = sum(r.get("outcome") == "collide" for r in rows)
-    return Finding(changes, [f"{approach}/{len(rows)} runs approach (centre distance falls); "
-                             f"{collided} collided within t_end = {rows[0]['t_end']:g} tau_c"])
+    return [f"{sum(c < 0 for c in changes)}/{len(rows)} runs approach (centre distance falls); "
+            f"{collided} collided within t_end = {rows[0]['t_end']:g} tau_c"]
 
 
-def relative_velocity(ev):
-    """Per scene-II run: ``v_r`` at ``T_SHORT`` (> 0: the upper filament is faster)."""
-    rows = _scene_II(ev)
-    if not rows:
-        return None
-    v_r = [value_at(ev.runs.series(r), "v_r", "short")[0] for r in rows]
-    return Finding(v_r, [f"v_r > 0 at t = {T_SHORT:g} in {sum(v > 0 for v in v_r)}/{len(rows)} "
-                         f"runs"])
+def relative_velocity(runs, row):
+    """``v_r`` at ``T_SHORT`` (> 0: the upper filament is faster), ``L / tau_c``."""
+    return value_at(runs.series(row), "v_r", "short")[0]
 
 
-def bending_difference(ev):
-    """Per scene-II run: ``A_upper - A_lower`` at the sample at or after ``T_SHORT``."""
-    rows = _scene_II(ev)
-    if not rows:
-        return None
-    differences = []
-    for r in rows:
-        s = ev.runs.series(r)
-        A = s["A"][min(int(np.searchsorted(s["t"], T_SHORT)), len(s["t"]) - 1)]
-        differences.append(A[1] - A[0])
+def faster_lines(v_r, rows):
+    return [f"v_r > 0 at t = {T_SHORT:g} in {sum(v > 0 for v in v_r)}/{len(rows)} runs"]
+
+
+def bending_difference(runs, row):
+    """``A_upper - A_lower`` at the sample at or after ``T_SHORT``, ``L``."""
+    s = runs.series(row)
+    A = s["A"][min(int(np.searchsorted(s["t"], T_SHORT)), len(s["t"]) - 1)]
+    return A[1] - A[0]
+
+
+def bending_lines(differences, rows):
     more = sum(a > 0 for a in differences)
-    return Finding(differences, [
-        f"A_upper - A_lower at t = {T_SHORT:g}: {more}/{len(rows)} runs positive, "
-        f"range [{min(differences):.2e}, {max(differences):.2e}] L"])
+    return [f"A_upper - A_lower at t = {T_SHORT:g}: {more}/{len(rows)} runs positive, "
+            f"range [{min(differences):.2e}, {max(differences):.2e}] L"]
 
 
 def upper_bends(differences):
@@ -468,14 +471,16 @@ CLAIMS = (
     Claim("Scene I: A changes with d as d^-3", "A/A0-1 (I)"),
     Claim("Scene I: v increases above v0 as d^-1", "v/v0-1 (I)",
           notes=deviation_signs("v/v0-1 (I)", "v - v0")),
-    Claim("Scene II: the filaments approach and eventually collide", pair_approach,
+    Claim("Scene II: the filaments approach and eventually collide",
+          per_run("II", centre_distance_drift, approach_lines),
           holds_if(lambda changes: all(c < 0 for c in changes))),
     Claim("Scene II: v_r ~ d^-2", "v_r (II)"),
     Claim("Scene II: v ~ d^-1", "v/v0-1 (II)"),
-    Claim("Scene II: the upper filament moves faster", relative_velocity,
+    Claim("Scene II: the upper filament moves faster",
+          per_run("II", relative_velocity, faster_lines),
           holds_if(lambda v_r: all(v > 0 for v in v_r))),
     Claim("Scene II: the upper filament bends less (one place) / more (another)",
-          bending_difference, upper_bends),
+          per_run("II", bending_difference, bending_lines), upper_bends),
     Claim("Scene III short times: D ~ d^-2", "D (III)"),
     Claim("Scene III short times: A changes as d^-2", "A/A0-1 (III)"),
     Claim("Scene III short times: v_s - v0 ~ d^-1", "v_s/v0-1 (III)"),
