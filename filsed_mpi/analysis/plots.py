@@ -49,6 +49,13 @@ def new_figure(width=3.4, height=2.6):
     return fig, ax
 
 
+def _figure_of(ax):
+    """``(figure, axes)``: a new figure, or the one ``ax`` (a panel) belongs to."""
+    if ax is None:
+        return new_figure()
+    return ax.figure, ax
+
+
 def save_figure(fig, path, formats=("png", "pdf")):
     """Write ``fig`` to ``path`` with each suffix in ``formats``; returns the paths."""
     stem = Path(path)
@@ -110,10 +117,7 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = new_figure()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_of(ax)
     x = np.asarray(x, dtype=float)
     y_abs = np.abs(np.asarray(y, dtype=float))
     inside = fit.mask if fit is not None else np.ones(x.size, dtype=bool)
@@ -181,10 +185,7 @@ def phase_diagram(B, d, outcome, threshold=None, *, path=None, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = new_figure()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_of(ax)
     B = np.asarray(B, dtype=float)
     d = np.asarray(d, dtype=float)
     outcome = np.asarray(outcome, dtype=object)
@@ -236,10 +237,7 @@ def time_series_figure(t, series_by_label, ylabel, *, xlabel=LABELS["t"], logy=F
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = new_figure()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_of(ax)
     for label, values in series_by_label.items():
         times = np.asarray(t[label] if isinstance(t, dict) else t, dtype=float)
         values = np.asarray(values, dtype=float)
