@@ -25,7 +25,7 @@ import os
 import h5py
 import numpy as np
 
-from ..store import atomic
+from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 from ..store.sweepdir import SweepDirectory
 
 logger = logging.getLogger(__name__)
@@ -129,7 +129,7 @@ def write_csv(path: str, table: ResultsTable) -> None:
     for row in table.rows:
         writer.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v)
                          for k, v in row.items()})
-    atomic.write_text(path, buffer.getvalue())
+    write_text(path, buffer.getvalue())
 
 
 def write_hdf5(path: str, table: ResultsTable) -> None:
@@ -151,7 +151,7 @@ def write_hdf5(path: str, table: ResultsTable) -> None:
             if base in table.units:
                 group[name].attrs["units"] = table.units[base]
 
-    atomic.write_hdf5(path, write)
+    write_hdf5_atomically(path, write)
 
 
 def format_table(table: ResultsTable, columns=None, limit=None) -> str:
