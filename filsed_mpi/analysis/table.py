@@ -100,7 +100,8 @@ def gather(directory, write: bool = True) -> ResultsTable:
     rows, units = [], {}
     for task_id, entry in sweep.read_manifest()["tasks"].items():
         name = entry["name"]
-        if sweep.is_finished(name) and os.path.exists(sweep.summary_path(name)):
+        # both files present: what is there is tabulated (verifying it is the runner's job)
+        if os.path.exists(sweep.result_path(name)) and os.path.exists(sweep.summary_path(name)):
             summary = sweep.read_summary(name)
             units.update(summary.get("units", {}))
             rows.append(summary_row(summary))
