@@ -3,8 +3,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from filsed_mpi.analysis.fits import FitError, asymptotic_window, deviation, fit_deviation, fit_power_law
+from filsed_mpi.analysis.fits import (FitError, asymptotic_window, deviation, fit_deviation,
+                                      fit_power_law)
 
 
 def noisy_power_law(x, exponent, sigma, rng, prefactor=2.0):
@@ -88,7 +90,7 @@ def test_window_ignores_a_saturation_at_small_x():
 def test_slow_correction_bias_stays_at_the_noise_level():
     # 1 / (1 + x^2): the correction decays only as x^-2 against 1% noise. Where it drops below
     # what the curvature test resolves it still biases the slope by ~ the statistical error:
-    # the known limit of any window rule (MODEL.md 7 laws are tested with their own windows)
+    # the known limit of any window rule (docs/model.md §7 laws are tested with their own windows)
     rng = np.random.default_rng(4)
     x = np.geomspace(0.05, 20.0, 26)
     y = 1.0 / (1.0 + x**2) * np.exp(0.01 * rng.standard_normal(x.size))
@@ -99,7 +101,7 @@ def test_slow_correction_bias_stays_at_the_noise_level():
 
 
 def test_law_stated_at_small_x_uses_the_small_end():
-    # A ~ B for small B, saturating at large B (MODEL.md 7, single filament)
+    # A ~ B for small B, saturating at large B (docs/model.md §7, single filament)
     rng = np.random.default_rng(5)
     B = np.geomspace(1.0, 1000.0, 25)
     A = 0.01 * B / (1.0 + (B / 100.0) ** 2) ** 0.5 * np.exp(0.01 * rng.standard_normal(B.size))
@@ -121,7 +123,7 @@ def test_known_errors_sharpen_the_window_on_nearly_deterministic_data():
 
 
 def test_deviation_from_isolated_filament_and_its_sign():
-    # v = v0 (1 + 0.4 / d) above v0; A = A0 (1 - 0.2 d^-3) below A0 (MODEL.md 7, scene I)
+    # v = v0 (1 + 0.4 / d) above v0; A = A0 (1 - 0.2 d^-3) below A0 (docs/model.md §7, scene I)
     rng = np.random.default_rng(8)
     d = np.geomspace(0.5, 8.0, 12)
     v0, A0 = 1.5, 0.3
@@ -174,3 +176,26 @@ def test_row_for_a_table_has_no_arrays_and_is_deterministic():
     assert row["ci95"] == second.ci95
     assert math.isfinite(row["z_expected"])
     assert first.label().startswith("p = -1.0") or first.label().startswith("p = -0.9")
+
+
+def test_regression_intervals_are_student_t_or_normal_and_the_window_test_is_a_t_test():
+    """Without errors: Student t with n - 2 degrees of freedom around the slope, and the
+    curvature test is a two-sided t test with n - 3; with known errors: normal quantiles."""
+    rng = np.random.default_rng(11)
+    x = np.geomspace(1.0, 10.0, 7)
+    y = noisy_power_law(x, -2.0, 0.05, rng)
+    fit = fit_power_law(x, y, window=(0.0, np.inf), n_bootstrap=0)
+    for interval, level in ((fit.ci68_t, 0.6827), (fit.ci95_t, 0.95)):
+        q = stats.t.ppf(0.5 + level / 2, x.size - 2)
+        np.testing.assert_allclose(interval, (fit.exponent - q * fit.stderr,
+                                              fit.exponent + q * fit.stderr), rtol=1e-12)
+    u, v = np.log(x), np.log(y)
+    X = np.column_stack([np.ones_like(u), u, (u - u.mean()) ** 2])
+    coef, rss, *_ = np.linalg.lstsq(X, v, rcond=None)
+    se_c = math.sqrt(rss[0] / (x.size - 3) * np.linalg.inv(X.T @ X)[2, 2])
+    assert fit.curvature_pvalue == pytest.approx(2 * stats.t.sf(abs(coef[2]) / se_c, x.size - 3),
+                                                 rel=1e-9)
+    known = fit_power_law(x, y, yerr=0.05 * y, window=(0.0, np.inf), n_bootstrap=0)
+    q = stats.norm.ppf(0.975)
+    np.testing.assert_allclose(known.ci95_t, (known.exponent - q * known.stderr,
+                                              known.exponent + q * known.stderr), rtol=1e-12)

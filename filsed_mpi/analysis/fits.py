@@ -1,6 +1,6 @@
 """Power-law fits ``y = C x^p`` of gathered observables, with honest uncertainties.
 
-The laws of MODEL.md 7 are asymptotic: ``A - A0 ~ d^-3`` and ``v - v0 ~ d^-1`` (scene I),
+The laws of docs/model.md §7 are asymptotic: ``A - A0 ~ d^-3`` and ``v - v0 ~ d^-1`` (scene I),
 ``v_r ~ d^-2`` (scene II), ``D ~ d^-2`` (scene III) hold at large ``d``; ``A ~ B`` holds at
 small ``B`` (single filament). A fit therefore needs (i) a window, chosen by a rule and not by
 hand, over which the data are in the asymptotic regime, and (ii) an uncertainty of the exponent
@@ -33,11 +33,11 @@ window's statistics instead of noisy pairwise slopes, so noise alone does not sh
 bend is rejected once it exceeds the noise; taking the largest passing window minimises the
 variance among windows that show no bias. Limit: a correction that decays slowly (relative
 size ``x^-2`` against 1% scatter, say) can pass the test where it still biases the exponent by
-about one standard error; ``window_shift`` and a comparison with ``ci95`` show it. On noise-free data (deterministic simulations) any
-bend is significant and the rule falls back to the trailing windows where the bend is below
-round-off or to the smallest window: then compare ``exponent`` with ``window_shift`` (the change
-of the exponent when one more pre-asymptotic point is included), which measures the systematic
-error the regression cannot see.
+about one standard error; ``window_shift`` and a comparison with ``ci95`` show it. On
+noise-free data (deterministic simulations) any bend is significant and the rule falls back to
+the trailing windows where the bend is below round-off or to the smallest window: then compare
+``exponent`` with ``window_shift`` (the change of the exponent when one more pre-asymptotic
+point is included), which measures the systematic error the regression cannot see.
 
 Uncertainty
 -----------
@@ -58,6 +58,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from scipy import stats
 
 logger = logging.getLogger(__name__)
 
@@ -111,7 +112,7 @@ class PowerLawFit:
     reduced_chi2 : float
         Only with ``yerr``; NaN otherwise.
     expected : float or None
-        Exponent to compare with (e.g. the paper's, MODEL.md 7).
+        Exponent to compare with (e.g. the paper's, docs/model.md §7).
     asymptote : str
         ``"large"`` or ``"small"``: which end of ``x`` the law is stated at.
     n_bootstrap : int
@@ -173,33 +174,6 @@ class PowerLawFit:
 
 
 # ---------------------------------------------------------------------------------------------
-# distributions without scipy.stats (kept light; scipy.special is available with numba)
-
-def _student_t_sf2(t: float, dof: int) -> float:
-    """Two-sided p value ``P(|T| > |t|)`` of Student's t with ``dof`` degrees of freedom."""
-    from scipy.special import betainc
-    t = abs(float(t))
-    if not np.isfinite(t):
-        return 0.0
-    return float(betainc(0.5 * dof, 0.5, dof / (dof + t * t)))
-
-
-def _normal_sf2(z: float) -> float:
-    """Two-sided p value of a standard normal."""
-    return float(math.erfc(abs(z) / math.sqrt(2.0)))
-
-
-def _chi2_sf(x: float, dof: int) -> float:
-    from scipy.special import gammaincc
-    return float(gammaincc(0.5 * dof, 0.5 * x))
-
-
-def _student_t_quantile(q: float, dof: int) -> float:
-    from scipy.special import stdtrit
-    return float(stdtrit(dof, q))
-
-
-# ---------------------------------------------------------------------------------------------
 # weighted linear regression in log-log
 
 def _design(u: np.ndarray, quadratic: bool) -> np.ndarray:
@@ -232,9 +206,9 @@ def _curvature_test(u, v, w, known_sigma: bool) -> float:
     k = len(u)
     coef, cov, rss, _ = _wls(u, v, w, quadratic=True)
     if known_sigma:
-        p_curv = _normal_sf2(coef[2] / math.sqrt(cov[2, 2]))
+        p_curv = 2.0 * float(stats.norm.sf(abs(coef[2]) / math.sqrt(cov[2, 2])))
         _, _, rss_line, _ = _wls(u, v, w)
-        p_chi2 = _chi2_sf(rss_line, k - 2)
+        p_chi2 = float(stats.chi2.sf(rss_line, k - 2))
         return min(p_curv, p_chi2)
     dof = k - 3
     variance = rss / dof
@@ -242,7 +216,7 @@ def _curvature_test(u, v, w, known_sigma: bool) -> float:
         # an exact parabola or line: curved iff the coefficient is not round-off
         scale = max(1.0, float(np.abs(v).max()))
         return 1.0 if abs(coef[2]) <= 1e-12 * scale else 0.0
-    return _student_t_sf2(coef[2] / math.sqrt(variance * cov[2, 2]), dof)
+    return 2.0 * float(stats.t.sf(abs(coef[2]) / math.sqrt(variance * cov[2, 2]), dof))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -401,7 +375,7 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
         Absolute standard errors of ``y`` (e.g. from the runs' error estimates). Enables the
         weighted fit with known variances.
     expected : float, optional
-        Exponent to compare with (MODEL.md 7), carried into the result.
+        Exponent to compare with (docs/model.md §7), carried into the result.
     asymptote : {"large", "small"}
         End of ``x`` at which the law is stated.
     min_points : int
@@ -455,13 +429,11 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
     coef, se, _, reduced_chi2 = _line_fit(u, v, w, known)
     slope, se_slope = float(coef[1]), float(se[1])
     residual_std = float(np.std(v - coef[0] - coef[1] * u, ddof=2))
-    if known:
-        quantile = lambda q: float(np.sqrt(2.0) * _erfinv(2.0 * q - 1.0))  # noqa: E731
-    else:
-        quantile = lambda q: _student_t_quantile(q, k - 2)  # noqa: E731
+    # quantiles of the regression intervals: normal with known errors, else Student t
+    distribution = stats.norm() if known else stats.t(k - 2)
     intervals = {}
     for name, level in (("68", 0.6827), ("95", 0.95)):
-        q = quantile(0.5 + level / 2)
+        q = float(distribution.ppf(0.5 + level / 2))
         intervals["t" + name] = (slope - q * se_slope, slope + q * se_slope)
     if n_bootstrap > 0 and se_slope > 0.0:
         generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -490,8 +462,8 @@ def fit_power_law(x, y, *, yerr=None, expected=None, asymptote="large",
     return PowerLawFit(
         exponent=slope, stderr=se_slope, ci68=_floats(hull["68"]), ci95=_floats(hull["95"]),
         ci68_bootstrap=_floats(intervals["b68"]), ci95_bootstrap=_floats(intervals["b95"]),
-        ci68_t=_floats(intervals["t68"]), ci95_t=_floats(intervals["t95"]), prefactor=float(np.exp(coef[0])),
-        log_prefactor_stderr=float(se[0]), sign=sign,
+        ci68_t=_floats(intervals["t68"]), ci95_t=_floats(intervals["t95"]),
+        prefactor=float(np.exp(coef[0])), log_prefactor_stderr=float(se[0]), sign=sign,
         window=(float(x_arr[idx].min()), float(x_arr[idx].max())), n_points=int(k),
         n_usable=int(candidates.size), mask=mask, window_accepted=bool(accepted),
         curvature_pvalue=float(pvalue), window_shift=shift, residual_std=residual_std,
@@ -503,18 +475,13 @@ def _floats(pair):
     return tuple(float(value) for value in pair)
 
 
-def _erfinv(y: float) -> float:
-    from scipy.special import erfinv
-    return float(erfinv(y))
-
-
 def deviation(y, reference, *, relative=True, yerr=None, reference_err=None):
     """Deviation from the isolated filament: ``y / y0 - 1`` (relative) or ``y - y0``.
 
     Parameters
     ----------
     y : array_like
-        Observable of the pair (e.g. ``A`` or ``v``, MODEL.md 6) at each distance.
+        Observable of the pair (e.g. ``A`` or ``v``, docs/model.md §6) at each distance.
     reference : float or array_like
         The isolated filament's value ``A0`` or ``v0(B)`` (broadcast against ``y``).
     relative : bool
@@ -550,7 +517,7 @@ def fit_deviation(x, y, reference, *, relative=True, yerr=None, reference_err=No
     """Fit ``|y / y0 - 1|`` (or ``|y - y0|``) against ``x``: e.g. ``|v / v0 - 1| ~ d^-1``.
 
     The sign of the deviation (``+1`` when ``y > y0``, e.g. a pair sedimenting faster than
-    the isolated filament, MODEL.md 7) is ``PowerLawFit.sign``. Points where the deviation is
+    the isolated filament, docs/model.md §7) is ``PowerLawFit.sign``. Points where the deviation is
     exactly zero cannot be fitted in log-log and raise ``FitError``.
 
     Parameters

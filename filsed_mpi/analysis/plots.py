@@ -1,8 +1,8 @@
-"""Publication figures from gathered results (plain arrays and tables), MODEL.md 6-7.
+"""Publication figures from gathered results (plain arrays and tables), docs/model.md §6-7.
 
 Every function takes arrays, returns a ``matplotlib.figure.Figure`` built without pyplot (no
 display, no global figure state; rendering through the Agg canvas), and saves it as PNG and PDF
-when ``path`` is given. Units follow MODEL.md 3: lengths in ``L``, times in ``tau_c``,
+when ``path`` is given. Units follow docs/model.md §3: lengths in ``L``, times in ``tau_c``,
 velocities in ``L / tau_c``; ``B = F_e L^2 / kappa`` is dimensionless. Power laws are drawn on
 log-log axes with the fitted law (``fits.PowerLawFit``) over its window, its exponent with the
 standard error in the legend, and the paper's exponent as a dashed reference line.
@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 logger = logging.getLogger(__name__)
 
-#: Axis labels with units (MODEL.md 3, 6).
+#: Axis labels with units (docs/model.md §3, §6).
 LABELS = {
     "B": r"$B = F_e L^2/\kappa$",
     "d": r"$d$ [$L$]",
@@ -30,7 +30,7 @@ LABELS = {
     "separation": r"separation [$L$]",
 }
 
-#: Marker, colour and legend text per scene-III outcome (MODEL.md 6).
+#: Marker, colour and legend text per scene-III outcome (docs/model.md §6).
 OUTCOME_STYLE = {
     "approach": dict(marker="v", color="tab:blue", label="approach"),
     "collide": dict(marker="x", color="tab:purple", label="collide"),
@@ -47,6 +47,13 @@ def new_figure(width=3.4, height=2.6):
     ax = fig.add_subplot()
     ax.tick_params(direction="in", which="both", top=True, right=True)
     return fig, ax
+
+
+def _figure_of(ax):
+    """``(figure, axes)``: a new figure, or the one ``ax`` (a panel) belongs to."""
+    if ax is None:
+        return new_figure()
+    return ax.figure, ax
 
 
 def save_figure(fig, path, formats=("png", "pdf")):
@@ -99,7 +106,7 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
     yerr : array_like, optional
         Error bars of ``y``.
     expected : float, optional
-        Reference exponent (MODEL.md 7); defaults to ``fit.expected``.
+        Reference exponent (docs/model.md §7); defaults to ``fit.expected``.
     data_label : str
     ax : matplotlib.axes.Axes, optional
         Draw into it (panel of a larger figure) instead of a new figure.
@@ -110,10 +117,7 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = new_figure()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_of(ax)
     x = np.asarray(x, dtype=float)
     y_abs = np.abs(np.asarray(y, dtype=float))
     inside = fit.mask if fit is not None else np.ones(x.size, dtype=bool)
@@ -143,7 +147,7 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
 
 
 def amplitude_vs_B(B, A, fit=None, *, expected=1.0, yerr=None, path=None):
-    """Single filament: bending amplitude ``A`` (``L``) against ``B`` (MODEL.md 7).
+    """Single filament: bending amplitude ``A`` (``L``) against ``B`` (docs/model.md §7).
 
     Log-log; the linear regime ``A ~ B`` (``B < 50``) is the reference line, the saturation
     near ``B ~ 200`` shows as points outside the fit window (use
@@ -181,10 +185,7 @@ def phase_diagram(B, d, outcome, threshold=None, *, path=None, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = new_figure()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_of(ax)
     B = np.asarray(B, dtype=float)
     d = np.asarray(d, dtype=float)
     outcome = np.asarray(outcome, dtype=object)
@@ -236,10 +237,7 @@ def time_series_figure(t, series_by_label, ylabel, *, xlabel=LABELS["t"], logy=F
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = new_figure()
-    else:
-        fig = ax.figure
+    fig, ax = _figure_of(ax)
     for label, values in series_by_label.items():
         times = np.asarray(t[label] if isinstance(t, dict) else t, dtype=float)
         values = np.asarray(values, dtype=float)
