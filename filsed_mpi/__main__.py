@@ -320,12 +320,17 @@ def status(args) -> int:
 
 def gather(args) -> int:
     from .analysis.table import gather as gather_table
-    from .store.sweepdir import SweepDirectory
+    from .store.sweepdir import SweepDirectory, SweepDirectoryError
 
     folder = SweepDirectory(args.directory)
-    if not folder.is_sweep():
-        return _error("gather", f"{args.directory}: not a sweep directory (no sweep.json)")
-    table = gather_table(args.directory)
+    try:
+        table = gather_table(args.directory)
+    except SweepDirectoryError as error:
+        return _error("gather", error)
+    for row in table.rows:
+        if row.get("outcome") == "damaged":
+            print(f"damaged: {folder.result_path(row['name'])}: {row['reason']} (not in the "
+                  f"table's values; 'resume {args.directory}' recomputes it)", file=sys.stderr)
     print(f"{len(table)} tasks -> {folder.table_csv}, {folder.table_h5}")
     if not args.table_only:
         from .analysis.report import print_summary, write_report

@@ -5,6 +5,7 @@ import json
 import h5py
 
 from filsed_mpi.analysis.table import gather, summary_row
+from filsed_mpi.store.integrity import seal
 
 
 def _summary(name, B, **extra):
@@ -26,8 +27,9 @@ def test_gather_writes_csv_and_hdf5_with_a_row_per_task(tmp_path):
     tasks.mkdir()
     manifest = {"tasks": {}}
     for name, B in (("III-B10-aaaa", 10.0), ("III-B1-bbbb", 1.0)):
-        (tasks / f"{name}.json").write_text(json.dumps(_summary(name, B)))
-        (tasks / f"{name}.h5").write_bytes(b"")
+        image = f"run file of {name}".encode()  # stands for the HDF5 bytes: only sealed
+        (tasks / f"{name}.json").write_text(json.dumps(seal(_summary(name, B), image)))
+        (tasks / f"{name}.h5").write_bytes(image)
         manifest["tasks"][name[-4:]] = {"name": name, "parameters": {"scene": "III", "B": B}}
     manifest["tasks"]["cccc"] = {"name": "III-B100-cccc",
                                  "parameters": {"scene": "III", "B": 100.0}}
@@ -35,9 +37,27 @@ def test_gather_writes_csv_and_hdf5_with_a_row_per_task(tmp_path):
     table = gather(str(tmp_path))
     assert [row["B"] for row in table.rows] == [1.0, 10.0, 100.0]
     assert [row["outcome"] for row in table.rows] == ["completed", "completed", "pending"]
+    assert [row.get("integrity") for row in table.rows] == ["verified", "verified", None]
     rows = list(csv.DictReader(open(tmp_path / "results.csv")))
     assert rows[0]["A_2"] == "0.2" and rows[2]["A_2"] == ""
     with h5py.File(tmp_path / "results.h5", "r") as h5:
         assert list(h5["table/B"][:]) == [1.0, 10.0, 100.0]
         assert h5["table/outcome"].asstr()[2] == "pending"
         assert h5["table/A_1"].attrs["units"] == "L"
+
+
+def test_gather_names_a_damaged_task_and_tabulates_the_good_ones(tmp_path):
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    manifest = {"tasks": {}}
+    for name, B in (("III-B10-aaaa", 10.0), ("III-B1-bbbb", 1.0)):
+        image = f"run file of {name}".encode()
+        (tasks / f"{name}.json").write_text(json.dumps(seal(_summary(name, B), image)))
+        (tasks / f"{name}.h5").write_bytes(image)
+        manifest["tasks"][name[-4:]] = {"name": name, "parameters": {"scene": "III", "B": B}}
+    (tasks / "III-B1-bbbb.h5").write_bytes(b"run file of III-B1-bbbX")  # one flipped byte
+    (tmp_path / "sweep.json").write_text(json.dumps(manifest))
+    table = gather(str(tmp_path))
+    damaged, good = table.rows
+    assert damaged["outcome"] == "damaged" and "checksum mismatch" in damaged["reason"]
+    assert "A_1" not in damaged and good["A_1"] == 0.1 and good["outcome"] == "completed"

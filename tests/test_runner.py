@@ -1,4 +1,5 @@
 """The runner without MPI (comm=None): step-interval checkpoints, a signal mid-task, restart."""
+import json
 import os
 import signal
 
@@ -8,6 +9,7 @@ import numpy as np
 from filsed_mpi.sweep import runner
 from filsed_mpi.sweep.spec import parse_sweep
 from filsed_mpi.store.checkpoint import previous_path
+from filsed_mpi.store.integrity import seal
 from filsed_mpi.store.sweepdir import SweepDirectory
 from filsed_mpi.sweep.job import SimulationJob
 
@@ -68,8 +70,14 @@ def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
     folder = SweepDirectory(tmp_path)
     sweep = parse_sweep(SWEEP)
     done, running = sweep.tasks
-    for path in (folder.result_path(done.name),
-                 previous_path(folder.checkpoint_path(done.name)),
+    os.makedirs(folder.file("tasks"))
+    image = b"the run file of a finished task"  # finished means: sealed and verified
+    with open(folder.summary_path(done.name), "w") as handle:
+        json.dump(seal({"name": done.name}, image), handle)
+    with open(folder.result_path(done.name), "wb") as handle:
+        handle.write(image)
+    assert folder.is_finished(done.name)
+    for path in (previous_path(folder.checkpoint_path(done.name)),
                  folder.checkpoint_path(running.name),
                  folder.file("checkpoints", ".x.ckpt.h5.tmp123")):
         os.makedirs(os.path.dirname(path), exist_ok=True)

@@ -51,7 +51,7 @@ logger = logging.getLogger(__name__)
 #: The fixed early time of short-time measurements, tau_c (module docstring).
 T_SHORT = 0.5
 #: Outcomes of tasks without a run file yet (``table.gather``).
-MISSING = ("pending", "unfinished")
+MISSING = ("pending", "unfinished", "damaged")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,11 +30,9 @@ from . import fits, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import all_exponents, claims, fmt
-# Runs, classify_run and collect are measure's; sweep.threshold still imports them from here
-from .measure import MISSING, T_SHORT, Runs, classify_run, collect, phase_points, value_at
+from .measure import MISSING, T_SHORT, Runs, collect, phase_points, value_at
 
-__all__ = ["write_report", "print_summary", "make_figures", "exponent_row", "EXPONENT_COLUMNS",
-           "Runs", "classify_run", "collect", "phase_points"]
+__all__ = ["write_report", "print_summary", "make_figures", "exponent_row", "EXPONENT_COLUMNS"]
 
 logger = logging.getLogger(__name__)
 

@@ -20,7 +20,6 @@ import io
 import json
 import logging
 import math
-import os
 
 import h5py
 import numpy as np
@@ -80,7 +79,7 @@ def summary_row(summary: dict) -> dict:
         column = key if key not in row else f"final_{key}"
         _flatten(column, value, row)
     for key, value in summary.items():
-        if key in ("name", "task_id", "parameters", "observables", "units"):
+        if key in ("name", "task_id", "parameters", "observables", "units", "integrity"):
             continue
         _flatten(key, value, row)
     return row
@@ -100,11 +99,18 @@ def gather(directory, write: bool = True) -> ResultsTable:
     rows, units = [], {}
     for task_id, entry in sweep.read_manifest()["tasks"].items():
         name = entry["name"]
-        # both files present: what is there is tabulated (verifying it is the runner's job)
-        if os.path.exists(sweep.result_path(name)) and os.path.exists(sweep.summary_path(name)):
+        # only what verifies against its seal is tabulated (store.integrity); a damaged or
+        # half-present task is a row of its own, named, with the reason, and no values
+        problem = sweep.verify(name)
+        if problem is None or sweep.is_finished(name):  # (unsealed: finished by older code)
             summary = sweep.read_summary(name)
             units.update(summary.get("units", {}))
-            rows.append(summary_row(summary))
+            rows.append(dict(summary_row(summary),
+                             integrity="verified" if problem is None else "unsealed"))
+        elif problem != "missing":
+            logger.warning("%s: %s", sweep.result_path(name), problem)
+            rows.append(dict(name=name, task_id=task_id, **entry["parameters"],
+                             outcome="damaged", reason=problem, integrity="damaged"))
         else:
             rows.append(dict(name=name, task_id=task_id, **entry["parameters"],
                              outcome="unfinished" if sweep.has_checkpoint(name) else "pending"))

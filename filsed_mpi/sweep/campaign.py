@@ -18,7 +18,7 @@ from .. import code_version
 from ..analysis.table import format_table, gather
 from ..store.atomic import describe_os_error
 from ..store.lock import LockHeld
-from ..store.sweepdir import SweepDirectory
+from ..store.sweepdir import SweepDirectory, SweepDirectoryError
 from .job import SimulationJob
 from .runner import EXIT_INTERRUPTED, StopSignals, run_tasks
 from .spec import DEFAULT_CHECKPOINT_SECONDS, SweepError, describe, parse_sweep
@@ -207,13 +207,17 @@ def _print_gathered(directory):
 def sweep_status(directory):
     """``(summary line, table text, finished)`` of a sweep directory; ``CampaignError`` if it
     is none. ``finished`` is False while any task is pending or unfinished."""
-    if not SweepDirectory(directory).is_sweep():
-        raise CampaignError(f"{directory}: not a sweep directory (no sweep.json)")
-    table = gather(directory, write=False)
+    try:
+        table = gather(directory, write=False)
+    except SweepDirectoryError as error:
+        raise CampaignError(str(error)) from None
     counts = {}
     for row in table.rows:
         counts[row.get("outcome")] = counts.get(row.get("outcome"), 0) + 1
     line = (f"{directory}: {len(table)} tasks: "
             + ", ".join(f"{n} {outcome}" for outcome, n in sorted(counts.items())))
-    finished = all(row.get("outcome") not in ("pending", "unfinished") for row in table.rows)
-    return line, format_table(table), finished
+    damaged = [f"damaged: {row['name']}: {row['reason']} (resume recomputes it)"
+               for row in table.rows if row.get("outcome") == "damaged"]
+    finished = all(row.get("outcome") not in ("pending", "unfinished", "damaged")
+                   for row in table.rows)
+    return line, "\n".join([format_table(table)] + damaged), finished

@@ -47,7 +47,7 @@ SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end")
 CHECKPOINT_KEYS = ("every", "every_steps")
 DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: Allowed wall-clock checkpoint intervals, seconds (one day at most).
-MIN_CHECKPOINT_SECONDS, MAX_CHECKPOINT_SECONDS = 1.0, 86400.0
+MIN_CHECKPOINT_SECONDS, MAX_CHECKPOINT_SECONDS = 0.1, 86400.0
 MAX_TASKS = 100_000
 
 #: The sweep ``python -m filsed_mpi`` runs without arguments (a copy is ``jobs/default.toml``):
@@ -498,7 +498,7 @@ def _checkpoint(source, table):
     if not MIN_CHECKPOINT_SECONDS <= every <= MAX_CHECKPOINT_SECONDS:
         raise SweepError(source, "checkpoint.every",
                          f"must be in [{MIN_CHECKPOINT_SECONDS:g} s, {MAX_CHECKPOINT_SECONDS:g} s]"
-                         f" (a checkpoint costs ~10 ms; more often only slows the run), got "
+                         f" (a checkpoint costs ~10 ms: more often only slows the run), got "
                          f"{table.get('every')!r}")
     return every, None
 

@@ -34,7 +34,7 @@ import os
 from dataclasses import dataclass
 
 from ..analysis import phases
-from ..analysis.report import Runs, classify_run, collect  # -> analysis.measure
+from ..analysis.measure import Runs, classify_run, collect
 from .campaign import EXIT_OK, run_sweep
 from .spec import sweep_from_mapping
 
