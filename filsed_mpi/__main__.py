@@ -74,7 +74,10 @@ def physics_options(p, *, scene="single", B=100.0, t_end=1.0, t_end_help=""):
     g = p.add_argument_group("system (docs/model.md; lengths in L, times in tau_c)")
     g.add_argument("--scene", default=scene, choices=tuple(SCENES),
                    help="geometry (docs/model.md §5)")
-    g.add_argument("--B", type=float, default=B, help="flexibility F_e L^2/kappa, > 0")
+    g.add_argument("--B", type=float, default=B,
+                   help="flexibility F_e L^2/kappa, in [1e-6, 1e7]; reliable for B >= 1e-3 at "
+                        "the default rtol (below, the result is at round-off and the run ends "
+                        "'inaccurate' by its own error estimate)")
     g.add_argument("--d", type=float, default=None,
                    help="distance of the closest beads of the two filaments at t=0, in L; "
                         "> 2a = L/(N-1); two-filament scenes only")

@@ -361,3 +361,55 @@ def test_damaged_manifests_get_one_line_from_status_and_gather(tmp_path, content
         assert result.returncode == 2, result.stderr
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and "sweep.json" in lines[0], result.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# numerics: exceptions become failed tasks, garbage is not "completed", absurd values refused
+
+@pytest.mark.parametrize("arguments,option", [
+    (["--B", "1e-15"], "--B"), (["--L", "1e-300"], "--L"), (["--L", "1e300"], "--L"),
+    (["--t-end", "1e300"], "--t-end"), (["--dt", "1e-300"], "--dt"),
+    (["--output-interval", "1e-300"], "--output-interval"),
+    (["--t-end", "1000", "--dt", "1e-7"], "--dt"),
+    (["--t-end", "1e5", "--output-interval", "1e-2"], "--output-interval"),
+])
+def test_values_that_crashed_or_hung_are_refused_in_one_line(arguments, option):
+    started = time.perf_counter()
+    result = _filsed("simulate", *arguments, cwd=".", timeout=60)
+    assert result.returncode == 2 and time.perf_counter() - started < 30
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and option in lines[0] and "must be" in lines[0], result.stderr
+
+
+def test_an_exception_inside_a_step_fails_the_run_not_the_process(monkeypatch):
+    """A LinAlgError from the stiff filter used to abort the sweep forever."""
+    from filsed_mpi.simulation.integrators import implicit
+
+    def singular(*arguments, **keywords):
+        raise np.linalg.LinAlgError("2-th leading minor not positive definite")
+
+    monkeypatch.setattr(implicit, "solveh_banded", singular)
+    simulation = Simulation(SimulationConfig(scene="single", B=10.0, N=10, t_end=0.5))
+    report = simulation.run()
+    assert report.outcome == "failed" and "LinAlgError" in report.reason
+    assert simulation.series.times  # the start is kept
+
+
+def test_an_unexpected_exception_is_a_failed_run_with_its_place(monkeypatch):
+    simulation = Simulation(SimulationConfig(scene="single", B=10.0, N=10, t_end=0.5))
+
+    def broken(*arguments):
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(simulation, "_step_toward_output", broken)
+    report = simulation.run()
+    assert report.outcome == "failed" and "KeyError" in report.reason and "test_faults" in \
+        report.reason
+
+
+def test_garbage_at_tiny_B_is_inaccurate_not_completed():
+    """B = 1e-8 gave A = 7.5e-7 +- 7.7e-7 as 'completed' (A = 9.77e-4 B is 1e-11)."""
+    good = Simulation(SimulationConfig(scene="single", B=1e-3, t_end=5.0)).run()
+    bad = Simulation(SimulationConfig(scene="single", B=1e-6, t_end=5.0)).run()
+    assert good.outcome == "completed"
+    assert bad.outcome == "inaccurate" and "error estimate of A" in bad.reason

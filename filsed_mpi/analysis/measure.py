@@ -52,6 +52,8 @@ logger = logging.getLogger(__name__)
 T_SHORT = 0.5
 #: Outcomes of tasks without a run file yet (``table.gather``).
 MISSING = ("pending", "unfinished", "damaged")
+#: Finished runs whose numbers are not physics: kept out of every fit.
+UNUSABLE = ("failed", "inaccurate")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,7 +104,7 @@ class Runs:
                 continue
             if main_only and row["_source"] != ".":
                 continue
-            if usable and row.get("outcome") == "failed":
+            if usable and row.get("outcome") in UNUSABLE:
                 continue
             if pinned is not None and bool(row.get("pin_separation")) != pinned:
                 continue
@@ -204,8 +206,8 @@ def shape_minima(path):
 def classify_run(runs, row):
     """Outcome of one free scene-III run: ``failed`` (numerical failure, its own category) or
     ``phases.classify_pair`` of its series."""
-    if row.get("outcome") == "failed":
-        return "failed", str(row.get("reason") or "")
+    if row.get("outcome") in UNUSABLE:  # numerics, not physics: their own category
+        return "failed", f"{row.get('outcome')}: {row.get('reason') or ''}"
     s = runs.series(row)
     result = phases.classify_pair(s["t"], s["com_separation"], separation=s.get("separation"),
                                   tilt=s.get("tilt"), v_x=s.get("v_x"),

@@ -30,7 +30,7 @@ from . import fits, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import all_exponents, claims, fmt
-from .measure import MISSING, T_SHORT, Runs, collect, phase_points, value_at
+from .measure import MISSING, T_SHORT, UNUSABLE, Runs, collect, phase_points, value_at
 
 __all__ = ["write_report", "print_summary", "make_figures", "exponent_row", "EXPONENT_COLUMNS"]
 
@@ -242,7 +242,7 @@ def write_report(directory, tol=0.1):
     rows = collect(directory)
     runs = Runs(rows)
     missing = [r for r in rows if r.get("outcome") in MISSING]
-    failed = [r for r in rows if r.get("outcome") == "failed"]
+    failed = [r for r in rows if r.get("outcome") in UNUSABLE]
     exponents = all_exponents(runs)
     exponent_rows = [exponent_row(r) for r in exponents]
     write_text(sweep.file("exponents.csv"), _csv(EXPONENT_COLUMNS, exponent_rows))

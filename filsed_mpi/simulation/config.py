@@ -27,6 +27,21 @@ DEFAULT_DT = {"implicit": 0.01, "inertial": 1e-6, "explicit": 1e-7}
 DEFAULT_RTOL = 1e-4
 
 
+#: Working ranges of the physical parameters (units of docs/model.md §3). Outside them the
+#: arithmetic breaks before the physics does: below B = 1e-6 the bending modes are stiffer than
+#: double precision resolves at N = 30 (measured: A(B) = 9.77e-4 B holds at rtol 1e-4 down to
+#: B = 1e-3; from B = 1e-4 the run ends ``inaccurate`` by its own error estimate), a length or
+#: friction of 1e-300 or 1e300 overflows the derived units.
+RANGES = {"B": (1e-6, 1e7), "L": (1e-6, 1e6), "gamma0": (1e-6, 1e6), "force": (1e-12, 1e12),
+          "bead_mass": (1e-15, 1e3), "t_end": (1e-9, 1e6), "steric_strength": (1e-3, 1e6),
+          "dt": (1e-12, 1e6), "output_interval": (1e-12, 1e6)}
+RANGE_REASONS = {"B": "; for B < 1e-3 the result is at round-off (runs end 'inaccurate' "
+                      "below about 1e-4)"}
+#: Most fixed steps one run may take (t_end / dt), and most samples it may store.
+MAX_STEPS = 1e9
+MAX_SAMPLES = 1e6
+
+
 class ConfigError(ValueError):
     """A parameter outside its allowed range; ``field`` names it."""
 
@@ -157,15 +172,10 @@ class SimulationConfig:
             raise ConfigError("N", f"must be in [3, {MAX_BEADS_PER_FILAMENT}] (got {self.N})")
 
     def _validate_physics(self) -> None:
-        _positive("B", self.B)
-        _positive("L", self.L)
-        _positive("gamma0", self.gamma0)
-        _positive("t_end", self.t_end)
-        _positive("steric_strength", self.steric_strength)
-        if self.force is not None:
-            _positive("force", self.force)
-        if self.bead_mass is not None:
-            _positive("bead_mass", self.bead_mass)
+        for name, (low, high) in RANGES.items():
+            value = getattr(self, name)
+            if value is not None:
+                _in_range(name, value, low, high)
 
     def _validate_stepping(self) -> None:
         if self.dt is not None:
@@ -194,12 +204,21 @@ class SimulationConfig:
                                        f"scheme is first order; got {self.order})")
 
     def _validate_sampling(self) -> None:
+        if self.dt is not None and self.t_end / self.dt > MAX_STEPS:
+            raise ConfigError("dt", f"must be >= t_end / {MAX_STEPS:.0e} = "
+                                    f"{self.t_end / MAX_STEPS:.3g} (got {self.dt:g}: "
+                                    f"{self.t_end / self.dt:.3g} steps)")
         if self.output_interval is not None:
             _positive("output_interval", self.output_interval)
             if self.output_interval > self.t_end:
                 raise ConfigError("output_interval",
                                   f"must be <= t_end = {self.t_end:g} "
                                   f"(got {self.output_interval:g})")
+        if self.t_end / self.sampling_interval > MAX_SAMPLES:
+            raise ConfigError("output_interval",
+                              f"must be >= t_end / {MAX_SAMPLES:.0e} = "
+                              f"{self.t_end / MAX_SAMPLES:.3g} (got {self.sampling_interval:g}: "
+                              f"{self.t_end / self.sampling_interval:.3g} samples)")
         if self.sampling_interval < self.time_step * (1 - 1e-12):
             raise ConfigError("output_interval",
                               f"must be >= dt = {self.time_step:g} "
@@ -253,6 +272,13 @@ class SimulationConfig:
 def _choice(field: str, value, allowed: tuple) -> None:
     if value not in allowed:
         raise ConfigError(field, f"must be one of {', '.join(map(str, allowed))} (got {value!r})")
+
+
+def _in_range(field: str, value, low: float, high: float) -> None:
+    _positive(field, value)
+    if not low <= value <= high:
+        raise ConfigError(field, f"must be in [{low:g}, {high:g}] (got {value!r})"
+                          + RANGE_REASONS.get(field, ""))
 
 
 def _positive(field: str, value) -> None:

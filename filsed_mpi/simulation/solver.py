@@ -9,11 +9,14 @@ error estimate (``stepping.RichardsonShadow``) and the contact checks are its co
 
 Outcomes (``RunReport.outcome``): ``completed`` (reached ``t_end``), ``collide`` (first contact
 of non-bonded beads, docs/model.md §2, with its time), ``failed`` (numerical failure, with the
-reason; the last good state is kept), ``stopped`` (wall-time or iteration budget reached, or a
+reason; the last good state is kept), ``inaccurate`` (reached ``t_end``, but the error estimate
+of A or v is over ``INACCURATE_FACTOR`` x rtol), ``stopped`` (wall-time or iteration budget reached, or a
 stop requested, first).
 """
 import logging
+import os
 import time as wallclock
+import traceback
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -26,7 +29,13 @@ from .stepping import (RichardsonShadow, StepController, check_repulsion, first_
 
 logger = logging.getLogger(__name__)
 
-OUTCOMES = ("completed", "collide", "failed", "stopped")
+OUTCOMES = ("completed", "collide", "failed", "inaccurate", "stopped")
+#: Exceptions of a step that mean "this step cannot be taken": retried with a smaller step like
+#: an ``IntegrationFailure``, and the run ends ``failed`` if they persist.
+NUMERICAL_ERRORS = (np.linalg.LinAlgError, ArithmeticError, ValueError)
+#: An adaptive run whose final error estimate of A or v exceeds this many times its tolerance
+#: (relative) ends ``inaccurate``, not ``completed``: its numbers are not what was asked for.
+INACCURATE_FACTOR = 100.0
 
 
 @dataclass
@@ -114,7 +123,7 @@ class Simulation:
 
     @property
     def finished(self) -> bool:
-        return self.report.outcome in ("completed", "collide", "failed")
+        return self.report.outcome in ("completed", "collide", "failed", "inaccurate")
 
     def request_stop(self) -> None:
         """Stop after the current step (safe from a signal handler); ``run()`` then returns
@@ -181,7 +190,10 @@ class Simulation:
         saved_main = self.integrator.state()
         self.shadow.save()
         try:
-            local_errors, beads = self._advance(H)
+            try:
+                local_errors, beads = self._advance(H)
+            except NUMERICAL_ERRORS as error:  # a singular banded solve, an overflow ...
+                raise IntegrationFailure(f"{type(error).__name__} in a step: {error}") from error
         except IntegrationFailure as failure:
             self._restore(saved_main)
             if not self.control.retry_after_failure(H):
@@ -259,6 +271,12 @@ class Simulation:
             self.report.outcome = "failed"
             self.report.reason = str(failure)
             logger.warning("run failed at t = %.6g tau_c: %s", self.time, failure)
+        except Exception as error:  # noqa: BLE001 (any other exception is this task's failure)
+            self.report.outcome = "failed"
+            where = traceback.extract_tb(error.__traceback__)[-1]
+            self.report.reason = (f"{type(error).__name__}: {error} (at "
+                                  f"{os.path.basename(where.filename)}:{where.lineno})")
+            logger.warning("run failed at t = %.6g tau_c: %s", self.time, self.report.reason)
         self._conclude()
         self.report.wall_time = wall_before + wallclock.perf_counter() - self._wall_start
         return self.report
@@ -269,17 +287,42 @@ class Simulation:
         if not self.finished:
             if integrator.time >= self.stop_sim_time * (1 - 1e-12):
                 self.report.outcome = "completed"
+                self._judge_accuracy()
             else:
                 self.report.outcome = "stopped"
                 self.report.reason = ("stop requested" if self._stop_requested
                                       else "wall-time or iteration budget reached")
         if self.report.outcome == "failed" and self.series.times[-1] < self.time:
-            self._sample()  # the last good state of a failed run is part of its result
+            try:
+                self._sample()  # the last good state of a failed run is part of its result
+            except Exception as error:  # noqa: BLE001 (its velocity may not be computable)
+                logger.warning("no last sample of the failed run: %s", error)
         # (a "stopped" run adds no sample: continuing it must give the uninterrupted series)
         self.report.t_final = self.time
         self.report.steps = integrator.iteration
         self.report.max_bond_error = max(integrator.max_bond_error,
                                          self.shadow.integrator.max_bond_error)
+
+    def _judge_accuracy(self) -> None:
+        """An adaptive run whose final A or v is off by more than ``INACCURATE_FACTOR`` times
+        its tolerance (relative, by its own error estimate) is ``inaccurate``: for B below
+        about 1e-6 the bending modes are so stiff that the steps reach round-off first."""
+        if not self.control.adaptive or not self.shadow.enabled:
+            return
+        values, errors = self.final_observables(), self.final_errors()
+        limit = INACCURATE_FACTOR * self.config.tolerance
+        for name in ("A", "v"):
+            if name not in values:
+                continue
+            value, error = np.abs(values[name]), np.abs(errors[f"{name}_error"])
+            relative = float(np.max(error / np.maximum(value, np.finfo(float).tiny)))
+            if relative > limit:
+                self.report.outcome = "inaccurate"
+                self.report.reason = (f"error estimate of {name} is {relative:.2g} of its value, "
+                                      f"{relative / self.config.tolerance:.3g} x rtol = "
+                                      f"{self.config.tolerance:g}: the result is not what was "
+                                      f"asked for (B = {self.config.B:g}; see simulate --help)")
+                return
 
     # ------------------------------------------------------------------ results
     def errors(self) -> dict:

@@ -290,7 +290,7 @@ def _run_one(task, make_job, counters, progress, checkpoint_seconds, checkpoint_
             if job.advance(wall_seconds=budget, until_step=next_checkpoint_step):
                 job.finish()
                 mine["computed"].append(task.name)
-                if job.outcome == "failed":
+                if job.outcome in ("failed", "inaccurate"):
                     mine["failed"].append(task.name)
                     logger.warning("%s failed: %s (recorded; the sweep goes on)", task.name,
                                    job.reason)
