@@ -52,7 +52,12 @@ while :; do
 done
 "$PY" -m filsed_mpi status "$OUT" > /dev/null; remaining=$?
 if [ "$status" -eq 75 ] || { [ "$signalled" -eq 1 ] && [ "$remaining" -eq 75 ]; }; then
-    if [ "${SLURM_RESTART_COUNT:-0}" -lt "$MAX_REQUEUES" ]; then
+    # A plain `scancel JOB` ends here too (Slurm's SIGTERM reaches every process; the ranks
+    # checkpoint), and requeueing would undo the cancel. Slurm then shows the job COMPLETING
+    # with Reason=None; at the time limit it says Reason=TimeLimit (measured, Slurm 22.05).
+    if scontrol -o show job "$SLURM_JOB_ID" 2>/dev/null | grep -q 'JobState=COMPLETING Reason=None '; then
+        echo "$(date -Is) cancelled: checkpointed, not requeueing (submit again to resume)"
+    elif [ "${SLURM_RESTART_COUNT:-0}" -lt "$MAX_REQUEUES" ]; then
         echo "$(date -Is) checkpointed; requeueing"
         scontrol requeue "$SLURM_JOB_ID"
     fi
