@@ -15,7 +15,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install mpi run test stability convergence bench bench-runner paper clean
+.PHONY: install mpi run test test-slurm stability convergence bench bench-runner paper clean
 
 install: mpi $(STAMP)
 
@@ -39,7 +39,13 @@ run: install
 	mpirun -n 2 $(PY) -m filsed_mpi default
 
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not slurm"
+
+# The Slurm job scripts under a real one-node Slurm set up on this machine (as root, Debian:
+# jobs/slurm-setup.sh installs and starts it), preempted and requeued: a few minutes.
+test-slurm: install
+	$(SUDO) jobs/slurm-setup.sh
+	$(PY) -m pytest -q -rP -m slurm tests/test_slurm.py
 
 stability: install
 	$(PY) -m filsed_mpi stability --out stability/stability.csv
