@@ -7,7 +7,7 @@
 # job requeues itself. The requeued job finds OUT/sweep.json and resumes. If the limit's
 # SIGTERM comes first (or a plain scancel), Slurm sends it to every process of the job, so the
 # ranks get it directly and checkpoint too; mpirun then returns 1, so `filsed_mpi status`
-# (75 while work remains) decides. Preempt by hand with `scancel --signal=USR1 --batch JOB`
+# (75 while work remains) decides; a plain scancel is not undone by a requeue. Preempt by hand with `scancel --signal=USR1 --batch JOB`
 # (the path tests/test_slurm.py checks). Ranks launched by srun instead: jobs/slurm-srun.sh.
 #SBATCH --job-name=filsed-sweep
 #SBATCH --ntasks=64
