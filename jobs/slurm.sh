@@ -43,7 +43,7 @@ signalled=0
 # installed before mpirun starts, so an early signal cannot kill this shell (and with it the
 # requeue); one that comes before mpirun exists is passed on as soon as it does
 trap 'signalled=1; [ -n "$pid" ] && kill -USR1 "$pid" 2>/dev/null' USR1 TERM INT
-mpirun "$PY" -m filsed_mpi "${arguments[@]}" &
+mpirun -q "$PY" -m filsed_mpi "${arguments[@]}" &
 pid=$!
 [ "$signalled" -eq 1 ] && kill -USR1 "$pid" 2>/dev/null
 while :; do
