@@ -413,3 +413,158 @@ def test_garbage_at_tiny_B_is_inaccurate_not_completed():
     bad = Simulation(SimulationConfig(scene="single", B=1e-6, t_end=5.0)).run()
     assert good.outcome == "completed"
     assert bad.outcome == "inaccurate" and "error estimate of A" in bad.reason
+
+
+# ---------------------------------------------------------------------------------------------
+# directory states and file-system errors, through the command line
+
+FAST_SWEEP = SLOW_SWEEP.replace("dt = 1e-4", "dt = 0.01")
+
+
+def test_a_deleted_summary_is_recomputed_not_looped_on(tmp_path):
+    """With NAME.json deleted, status said 'work remains' forever while resume did nothing."""
+    (tmp_path / "s.toml").write_text(FAST_SWEEP)
+    assert _filsed("run", "s.toml", "--out", "out", cwd=tmp_path).returncode == 0
+    summary = sorted((tmp_path / "out" / "tasks").glob("*.json"))[0]
+    summary.unlink()
+    status = _filsed("status", "out", cwd=tmp_path)
+    assert status.returncode == 75 and "damaged" in status.stdout and summary.stem in status.stdout
+    resumed = _filsed("resume", "out", cwd=tmp_path)
+    assert resumed.returncode == 0 and summary.stem in resumed.stderr and summary.exists()
+    assert _filsed("status", "out", cwd=tmp_path).returncode == 0
+    assert list((tmp_path / "out" / "quarantine").glob(f"{summary.stem}.h5.*"))
+
+
+def test_resume_refusals_are_labelled_resume(tmp_path):
+    (tmp_path / "out").mkdir()
+    result = _filsed("resume", "out", cwd=tmp_path)
+    assert result.returncode == 2 and result.stderr.startswith("filsed_mpi resume: error:")
+
+
+def test_run_into_an_existing_file_is_refused(tmp_path):
+    (tmp_path / "s.toml").write_text(FAST_SWEEP)
+    (tmp_path / "out").write_text("not a directory")
+    result = _filsed("run", "s.toml", "--out", "out", cwd=tmp_path)
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert "not a directory" in result.stderr
+
+
+def _tmpfs(tmp_path, size):
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mount)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    return mount
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 64 kB tmpfs (root only); skipped where mounting is not allowed."""
+    mount = _tmpfs(tmp_path, "64k")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+
+
+@pytest.fixture
+def disk(tmp_path):
+    """A 4 MB tmpfs that a test may remount read-only."""
+    mount = _tmpfs(tmp_path, "4m")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)], capture_output=True)
+
+
+def test_a_full_disk_is_one_line_naming_the_file(tmp_path, small_disk):
+    (tmp_path / "s.toml").write_text(FAST_SWEEP.replace("B = [10, 100]",
+                                                        "B = [10, 20, 30, 40, 50, 60]"))
+    result = _filsed("run", "s.toml", "--out", str(small_disk / "out"), cwd=tmp_path)
+    assert result.returncode == 1, result.stderr
+    errors = [line for line in result.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "no space left" in errors[0] and str(small_disk) in errors[0]
+    assert "Traceback" not in result.stderr and "HDF5" not in result.stderr
+
+
+def test_a_read_only_directory_is_one_line(tmp_path, disk):
+    (tmp_path / "s.toml").write_text(FAST_SWEEP)
+    out = disk / "out"
+    assert _filsed("run", "s.toml", "--out", str(out), cwd=tmp_path).returncode == 0
+    shutil.rmtree(out / "logs")
+    subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)
+    result = _filsed("resume", str(out), cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "read-only" in lines[0], result.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# fuzz tables: mutated sweep files and command lines
+
+BASE_SWEEP = """[sweep]
+scenes = ["single", "III"]
+B = { log_from = 1, log_to = 100, count = 3 }
+d = [0.5, 1.0]
+t_end = 1.0
+pin_separation = [false, true]
+[run]
+N = 10
+dt = 0.01
+mobility = "rpy"
+[checkpoint]
+every = "30s"
+[scene.III]
+t_end = 2.0
+"""
+MUTANTS = ["0", "-1", "1e-300", "1e300", "nan", "inf", '"x"', "true", "[]", "{}", "[1, \"a\"]",
+           "3.5", "100000000", '""', "[0.5, 0.5]", "{ from = 1 }"]
+
+
+def test_mutated_sweep_files_are_accepted_or_refused_with_a_sweep_error():
+    from filsed_mpi.sweep.spec import SweepError, parse_sweep
+
+    rng = np.random.default_rng(5)
+    lines = BASE_SWEEP.splitlines()
+    tally = {"accepted": 0, "refused": 0}
+    for _ in range(300):
+        mutated = list(lines)
+        for _ in range(int(rng.integers(1, 3))):
+            k = int(rng.integers(len(mutated)))
+            if "=" in mutated[k]:
+                key = mutated[k].split("=", 1)[0]
+                mutated[k] = f"{key}= {MUTANTS[int(rng.integers(len(MUTANTS)))]}"
+            elif rng.random() < 0.5:
+                mutated[k] = mutated[k].replace("]", "") if "]" in mutated[k] else "[bogus]"
+        text = "\n".join(mutated) + "\n"
+        try:
+            sweep = parse_sweep(text)
+        except SweepError as error:
+            assert str(error).count("\n") == 0 and error.source
+            tally["refused"] += 1
+        else:
+            assert sweep.tasks and all(t.config.validate() for t in sweep.tasks)
+            tally["accepted"] += 1
+    assert tally["refused"] > 100 and tally["accepted"] > 10
+
+
+def test_mutated_command_lines_exit_0_or_2_without_a_traceback(capsys):
+    from filsed_mpi.__main__ import main
+
+    rng = np.random.default_rng(6)
+    options = ["--B", "--N", "--d", "--t-end", "--dt", "--rtol", "--tilt", "--L", "--gamma0",
+               "--output-interval", "--steric-strength", "--order", "--scene", "--mobility",
+               "--integrator", "--contact", "--force", "--bead-mass"]
+    values = ["0", "-1", "1e-300", "1e300", "nan", "inf", "x", "3", "0.5", "III", "rpy",
+              "repel", "inertial", "2", ""]
+    statuses = {}
+    for _ in range(150):
+        arguments = ["simulate", "--t-end", "0.02", "--N", "5"]
+        for _ in range(int(rng.integers(1, 4))):
+            arguments += [options[int(rng.integers(len(options)))],
+                          values[int(rng.integers(len(values)))]]
+        status = main(arguments)
+        captured = capsys.readouterr()
+        assert status in (0, 1, 2), arguments
+        assert "Traceback" not in captured.err, arguments
+        if status == 2:
+            assert len(captured.err.strip().splitlines()) == 1, (arguments, captured.err)
+        statuses[status] = statuses.get(status, 0) + 1
+    assert statuses.get(2, 0) > 50
