@@ -156,7 +156,7 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
 
 
 def test_failed_runs_are_listed_and_their_own_phase(tmp_path):
-    """The inertial scheme at dt = 0.01 tau_c fails at once (README): a failed scene-III run
+    """The inertial scheme at dt = 0.01 tau_c fails at once (docs/numerics.md): a failed scene-III run
     is listed in report.md, left out of the fits and counted as ``failed`` in the diagram."""
     text = SMALL.replace('scenes = ["single", "I", "III"]', 'scenes = ["III"]').replace(
         "d = [0.3, 0.5, 1.0, 2.0]", "d = [0.5]") + 'integrator = "inertial"\ndt = 0.01\n'
