@@ -221,7 +221,13 @@ def test_a_plain_scancel_checkpoints_and_is_not_requeued(script, tmp_path):
         assert info.get("Restarts", "0") == "0", info
         assert "cancelled: checkpointed, not requeueing" in job.text()
         logs = "".join(p.read_text() for p in sorted((out / "logs").glob("*.log")))
-        assert logs.count(f"stopped (signal {signal.SIGTERM.value})") == RANKS, logs
+        # every rank stopped on a stop signal and checkpointed: Slurm's SIGTERM reaches the
+        # ranks directly, and the batch shell turns its own copy into a SIGUSR1 that mpirun
+        # forwards; which of the two a rank sees first is a race, both are stop signals
+        stops = re.findall(r"rank (\d+): stopped \(signal (\d+)\)", logs)
+        assert sorted(int(rank) for rank, _ in stops) == list(range(RANKS)), logs
+        assert {int(number) for _, number in stops} <= {signal.SIGTERM.value,
+                                                         signal.SIGUSR1.value}, logs
         assert _checkpointed(out)()
         status = subprocess.run([sys.executable, "-m", "filsed_mpi", "status", str(out)],
                                 capture_output=True, text=True, env=_environment(),
