@@ -95,7 +95,7 @@ def _simulate_options(p):
     g.add_argument("--gamma0", type=float, default=5.0, help="bead friction 6 pi eta a, > 0")
     g.add_argument("--force", type=float, default=None,
                    help="total force F_e on one filament, > 0; only sets the clock "
-                        "(None: the F_e that makes tau_c one time unit)")
+                        "(unset: the F_e that makes tau_c one time unit)")
     g.add_argument("--tilt", type=float, default=0.0,
                    help="initial angle of a single filament in the x-z plane, rad, in "
                         "[-1.5, 1.5] (0: perpendicular to the field)")
@@ -114,15 +114,16 @@ def _simulate_options(p):
     n.add_argument("--order", type=int, default=2, choices=(1, 2),
                    help="order of the implicit scheme: 1 backward Euler, 2 BDF2")
     n.add_argument("--dt", type=float, default=None,
-                   help=f"fixed time step in tau_c, > 0 (None: adaptive for implicit, "
-                        f"{DEFAULT_DT['inertial']:g} for inertial)")
+                   help=f"fixed time step in tau_c, > 0 (unset: adaptive for implicit, "
+                        f"{DEFAULT_DT['inertial']:g} for inertial, {DEFAULT_DT['explicit']:g} "
+                        f"for explicit)")
     n.add_argument("--rtol", type=float, default=None,
                    help=f"local error tolerance of the adaptive implicit scheme, in "
-                        f"[1e-10, 0.1] (None: {DEFAULT_RTOL:g}); not with --dt")
+                        f"[1e-10, 0.1] (unset: {DEFAULT_RTOL:g}); not with --dt")
     n.add_argument("--output-interval", type=float, default=None,
-                   help="sampling interval in tau_c, in [dt, t_end] (None: t_end/100)")
+                   help="sampling interval in tau_c, in [dt, t_end] (unset: t_end/100)")
     n.add_argument("--bead-mass", type=float, default=None,
-                   help="bead mass of the inertial scheme, > 0 (None: pi/(2 N^3))")
+                   help="bead mass of the inertial scheme, > 0 (unset: pi/(2 N^3))")
     o = p.add_argument_group("output")
     o.add_argument("--out", default=None, help="write the run to this HDF5 file")
     o.add_argument("--json", action="store_true",
@@ -149,7 +150,8 @@ def _bench_options(p):
 
 def _run_options(p):
     p.add_argument("sweep_file", help="TOML sweep file (docs/clusters.md)")
-    p.add_argument("--out", required=True, metavar="DIR", help="sweep directory")
+    p.add_argument("--out", required=True, metavar="DIR", default=argparse.SUPPRESS,
+                   help="sweep directory (required)")
 
 
 def _default_options(p):
@@ -167,8 +169,10 @@ def _gather_options(p):
 
 
 def _threshold_options(p):
-    p.add_argument("--d", type=float, nargs="+", required=True, help="gaps d, in L")
-    p.add_argument("--out", required=True, metavar="DIR", help="directory of the rounds")
+    p.add_argument("--d", type=float, nargs="+", required=True, default=argparse.SUPPRESS,
+                   help="gaps d, in L (required)")
+    p.add_argument("--out", required=True, metavar="DIR", default=argparse.SUPPRESS,
+                   help="directory of the rounds (required)")
     p.add_argument("--B-lo", type=float, default=5.0, help="starting low guess of B*")
     p.add_argument("--B-hi", type=float, default=5000.0, help="starting high guess of B*")
     p.add_argument("--tol", type=float, default=0.1, help="stop when B_hi/B_lo <= 1 + tol")
@@ -202,7 +206,7 @@ def simulate(args) -> int:
         return _config_error("simulate", error)
     if args.out is not None:
         try:
-            check_output_file(args.out)
+            check_output_file(args.out, create_parents=False)
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
     report = simulation.run()
@@ -396,7 +400,8 @@ def build_parser():
     parser = OneLineErrorParser(
         prog="filsed_mpi", formatter_class=HelpFormatter,
         description="Sedimentation of hydrodynamically interacting semiflexible filaments, "
-                    "and MPI parameter sweeps of it. Documentation: docs/README.md.")
+                    "and MPI parameter sweeps of it. Documentation: docs/ in the source "
+                    "tree (docs/README.md is its index).")
     parser.add_argument("--version", action="version", version=f"filsed_mpi {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND",

@@ -81,6 +81,17 @@ def test_single_filament_stores_no_pair_observables(tmp_path):
         assert set(h5["timeseries"]) == {"t", "A", "v", "D", "tilt", "omega"}
 
 
+@pytest.mark.parametrize("out,fragment", [("", "empty"), ("/dev/null", "not a regular file"),
+                                          (".", "is a directory"),
+                                          ("no/such/dir/run.h5", "does not exist")])
+def test_bad_out_paths_are_refused_before_the_run(out, fragment, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "--t-end", "0.01", "--out", out]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and fragment in err[0]
+    assert not (tmp_path / "no").exists()
+
+
 def test_version_and_bare_command(capsys):
     from filsed_mpi import __version__
 

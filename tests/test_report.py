@@ -156,15 +156,15 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
 
 
 def test_failed_runs_are_listed_and_their_own_phase(tmp_path):
-    """The inertial scheme at dt = 0.01 tau_c fails at once (docs/numerics.md): a failed scene-III run
-    is listed in report.md, left out of the fits and counted as ``failed`` in the diagram."""
+    """The inertial scheme at dt = 0.01 tau_c fails at once (docs/numerics.md): a failed scene-III
+    run is listed in report.md, left out of the fits and counted as ``failed`` in the diagram."""
     text = SMALL.replace('scenes = ["single", "I", "III"]', 'scenes = ["III"]').replace(
         "d = [0.3, 0.5, 1.0, 2.0]", "d = [0.5]") + 'integrator = "inertial"\ndt = 0.01\n'
     directory = tmp_path / "failing"
     run_sweep_subprocess(text, directory)
     result = report.write_report(str(directory))
     assert [r["outcome"] for r in result["failed"]] == ["failed"]
-    assert "## Failed tasks" in (directory / "report.md").read_text()
+    assert "## Failed and inaccurate tasks" in (directory / "report.md").read_text()
     assert [p["outcome"] for p in result["points"]] == ["failed"]
     assert all(r["fit"] is None for r in result["exponents"])
 

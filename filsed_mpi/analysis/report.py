@@ -189,8 +189,9 @@ def _task_lists(missing, failed):
         md += [f"- `{r['name']}` ({r['outcome']}, in `{r['_source']}`)" for r in missing]
         md.append("")
     if failed:
-        md += ["## Failed tasks (excluded from fits; `failed` in the phase diagram)", ""]
-        md += [f"- `{r['name']}`: {r.get('reason', '')}" for r in failed]
+        md += ["## Failed and inaccurate tasks (excluded from fits; `failed` in the phase "
+               "diagram)", ""]
+        md += [f"- `{r['name']}` ({r.get('outcome')}): {r.get('reason', '')}" for r in failed]
         md.append("")
     return md
 
@@ -256,7 +257,7 @@ def write_report(directory, tol=0.1):
 
     n_sweeps = len(find_sweep_directories(directory))
     md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
-          f"{len(rows)} tasks ({len(rows) - len(missing)} finished, {len(failed)} failed, "
+          f"{len(rows)} tasks ({len(rows) - len(missing)} finished, {len(failed)} failed or inaccurate, "
           f"{len(missing)} missing) from {n_sweeps} sweep "
           f"director{'y' if n_sweeps == 1 else 'ies'}. "
           f"Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
@@ -281,7 +282,7 @@ def print_summary(report, directory):
     if report["missing"]:
         print(f"{len(report['missing'])} task(s) missing: not in any fit or figure")
     for r in report["failed"]:
-        print(f"failed: {r['name']}: {r.get('reason', '')}")
+        print(f"{r.get('outcome')}: {r['name']}: {r.get('reason', '')}")
     for r in report["exponents"]:
         fit = r["fit"]
         where = "" if r["B"] is None else f" B={r['B']:g}"

@@ -108,7 +108,7 @@ def gather(directory, write: bool = True) -> ResultsTable:
             rows.append(dict(summary_row(summary),
                              integrity="verified" if problem is None else "unsealed"))
         elif problem != "missing":
-            logger.warning("%s: %s", sweep.result_path(name), problem)
+            logger.info("%s: %s", sweep.result_path(name), problem)  # the CLI says it
             rows.append(dict(name=name, task_id=task_id, **entry["parameters"],
                              outcome="damaged", reason=problem, integrity="damaged"))
         else:

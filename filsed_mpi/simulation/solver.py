@@ -321,7 +321,7 @@ class Simulation:
                 self.report.reason = (f"error estimate of {name} is {relative:.2g} of its value, "
                                       f"{relative / self.config.tolerance:.3g} x rtol = "
                                       f"{self.config.tolerance:g}: the result is not what was "
-                                      f"asked for (B = {self.config.B:g}; see simulate --help)")
+                                      f"asked for (docs/clusters.md, 'Trust nothing on disk': Numerics)")
                 return
 
     # ------------------------------------------------------------------ results

@@ -22,11 +22,12 @@ class OutputPathError(ValueError):
     """An output path that cannot or must not be written; the message says why, in one line."""
 
 
-def check_output_file(path: str) -> str:
+def check_output_file(path: str, create_parents: bool = True) -> str:
     """The real path a file will be written to, or ``OutputPathError`` (checked before work).
 
-    Refused: an empty name, an existing directory or special file, a parent that exists but is
-    no directory or is not writable. Missing parents are fine (they are created).
+    Refused: an empty name, an existing directory or special file, a parent that is no
+    directory or is not writable, and, unless ``create_parents``, a missing parent (a user's
+    ``--out`` with a typo in its directory must not create that directory).
     """
     if not path:
         raise OutputPathError("must name a file (got an empty path)")
@@ -39,6 +40,8 @@ def check_output_file(path: str) -> str:
             raise OutputPathError(f"{path} exists and is not a regular file (a device, FIFO or "
                                   f"socket): refusing to replace it")
     parent = os.path.dirname(real)
+    if not create_parents and not os.path.exists(parent):
+        raise OutputPathError(f"{path}: directory {parent} does not exist")
     while not os.path.exists(parent):
         parent = os.path.dirname(parent)
     if not os.path.isdir(parent):

@@ -172,7 +172,7 @@ def _run_in(sweep, folder, comm, verbose) -> int:
             is_done=lambda task: folder.is_finished(task.name), comm=comm,
             checkpoint_seconds=sweep.checkpoint_seconds or DEFAULT_CHECKPOINT_SECONDS,
             checkpoint_steps=sweep.checkpoint_steps)
-        logger.info("rank %d computed %d task(s) (%d failed) in %.2f s, %.3f s of it "
+        logger.info("rank %d computed %d task(s) (%d failed or inaccurate) in %.2f s, %.3f s of it "
                     "checkpointing, %.2f s CPU: %s", rank, len(outcome["computed"]),
                     len(outcome["failed"]), outcome["work_seconds"],
                     outcome["checkpoint_seconds"], outcome["cpu_seconds"],
@@ -197,11 +197,13 @@ def _run_in(sweep, folder, comm, verbose) -> int:
 
 def _print_gathered(directory):
     table = gather(directory)
-    failed = [row["name"] for row in table.rows if row.get("outcome") == "failed"]
+    failed = [f"{row['name']} ({row['outcome']})" for row in table.rows
+              if row.get("outcome") in ("failed", "inaccurate")]
     print(format_table(table, limit=40))
     folder = SweepDirectory(directory)
     print(f"filsed_mpi: {len(table)} tasks gathered into {folder.table_csv} and results.h5"
-          + (f"; {len(failed)} failed: {', '.join(failed)}" if failed else ""), flush=True)
+          + (f"; {len(failed)} not completed: {', '.join(failed)}" if failed else ""),
+          flush=True)
 
 
 def sweep_status(directory):

@@ -292,7 +292,7 @@ def _run_one(task, make_job, counters, progress, checkpoint_seconds, checkpoint_
                 mine["computed"].append(task.name)
                 if job.outcome in ("failed", "inaccurate"):
                     mine["failed"].append(task.name)
-                    logger.warning("%s failed: %s (recorded; the sweep goes on)", task.name,
+                    logger.warning("%s %s: %s (recorded; the sweep goes on)", task.name, job.outcome,
                                    job.reason)
                 logger.info("done %s: %s after %d steps, %.2f s", task.name, job.outcome,
                             job.steps, time.monotonic() - started)
