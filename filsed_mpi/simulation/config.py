@@ -16,6 +16,8 @@ from .scenes import SCENES
 
 INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
 CONTACT_MODES = ("stop", "repel")
+#: Which samples' bead positions a run keeps (``SimulationConfig.trajectory``).
+TRAJECTORY_MODES = ("every", "final", "none")
 MAX_BEADS_PER_FILAMENT = 1000
 
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
@@ -97,6 +99,10 @@ class SimulationConfig:
     error_estimate : bool
         Run the shadow trajectory that gives every result its error (``stepping``). Only
         benchmarks of the fixed-step baselines switch it off; adaptive steps need it.
+    trajectory : {"every", "final", "none"}
+        Which samples keep their bead positions (the run file's H5MD trajectory,
+        ``store.runfile``): every sample (default), the last one only, or none. Changes no
+        result, only the file's size; not part of a task's identity at its default.
     """
 
     scene: str = "single"
@@ -119,6 +125,7 @@ class SimulationConfig:
     contact: str = "stop"
     steric_strength: float = 100.0
     error_estimate: bool = True
+    trajectory: str = "every"
 
     @property
     def adaptive(self) -> bool:
@@ -165,6 +172,7 @@ class SimulationConfig:
         _choice("mobility", self.mobility, tuple(MOBILITY_KINDS))
         _choice("integrator", self.integrator, INTEGRATOR_NAMES)
         _choice("contact", self.contact, CONTACT_MODES)
+        _choice("trajectory", self.trajectory, TRAJECTORY_MODES)
         if not isinstance(self.N, int) or isinstance(self.N, bool):
             raise ConfigError("N", f"must be an integer in [3, {MAX_BEADS_PER_FILAMENT}] "
                                    f"(got {self.N!r})")

@@ -24,6 +24,7 @@ import numpy as np
 from .config import SimulationConfig
 from .integrators import IntegrationFailure, build_integrator
 from .observables import ObservableSeries
+from .trajectory import Trajectory
 from .stepping import (RichardsonShadow, StepController, check_repulsion, first_contact,
                        section)
 
@@ -93,7 +94,14 @@ class Simulation:
 
     ``integrator`` is the main integrator, ``shadow`` the ``RichardsonShadow`` (its own
     integrator is ``shadow.integrator``), ``control`` the ``StepController``, ``series`` the
-    observables sampled at every output time.
+    observables sampled at every output time, ``sample_steps`` the main step count at each
+    sample, ``trajectory`` the bead positions of the samples ``config.trajectory`` keeps.
+
+    ``observers`` is the sampling hook: callables ``observer(time, positions, observables)``
+    called at every sample (after the run's own records) with the time in ``tau_c``, the bead
+    positions ``(n_beads, 3)`` in ``L`` in the laboratory frame (read-only) and the dict of
+    observables just measured. They see the run, they are no part of its state: an exception
+    in one ends the run ``failed``, like any other.
     """
 
     def __init__(self, config: SimulationConfig, stop_wall_time=None, stop_iteration=None):
@@ -106,6 +114,9 @@ class Simulation:
                                        config.error_estimate)
         self.control = StepController(config, self.system, self.order)
         self.series = ObservableSeries(self.scene, self.system)
+        self.sample_steps = []
+        self.trajectory = Trajectory(config.trajectory, self.system.n_fil * self.system.N)
+        self.observers = []
         self.stop_sim_time = self.system.from_tau_c(config.t_end)
         self.stop_wall_time = stop_wall_time
         self.stop_iteration = stop_iteration
@@ -154,9 +165,15 @@ class Simulation:
 
     # ------------------------------------------------------------------ one macro step
     def _sample(self) -> None:
-        main = self.integrator
-        self.series.sample(self.time, main.positions, main.velocities())
-        self.shadow.sample(self.time, main)
+        main, time = self.integrator, self.time
+        values = self.series.sample(time, main.positions, main.velocities())
+        self.shadow.sample(time, main)
+        self.sample_steps.append(main.iteration)
+        positions = main.absolute_positions / self.system.L
+        positions.flags.writeable = False
+        self.trajectory(time, positions, values)
+        for observer in self.observers:
+            observer(time, positions, values)
 
     def _advance(self, H: float):
         """Main: two steps of ``H/2``, stopping at a contact; then, without one, the shadow's
@@ -343,7 +360,8 @@ class Simulation:
         """Everything needed to continue this run bit for bit, as a flat dict.
 
         Keys are ``"integrator/NAME"``, ``"shadow/NAME"``, ``"series/NAME"``,
-        ``"shadow_series/NAME"`` and ``"solver/NAME"``; values are numpy arrays or scalars
+        ``"shadow_series/NAME"``, ``"solver/NAME"`` (``solver/sample_steps`` among them) and
+        ``"trajectory/positions"`` (the kept frames); values are numpy arrays or scalars
         (numbers, strings, bools), ready for any file format.
         """
         out = {f"integrator/{k}": v for k, v in self.integrator.state().items()}
@@ -352,13 +370,25 @@ class Simulation:
         out["solver/next_output"] = self._next_output
         out.update({f"solver/{k}": v for k, v in self.control.state().items()})
         out.update({f"solver/{k}": v for k, v in self.report.state().items()})
+        out["solver/sample_steps"] = np.array(self.sample_steps, dtype=np.int64)
+        out.update({f"trajectory/{k}": v for k, v in self.trajectory.state().items()})
         return out
 
     def load_state(self, state: dict) -> None:
-        """Restore what ``state()`` returned (the config must be the same)."""
+        """Restore what ``state()`` returned (the config must be the same).
+
+        A state without the sample steps or the frames (written before format 3 of the run
+        file) raises ``KeyError``: a checkpoint that cannot give the uninterrupted run's file
+        is not used (``store.checkpoint.load_newest`` then starts afresh).
+        """
+        for key in ("solver/sample_steps", "trajectory/positions"):
+            if key not in state:
+                raise KeyError(f"{key} missing from the state (written by older code)")
         self.integrator.load_state(section(state, "integrator/"))
         self.series.load(section(state, "series/"))
         self.shadow.load_state(state)
         self._next_output = float(state["solver/next_output"])
         self.control.load_state(section(state, "solver/"))
         self.report.load_state(section(state, "solver/report_"))
+        self.sample_steps = [int(x) for x in np.asarray(state["solver/sample_steps"])]
+        self.trajectory.load_state(section(state, "trajectory/"))

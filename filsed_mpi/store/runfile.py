@@ -1,6 +1,7 @@
 """Self-describing HDF5 result files of one run, readable with plain h5py.
 
-Layout (``FORMAT_VERSION`` 2; 2 adds the sealed summary beside the file, nothing inside)::
+Layout (``FORMAT_VERSION`` 3; 2 added the sealed summary beside the file, 3 the H5MD
+groups below)::
 
     /                 attrs: format_version, code_version, created (UTC), scene, outcome,
                       reason, steps, wall_time_s, max_bond_error, t_final_tau_c, contact_time,
@@ -11,6 +12,35 @@ Layout (``FORMAT_VERSION`` 2; 2 adds the sealed summary beside the file, nothing
     /errors/NAME_error  its Richardson error estimate, same shape and units (solver.py);
                       /errors/position_error: largest bead position error, in L
     /final/positions  (n_beads, 3) in L; /final/velocities in L/tau_c
+
+Format 3 adds an H5MD 1.1 view of the same run (https://www.nongnu.org/h5md/h5md.html), with
+a ``unit`` attribute on every dataset (``L``, ``tau_c``, ``L/tau_c``, ``rad``, ``1`` for
+numbers without a unit, ``""`` for text); the groups above stay as they were (``gather`` and the
+report read them) and the H5MD observables are *hard links* to them, so nothing is stored
+twice::
+
+    /h5md             attrs version = [1, 1]; author/ (name), creator/ (name = "filsed_mpi",
+                      version): fixed-length strings
+    /particles/filaments/
+        box/          attrs dimension = 3, boundary = ["none", "none", "none"] (free space)
+        position/value  (frames, n_beads, 3) float64 in L, laboratory frame, gzip + shuffle
+        position/step   (frames,) int64: accepted main steps at each frame (per frame, as
+                        MDAnalysis needs); position/time (frames,) in tau_c
+        position_error/{value, step, time}  the Richardson position error of each frame, in L
+                        (its sample's ``/errors/position_error``)
+        filament      (n_beads,) int32: the filament (0, 1) each bead belongs to
+    /connectivity/bonds  (n_bonds, 2) int32 bead indices, attr particles_group (a reference
+                      to /particles/filaments)
+    /observables/NAME/{value, step, time}  every observable at every sample: value is
+                      /timeseries/NAME, time is /timeseries/t (hard links)
+    /parameters/NAME  every SimulationConfig field as a scalar dataset with its unit (a field
+                      left unset, None, is an empty dataset)
+
+The frames are the samples of the observables (the solver lands exactly on every output time,
+so no interpolation is needed and a frame's error is its sample's ``position_error``).
+``SimulationConfig.trajectory`` chooses them: ``every`` sample (default), the ``final`` sample
+only, or ``none`` (no ``/particles`` group; ``/final`` still holds the last positions).
+``read_trajectory`` reads them back.
 
 Files are written through ``store.atomic.write_hdf5``: a crash never leaves a half-written
 result under the final name.
@@ -25,7 +55,20 @@ from .. import code_version
 from .atomic import hdf5_image, write_bytes
 from ..simulation.observables import UNITS
 
-FORMAT_VERSION = 2
+#: The H5MD particles group of the filaments' beads.
+PARTICLES = "particles/filaments"
+#: Units of the SimulationConfig fields in /parameters ("sim": the simulation units that L,
+#: gamma0, force and the bead mass are given in, docs/model.md §3; "" for text and flags).
+PARAMETER_UNITS = {
+    "scene": "", "B": "1", "d": "L", "N": "1", "L": "sim", "gamma0": "sim", "force": "sim",
+    "mobility": "", "pin_separation": "", "tilt": "rad", "integrator": "", "order": "1",
+    "dt": "tau_c", "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "bead_mass": "sim",
+    "contact": "", "steric_strength": "1", "error_estimate": "", "trajectory": "",
+}
+#: gzip level of the trajectory (with the shuffle filter: float64 positions compress ~2x).
+GZIP_LEVEL = 6
+
+FORMAT_VERSION = 3
 #: Run files from this format on have a sealed summary beside them (``store.integrity``).
 SEALED_SINCE_FORMAT = 2
 
@@ -71,21 +114,149 @@ def run_file_image(simulation) -> bytes:
         h5.attrs["units"] = json.dumps({"t": "tau_c", **UNITS})
         series = h5.create_group("timeseries")
         for name, values in arrays.items():
-            dataset = series.create_dataset(name, data=values)
-            dataset.attrs["units"] = "tau_c" if name == "t" else UNITS[name]
+            _unit(series.create_dataset(name, data=values),
+                  "tau_c" if name == "t" else UNITS[name], legacy=True)
         errors = h5.create_group("errors")
         for name, values in simulation.errors().items():
-            dataset = errors.create_dataset(name, data=values)
-            dataset.attrs["units"] = UNITS.get(name[:-len("_error")], "L")
+            _unit(errors.create_dataset(name, data=values),
+                  UNITS.get(name[:-len("_error")], "L"), legacy=True)
         final = h5.create_group("final")
-        final.create_dataset("positions",
-                             data=simulation.integrator.absolute_positions / system.L)
-        final["positions"].attrs["units"] = "L"
-        final.create_dataset("velocities",
-                             data=simulation.integrator.velocities() / system.velocity_unit)
-        final["velocities"].attrs["units"] = "L/tau_c"
+        _unit(final.create_dataset("positions",
+                                   data=simulation.integrator.absolute_positions / system.L),
+              "L", legacy=True)
+        _unit(final.create_dataset("velocities",
+                                   data=simulation.integrator.velocities() / system.velocity_unit),
+              "L/tau_c", legacy=True)
+        _write_h5md(h5, simulation)
 
     return hdf5_image(write)
+
+
+def _unit(dataset, unit: str, legacy: bool = False):
+    """Give ``dataset`` its H5MD ``unit`` attribute (and the format-2 ``units`` one)."""
+    dataset.attrs["unit"] = unit  # variable-length: MDAnalysis compares it with str keys
+    if legacy:
+        dataset.attrs["units"] = unit
+    return dataset
+
+
+def _fixed(text: str) -> np.bytes_:
+    """A fixed-length string attribute (H5MD's h5md group; h5py writes variable-length)."""
+    return np.bytes_(text.encode())
+
+
+def bonds(n_fil: int, N: int) -> np.ndarray:
+    """``(n_fil (N - 1), 2)`` bead indices of the bonds of ``n_fil`` chains of ``N`` beads."""
+    first = (np.arange(n_fil)[:, None] * N + np.arange(N - 1)[None, :]).ravel()
+    return np.stack([first, first + 1], axis=1).astype(np.int32)
+
+
+def _write_h5md(h5, simulation) -> None:
+    """The H5MD 1.1 groups of a run file (module docstring)."""
+    import getpass
+
+    config, system = simulation.config, simulation.system
+    meta = h5.create_group("h5md")
+    meta.attrs["version"] = np.array([1, 1], dtype=np.int32)
+    try:
+        author = getpass.getuser()
+    except Exception:  # noqa: BLE001 (no login name in some containers)
+        author = "unknown"
+    meta.create_group("author").attrs["name"] = _fixed(author)
+    creator = meta.create_group("creator")
+    creator.attrs["name"] = _fixed("filsed_mpi")
+    creator.attrs["version"] = _fixed(code_version())
+
+    steps = np.asarray(simulation.sample_steps, dtype=np.int64)
+    time = h5["timeseries/t"]
+    observables = h5.create_group("observables")
+    step = None
+    for name in h5["timeseries"]:
+        if name == "t":
+            continue
+        group = observables.create_group(name)
+        group["value"] = h5["timeseries"][name]
+        group["time"] = time
+        if step is None:
+            step = _unit(group.create_dataset("step", data=steps), "1")
+        else:
+            group["step"] = step
+
+    trajectory = simulation.trajectory
+    if trajectory.mode != "none":
+        particles = h5.create_group(PARTICLES)
+        box = particles.create_group("box")
+        box.attrs["dimension"] = np.int32(3)
+        box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S4")
+        position = particles.create_group("position")
+        frames = trajectory.frames()
+        _unit(position.create_dataset(
+            "value", data=frames, chunks=(min(len(frames), 64) or 1,) + frames.shape[1:],
+            compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True), "L")
+        error = particles.create_group("position_error")
+        errors = h5["errors/position_error"]
+        if trajectory.mode == "every":
+            position["step"], position["time"] = step, time
+            error["value"] = errors
+        else:  # "final": the last sample
+            last = slice(len(steps) - len(frames), len(steps))
+            _unit(position.create_dataset("step", data=steps[last]), "1")
+            _unit(position.create_dataset("time", data=time[last]), "tau_c")
+            _unit(error.create_dataset("value", data=errors[last]), "L")
+        error["step"], error["time"] = position["step"], position["time"]
+        filament = np.repeat(np.arange(system.n_fil, dtype=np.int32), system.N)
+        _unit(particles.create_dataset("filament", data=filament), "1")
+        connectivity = h5.create_group("connectivity")
+        bond = _unit(connectivity.create_dataset("bonds", data=bonds(system.n_fil, system.N)),
+                     "1")
+        bond.attrs["particles_group"] = particles.ref
+
+    parameters = h5.create_group("parameters")
+    for key, value in config.as_dict().items():
+        if value is None:
+            dataset = parameters.create_dataset(key, data=h5py.Empty("f8"))
+        else:
+            dataset = parameters.create_dataset(key, data=value)
+        _unit(dataset, PARAMETER_UNITS.get(key, ""))
+
+
+def read_trajectory(path: str) -> dict:
+    """The trajectory of a run file, for movies and figures.
+
+    Returns ``{"time": (frames,) tau_c, "positions": (frames, n_beads, 3) L (laboratory frame),
+    "filament": (n_beads,) int (0, 1, ...), "n_filaments": int, "N": beads per filament,
+    "scene": str, "parameters": {SimulationConfig field: value}, "position_error": (frames,)
+    L, "step": (frames,) int}``. A run written with ``trajectory = "none"`` has no frames
+    (shapes ``(0, ...)``); one with ``"final"`` has the last sample only.
+    """
+    with h5py.File(path, "r") as h5:
+        parameters = {}
+        for key, dataset in h5["parameters"].items():
+            value = dataset[()]
+            if isinstance(value, h5py.Empty):
+                value = None
+            elif isinstance(value, bytes):
+                value = value.decode()
+            elif isinstance(value, np.generic):
+                value = value.item()
+            parameters[key] = value
+        N = int(parameters["N"])
+        if PARTICLES in h5:
+            particles = h5[PARTICLES]
+            positions = particles["position/value"][:]
+            time = particles["position/time"][:]
+            step = particles["position/step"][:]
+            error = particles["position_error/value"][:]
+            filament = particles["filament"][:].astype(int)
+        else:
+            beads = h5["final/positions"].shape[0]
+            positions, time = np.zeros((0, beads, 3)), np.zeros(0)
+            step, error = np.zeros(0, dtype=np.int64), np.zeros(0)
+            filament = np.repeat(np.arange(beads // N), N)
+        n_fil = int(filament.max()) + 1 if filament.size else 0
+        return {"time": time, "positions": positions, "filament": filament,
+                "n_filaments": n_fil, "N": N, "scene": str(parameters["scene"]),
+                "parameters": parameters, "position_error": error, "step": step}
 
 
 def read_series(path: str) -> dict:

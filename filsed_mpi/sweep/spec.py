@@ -136,7 +136,7 @@ class Sweep:
 #: Config fields added after the first sweeps were run, with the default value under which they
 #: are left out of a task's identity: a directory made before a field existed keeps resuming
 #: (its tasks keep their names), and a task that sets the field to another value is a new task.
-IDENTITY_OPTIONAL = {"order": 2}
+IDENTITY_OPTIONAL = {"order": 2, "trajectory": "every"}
 
 
 def canonical_json(config: SimulationConfig) -> str:
