@@ -12,7 +12,8 @@ The folders read as the pipeline, and each may import only those before it:
 - ``sweep/``: spec -> tasks -> ranks: sweep files, the job, the MPI runner, campaigns, the
   threshold rounds.
 - ``tools/``: bench, convergence, stability.
-- ``__main__``: the command line.
+- ``__main__``: the command line; ``api``: the Python API (``filsed_mpi.simulate``,
+  docs/api.md), loaded on first use so that ``import filsed_mpi`` stays cheap.
 
 ``tests/test_layout.py`` checks these directions.
 """
@@ -42,3 +43,12 @@ def code_version() -> str:
         return f"{__version__}+g{commit}" + (".dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return __version__
+
+
+def __getattr__(name):
+    """Lazy exports of ``api`` (``filsed_mpi.simulate``): numba and h5py load on first use."""
+    if name in ("simulate", "SimulationResult"):
+        from . import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'filsed_mpi' has no attribute {name!r}")

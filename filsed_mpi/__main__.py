@@ -27,7 +27,8 @@ import sys  # noqa: E402
 from . import __version__  # noqa: E402
 from .model.mobility import MOBILITY_KINDS  # noqa: E402
 from .simulation.config import (CONTACT_MODES, DEFAULT_DT, DEFAULT_RTOL,  # noqa: E402
-                                INTEGRATOR_NAMES, ConfigError, SimulationConfig)
+                                INTEGRATOR_NAMES, TRAJECTORY_MODES, ConfigError,
+                                SimulationConfig)
 from .simulation.scenes import SCENES  # noqa: E402
 from .store.atomic import OutputPathError, check_output_file, describe_os_error  # noqa: E402
 
@@ -125,6 +126,9 @@ def _simulate_options(p):
                    help="bead mass of the inertial scheme, > 0 (None: pi/(2 N^3))")
     o = p.add_argument_group("output")
     o.add_argument("--out", default=None, help="write the run to this HDF5 file")
+    o.add_argument("--trajectory", default="every", choices=TRAJECTORY_MODES,
+                   help="bead positions kept in the run file's H5MD trajectory: at every "
+                        "sample, the final one, or none")
     o.add_argument("--json", action="store_true",
                    help="print one JSON object: parameters, final observables, errors, cost, "
                         "outcome")
@@ -205,6 +209,12 @@ def simulate(args) -> int:
             check_output_file(args.out)
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
+    if not args.json and sys.stderr.isatty():
+        from .api import ProgressLine, kernels_cached
+
+        if not kernels_cached():
+            print("compiling numba kernels (first run only, ~15 s)", file=sys.stderr, flush=True)
+        simulation.observers.append(ProgressLine(simulation))
     report = simulation.run()
     if args.out:
         write_run(args.out, simulation)

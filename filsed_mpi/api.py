@@ -1,0 +1,202 @@
+"""The Python API for notebooks: ``filsed_mpi.simulate(**params)`` (docs/api.md).
+
+``simulate`` runs one ``SimulationConfig`` (its fields are the keyword arguments, times in
+``tau_c``, lengths in ``L``) and returns a ``SimulationResult``: the observable series, their
+error estimates, the final state, the trajectory, the report, ``write(path)`` (the run file of
+``store.runfile``) and ``to_xarray()``. Everything it returns is read back from the run file's
+own bytes, built in memory, so the API and ``simulate --out`` files cannot disagree.
+
+``observer`` is ``Simulation``'s sampling hook: a callable ``observer(time, positions,
+observables)`` called at every sample (time in ``tau_c``, read-only positions ``(n_beads, 3)``
+in ``L``, lab frame, the dict of observables just measured).
+
+Also here, for the command line: ``ProgressLine`` (an observer printing a line every few
+seconds) and ``kernels_cached()`` (whether numba's on-disk cache holds the kernels), and
+``mdanalysis_universe(path)`` for MDAnalysis users (optional dependency).
+"""
+import glob
+import io
+import os
+import sys
+import time as wallclock
+
+import numpy as np
+
+from .simulation.config import SimulationConfig
+from .simulation.observables import UNITS
+from .simulation.solver import Simulation
+from .store.runfile import (read_final_positions, read_series, read_trajectory,
+                            run_file_image, run_summary)
+from .store.atomic import write_bytes
+
+__all__ = ["simulate", "SimulationResult", "ProgressLine", "kernels_cached",
+           "mdanalysis_universe"]
+
+
+def simulate(observer=None, **params) -> "SimulationResult":
+    """Run one simulation of ``SimulationConfig(**params)``; ``observer`` (a callable or a list
+    of them) is called at every sample. Raises ``ConfigError`` on bad parameters."""
+    simulation = Simulation(SimulationConfig(**params))
+    if observer is not None:
+        simulation.observers.extend(observer if isinstance(observer, (list, tuple))
+                                    else [observer])
+    simulation.run()
+    return SimulationResult(simulation)
+
+
+class SimulationResult:
+    """What one run gives (units of docs/model.md §3).
+
+    ``config``, ``report`` (``solver.RunReport``: outcome, steps, wall time ...),
+    ``summary`` (the ``--json`` object), ``series`` (``{"t": (samples,) tau_c, NAME: (samples,)
+    or (samples, n_filaments)}``), ``errors`` (``{NAME_error: ..., "position_error": ...}``),
+    ``final`` (``{"positions": (n_beads, 3) L, "velocities": (n_beads, 3) L/tau_c}``),
+    ``trajectory`` (``store.runfile.read_trajectory``'s dict), ``simulation`` (the
+    ``Simulation`` itself, to continue or inspect).
+    """
+
+    def __init__(self, simulation):
+        self.simulation = simulation
+        self.config = simulation.config
+        self.report = simulation.report
+        self.summary = run_summary(simulation)
+        self.image = run_file_image(simulation)
+        everything = read_series(io.BytesIO(self.image))
+        self.series = {k: v for k, v in everything.items() if not k.endswith("_error")}
+        self.errors = {k: v for k, v in everything.items() if k.endswith("_error")}
+        self.trajectory = read_trajectory(io.BytesIO(self.image))
+        self.final = {"positions": read_final_positions(io.BytesIO(self.image)),
+                      "velocities": simulation.integrator.velocities()
+                      / simulation.system.velocity_unit}
+
+    def __repr__(self):
+        return (f"<SimulationResult {self.config.scene} B={self.config.B:g}: "
+                f"{self.report.outcome} at t={self.report.t_final:.4g} tau_c, "
+                f"{len(self.series['t'])} samples, {len(self.trajectory['time'])} frames>")
+
+    def write(self, path: str) -> str:
+        """Write the run file (``store.runfile``, H5MD inside) to ``path``; returns it."""
+        write_bytes(path, self.image)
+        return path
+
+    def to_xarray(self):
+        """An ``xarray.Dataset`` (optional dependency ``xarray``) with dims ``time``
+        (samples), ``filament``, ``bead``, ``xyz``; every variable's unit in its ``units``
+        attribute; the parameters and the outcome in the dataset's attributes.
+
+        ``positions`` is ``(time, filament, bead, xyz)`` with ``trajectory = "every"``; with
+        ``"final"`` it is ``(frame, filament, bead, xyz)`` with the coordinate ``frame_time``.
+        """
+        import xarray as xr
+
+        trajectory, n_fil, N = self.trajectory, self.trajectory["n_filaments"], self.trajectory["N"]
+        coords = {"time": ("time", self.series["t"], {"units": "tau_c"}),
+                  "filament": ("filament", np.arange(n_fil)),
+                  "bead": ("bead", np.arange(N)), "xyz": ("xyz", ["x", "y", "z"])}
+        variables = {}
+        for name, values in {**self.series, **self.errors}.items():
+            if name == "t":
+                continue
+            unit = UNITS.get(name.removesuffix("_error"), "L")
+            dims = ("time",) if np.ndim(values) == 1 else ("time", "filament")
+            variables[name] = (dims, values, {"units": unit})
+        frames = trajectory["positions"].reshape(-1, n_fil, N, 3)
+        if self.config.trajectory == "every":
+            variables["positions"] = (("time", "filament", "bead", "xyz"), frames,
+                                      {"units": "L", "frame": "laboratory"})
+        elif self.config.trajectory == "final":
+            coords["frame_time"] = ("frame", trajectory["time"], {"units": "tau_c"})
+            variables["positions"] = (("frame", "filament", "bead", "xyz"), frames,
+                                      {"units": "L", "frame": "laboratory"})
+        variables["final_positions"] = (("filament", "bead", "xyz"),
+                                        self.final["positions"].reshape(n_fil, N, 3),
+                                        {"units": "L"})
+        attrs = {k: ("none" if v is None else (int(v) if isinstance(v, bool) else v))
+                 for k, v in self.config.as_dict().items()}
+        attrs.update(outcome=self.report.outcome, reason=self.report.reason,
+                     steps=self.report.steps)
+        return xr.Dataset(variables, coords=coords, attrs=attrs)
+
+
+class ProgressLine:
+    """An observer that prints ``t = ... / t_end tau_c, N steps, ETA ...`` to ``stream`` at
+    most every ``every`` seconds (wall clock) at the samples of ``simulation``."""
+
+    def __init__(self, simulation, stream=None, every: float = 3.0):
+        self.simulation = simulation
+        self.stream = sys.stderr if stream is None else stream
+        self.every = every
+        self._start = wallclock.perf_counter()
+        self._last = self._start
+        self.lines = 0
+
+    def __call__(self, time, positions, observables) -> None:
+        now = wallclock.perf_counter()
+        if now - self._last < self.every:
+            return
+        self._last = now
+        t_end = self.simulation.config.t_end
+        elapsed = now - self._start
+        eta = elapsed * (t_end - time) / time if time > 0 else float("nan")
+        print(f"t = {time:.4g} / {t_end:g} tau_c ({100 * time / t_end:.0f}%), "
+              f"{self.simulation.integrator.iteration} steps, {elapsed:.0f} s, "
+              f"ETA {eta:.0f} s", file=self.stream, flush=True)
+        self.lines += 1
+
+
+def kernels_cached() -> bool:
+    """Whether numba's on-disk cache holds the package's kernels: every ``model/*.py`` with
+    ``cache=True`` kernels has index files (``__pycache__/MODULE.*.nbi``) newer than itself.
+    A guess that costs a few ``stat`` calls; ``NUMBA_CACHE_DIR`` moves the cache, then the
+    answer is True (nothing is announced)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return True
+    model = os.path.join(os.path.dirname(os.path.abspath(__file__)), "model")
+    for source in glob.glob(os.path.join(model, "*.py")):
+        name = os.path.basename(source)[:-3]
+        if name == "__init__":
+            continue
+        with open(source) as handle:
+            if "cache=True" not in handle.read():
+                continue
+        index = glob.glob(os.path.join(model, "__pycache__", f"{name}.*.nbi"))
+        if not index or max(os.path.getmtime(p) for p in index) < os.path.getmtime(source):
+            return False
+    return True
+
+
+def mdanalysis_universe(path: str):
+    """An ``MDAnalysis.Universe`` of a run file (optional dependency ``MDAnalysis``): one atom
+    per bead, one residue per filament, the bonds, every frame of the H5MD trajectory in the
+    file's reduced units (``L``, ``tau_c``; no conversion).
+
+    MDAnalysis's ``H5MDReader`` refuses units it does not know (``L``, ``tau_c``) even with
+    ``convert_units=False``; the reader used here is a subclass that knows them.
+    """
+    import MDAnalysis
+
+    info = read_trajectory(path)
+    n_beads = len(info["filament"])
+    universe = MDAnalysis.Universe.empty(n_beads, n_residues=info["n_filaments"],
+                                         atom_resindex=info["filament"], trajectory=False)
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        universe.add_TopologyAttr("bonds", [tuple(b) for b in h5["connectivity/bonds"][:]])
+    universe.load_new(path, format=reduced_units_h5md_reader(), convert_units=False)
+    return universe
+
+
+def reduced_units_h5md_reader():
+    """MDAnalysis's ``H5MDReader`` with the reduced units of run files added to its unit table
+    (a subclass: the registry of formats is left alone)."""
+    from MDAnalysis.coordinates.H5MD import H5MDReader
+
+    class ReducedUnitsH5MDReader(H5MDReader):
+        _unit_translation = {kind: dict(table)
+                             for kind, table in H5MDReader._unit_translation.items()}
+        _unit_translation["length"]["L"] = "L"
+        _unit_translation["time"]["tau_c"] = "tau_c"
+        _unit_translation["velocity"]["L/tau_c"] = "L/tau_c"
+
+    return ReducedUnitsH5MDReader
