@@ -113,12 +113,13 @@ def write_bytes(path: str, data: bytes, keep_previous: str | None = None) -> Non
     atomic_write(path, write, keep_previous=keep_previous)
 
 
-def hdf5_image(fill) -> bytes:
-    """The bytes of an HDF5 file that ``fill(h5file)`` writes, built in memory."""
+def hdf5_image(fill, libver=None) -> bytes:
+    """The bytes of an HDF5 file that ``fill(h5file)`` writes, built in memory (``libver``:
+    h5py's bounds of the file format, default the earliest)."""
     import h5py
 
     buffer = io.BytesIO()
-    with h5py.File(buffer, "w") as h5:
+    with h5py.File(buffer, "w", libver=libver) as h5:
         fill(h5)
     return buffer.getvalue()
 

@@ -65,6 +65,9 @@ PARAMETER_UNITS = {
     "dt": "tau_c", "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "bead_mass": "sim",
     "contact": "", "steric_strength": "1", "error_estimate": "", "trajectory": "",
 }
+#: HDF5 file format of run files: 1.8's compact groups take ~13 kB less than the earliest
+#: format for the many small groups of H5MD (every HDF5 from 1.8, 2008, reads them).
+LIBVER = ("v108", "v108")
 #: gzip level of the trajectory (with the shuffle filter: float64 positions compress ~2x).
 GZIP_LEVEL = 6
 
@@ -129,7 +132,7 @@ def run_file_image(simulation) -> bytes:
               "L/tau_c", legacy=True)
         _write_h5md(h5, simulation)
 
-    return hdf5_image(write)
+    return hdf5_image(write, libver=LIBVER)
 
 
 def _unit(dataset, unit: str, legacy: bool = False):
