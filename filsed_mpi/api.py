@@ -144,14 +144,15 @@ class ProgressLine:
         self.lines += 1
 
 
-def kernels_cached() -> bool:
+def kernels_cached(model=None) -> bool:
     """Whether numba's on-disk cache holds the package's kernels: every ``model/*.py`` with
     ``cache=True`` kernels has index files (``__pycache__/MODULE.*.nbi``) newer than itself.
     A guess that costs a few ``stat`` calls; ``NUMBA_CACHE_DIR`` moves the cache, then the
-    answer is True (nothing is announced)."""
+    answer is True (nothing is announced). ``model``: the kernels' folder (tests)."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return True
-    model = os.path.join(os.path.dirname(os.path.abspath(__file__)), "model")
+    if model is None:
+        model = os.path.join(os.path.dirname(os.path.abspath(__file__)), "model")
     for source in glob.glob(os.path.join(model, "*.py")):
         name = os.path.basename(source)[:-3]
         if name == "__init__":

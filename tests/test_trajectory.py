@@ -242,6 +242,18 @@ def test_progress_line_and_cache_check():
     assert isinstance(kernels_cached(), bool)
 
 
+def test_kernel_cache_check(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    (tmp_path / "kernels.py").write_text("@njit(cache=True)\ndef f(): pass\n")
+    (tmp_path / "plain.py").write_text("x = 1\n")
+    assert not kernels_cached(str(tmp_path))
+    (tmp_path / "__pycache__").mkdir()
+    index = tmp_path / "__pycache__" / "kernels.f-1.py311.nbi"
+    index.write_bytes(b"")
+    os.utime(index, (os.path.getmtime(tmp_path / "kernels.py") + 10,) * 2)
+    assert kernels_cached(str(tmp_path))
+
+
 def test_import_is_cheap():
     code = "import sys, filsed_mpi; print(sorted({'numba', 'h5py', 'numpy'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
