@@ -271,3 +271,24 @@ def test_cli_trajectory_option(tmp_path):
     assert read_trajectory(str(out))["positions"].shape == (0, 10, 3)
     bad = subprocess.run(command[:-4] + ["--trajectory", "some"], capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_checkpoint_without_frames_is_not_resumed(tmp_path):
+    from filsed_mpi.store.checkpoint import load_newest, write_checkpoint
+
+    config = SimulationConfig(**SMALL)
+    first = Simulation(config, stop_iteration=5)
+    first.run()
+    state = first.state()
+    del state["trajectory/positions"], state["solver/sample_steps"]  # as written before format 3
+    path = str(tmp_path / "t.ckpt.h5")
+    write_checkpoint(path, state, "abc123", config.as_dict())
+
+    def apply(loaded):
+        Simulation(config).load_state(loaded)
+    assert load_newest(path, "abc123", apply=apply) == (None, None)
+    # and a full state through a checkpoint file keeps its frames exactly
+    write_checkpoint(path, first.state(), "abc123", config.as_dict())
+    loaded, used = load_newest(path, "abc123")
+    np.testing.assert_array_equal(loaded["trajectory/positions"], first.trajectory.frames())
+    assert list(loaded["solver/sample_steps"]) == first.sample_steps
