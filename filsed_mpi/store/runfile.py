@@ -39,8 +39,13 @@ twice::
 The frames are the samples of the observables (the solver lands exactly on every output time,
 so no interpolation is needed and a frame's error is its sample's ``position_error``).
 ``SimulationConfig.trajectory`` chooses them: ``every`` sample (default), the ``final`` sample
-only, or ``none`` (no ``/particles`` group; ``/final`` still holds the last positions).
-``read_trajectory`` reads them back.
+only, or ``none`` (no ``/particles``, no ``/connectivity``; ``/final`` still holds the last
+positions). A scene-III pair of 30-bead filaments at 101 samples takes 142 kB (``every``),
+61 kB (``final``), 54 kB (``none``). ``read_trajectory`` reads them back.
+
+The filament index is a dataset of its own, ``filament``, not H5MD's ``species``: every bead is
+the same kind of particle, and readers map a species to a particle type. Run files use HDF5
+1.8's file format (``LIBVER``: compact groups, 13 kB less for the many small H5MD groups).
 
 Files are written through ``store.atomic.write_hdf5``: a crash never leaves a half-written
 result under the final name.
