@@ -3,6 +3,7 @@ import csv
 import json
 
 import h5py
+import pytest
 
 from filsed_mpi.analysis.table import gather, summary_row
 from filsed_mpi.store.integrity import seal
@@ -61,3 +62,48 @@ def test_gather_names_a_damaged_task_and_tabulates_the_good_ones(tmp_path):
     damaged, good = table.rows
     assert damaged["outcome"] == "damaged" and "checksum mismatch" in damaged["reason"]
     assert "A_1" not in damaged and good["A_1"] == 0.1 and good["outcome"] == "completed"
+
+
+def _gathered(tmp_path):
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    manifest = {"tasks": {}}
+    for name, B in (("III-B10-aaaa", 10.0), ("III-B1-bbbb", 1.0)):
+        image = f"run file of {name}".encode()
+        summary = _summary(name, B)
+        summary["parameters"].update(N=12, pin_separation=False, rtol=None, force=None,
+                                     integrator="implicit", dt=None)
+        (tasks / f"{name}.json").write_text(json.dumps(seal(summary, image)))
+        (tasks / f"{name}.h5").write_bytes(image)
+        manifest["tasks"][name[-4:]] = {"name": name, "parameters": summary["parameters"]}
+    (tmp_path / "sweep.json").write_text(json.dumps(manifest))
+    return gather(str(tmp_path))
+
+
+def test_parameters_are_the_resolved_values_never_none(tmp_path):
+    table = _gathered(tmp_path)
+    row = table.rows[0]
+    assert row["rtol"] == 1e-4 and row["force"] > 0 and row["dt"] is None
+    text = (tmp_path / "results.csv").read_text()
+    assert "none" not in text.lower().replace("oseen", "")
+    units = dict(csv.reader(open(tmp_path / "results.units.csv")))
+    assert units["A_1"] == "L" and units["v_x"] == "L/tau_c" and units["d"] == "L"
+
+
+def test_the_table_reads_in_pandas_and_xarray(tmp_path):
+    pandas = pytest.importorskip("pandas")
+    table = _gathered(tmp_path)
+    frame = pandas.read_csv(tmp_path / "results.csv")
+    assert list(frame["B"]) == [1.0, 10.0] and frame["N"].dtype.kind == "i"
+    assert frame["pin_separation"].dtype == bool and frame["A_1"].iloc[0] == 0.1
+    assert table.to_pandas()["steps"].dtype.kind == "i"
+    xarray = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    with xarray.open_dataset(tmp_path / "results.h5", engine="h5netcdf") as ds:
+        assert ds["A_1"].dims == ("task",) and ds.sizes["task"] == 2
+        assert list(ds["task"].values) == ["III-B1-bbbb", "III-B10-aaaa"]
+        assert ds["A_1"].attrs["units"] == "L" and ds["outcome"].values[0] == "completed"
+        assert ds["pin_separation"].dtype == bool and ds["N"].dtype.kind == "i"
+        assert float(ds["rtol"][0]) == 1e-4
+    ds = table.to_xarray()
+    assert ds["v_x"].attrs["units"] == "L/tau_c" and ds.sizes["task"] == 2

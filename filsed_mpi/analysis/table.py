@@ -14,6 +14,25 @@ plus ``task_id`` and ``name``; every path from ``store.sweepdir.SweepDirectory``
 
 Tasks without a result yet get ``outcome`` ``unfinished`` (a checkpoint exists) or ``pending``.
 ``analysis.measure.collect`` builds the report's rows on this table.
+
+Parameters are the values the run actually used (``resolved_parameters``): ``rtol`` is the
+adaptive scheme's tolerance (``1e-4`` when left at its default; empty for fixed steps, where it
+does not apply), ``force`` the ``F_e`` of the run (``FilamentSystem.total_force``: the force
+that makes ``tau_c`` one time unit when left unset), ``output_interval`` the sampling interval,
+``bead_mass`` the inertial scheme's bead mass (empty for the overdamped schemes); a parameter
+that does not apply is empty, never the string ``none``.
+
+Files (``write_csv``, ``write_hdf5``):
+
+- ``results.csv``: one header line of plain column names (``row["A_1"]`` keeps working), values
+  as Python writes them (``True``/``False``, integers without a decimal point, floats by
+  ``repr``); ``results.units.csv`` beside it: ``column,unit`` for every column with a unit
+  (``A_1,L``, ``v_1,L/tau_c``, ``t_final,tau_c``).
+- ``results.h5``: netCDF-4-style HDF5: one variable per column at the root over the dimension
+  scale ``task`` (the task names), attribute ``units`` where one exists; strings UTF-8,
+  booleans int8 with ``dtype = "bool"`` (xarray's convention), integer columns int64, floats
+  float64 with NaN where missing. ``xarray.open_dataset(path, engine="h5netcdf")`` reads it as a
+  Dataset over ``task``; ``/table/COLUMN`` links to the same datasets (h5py readers).
 """
 import csv
 import io
@@ -24,13 +43,19 @@ import math
 import h5py
 import numpy as np
 
+from ..simulation.config import SimulationConfig
 from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 from ..store.sweepdir import SweepDirectory
 
 logger = logging.getLogger(__name__)
 
-TABLE_FORMAT = 1
+TABLE_FORMAT = 2  # 2: root variables over the dimension scale ``task``; /table links to them
 SCENE_ORDER = {"single": 0, "I": 1, "II": 2, "III": 3}
+#: Units of the columns that are not observables (the observables' come from the summaries).
+COLUMN_UNITS = {"d": "L", "tilt": "rad", "dt": "tau_c",
+                "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "t_final": "tau_c",
+                "contact_time": "tau_c", "wall_time_s": "s", "max_bond_error": "L",
+                "errors.position_error": "L", "B": "1"}
 
 
 class ResultsTable:
@@ -55,6 +80,92 @@ class ResultsTable:
                 if all(row.get(key) == value for key, value in conditions.items())]
         return ResultsTable(self.columns, rows, self.units)
 
+    def unit(self, column):
+        """The unit of ``column`` (``A_1`` -> ``L``, ``errors.v_error_1`` -> ``L/tau_c``), or
+        None for columns without one (names, outcomes, counts)."""
+        return column_unit(column, self.units)
+
+    def typed_column(self, name) -> np.ndarray:
+        """One column in its own type: bool, int64 (no missing values), float64 (NaN where
+        missing) or str (empty where missing)."""
+        values = [row.get(name) for row in self.rows]
+        present = [v for v in values if v is not None]
+        if present and all(isinstance(v, (bool, np.bool_)) for v in present):
+            if len(present) == len(values):
+                return np.array(values, dtype=bool)
+            return np.array(["" if v is None else str(v) for v in values], dtype=object)
+        if present and len(present) == len(values) and all(
+                isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in present):
+            return np.array(values, dtype=np.int64)
+        return self.column(name)
+
+    def to_pandas(self):
+        """The table as a ``pandas.DataFrame`` (one row per task, ``attrs["units"]`` per
+        column); needs pandas (``pip install pandas``)."""
+        pandas = _optional("pandas")
+        frame = pandas.DataFrame({name: self.typed_column(name) for name in self.columns})
+        frame.attrs["units"] = {c: u for c in self.columns if (u := self.unit(c))}
+        return frame
+
+    def to_xarray(self):
+        """The table as an ``xarray.Dataset`` over the dimension ``task`` (the task names),
+        ``units`` on every variable that has one; needs xarray (``pip install xarray``)."""
+        xarray = _optional("xarray")
+        names = [str(row.get("name")) for row in self.rows]
+        data = {}
+        for name in self.columns:
+            values = self.typed_column(name)
+            if values.dtype == object:
+                values = values.astype(str)
+            unit = self.unit(name)
+            data[name] = ("task", values, {"units": unit} if unit else {})
+        return xarray.Dataset(data, coords={"task": names})
+
+
+def _optional(package):
+    try:
+        return __import__(package)
+    except ImportError:
+        raise ImportError(f"{package} is not installed: pip install {package}") from None
+
+
+def column_unit(column, units):
+    """The unit of a table column from the observables' ``units`` and ``COLUMN_UNITS``."""
+    name = column[len("errors."):] if column.startswith("errors.") else column
+    if name.startswith("final_"):
+        name = name[len("final_"):]
+    if name.endswith("_error") or "_error_" in name:
+        name = name.split("_error")[0]
+    for candidate in (column, name, name.rsplit("_", 1)[0]):
+        if candidate in units:
+            return units[candidate]
+        if candidate in COLUMN_UNITS:
+            return COLUMN_UNITS[candidate]
+    return None
+
+
+def resolved_parameters(parameters: dict) -> dict:
+    """``parameters`` with the values the run used in place of the defaults left unset
+    (module docstring): ``rtol``, ``force``, ``output_interval``, ``bead_mass``."""
+    out = dict(parameters)
+    try:
+        config = SimulationConfig(**{k: v for k, v in parameters.items()
+                                     if k in SimulationConfig.field_names()})
+        system = config.build()[0] if config.d is not None or config.scene == "single" \
+            else None
+    except Exception:  # noqa: BLE001 (a row from older code: its values as they are)
+        return out
+    if "rtol" in out:
+        out["rtol"] = config.tolerance if config.adaptive else None
+    if "output_interval" in out:
+        out["output_interval"] = config.sampling_interval
+    if system is not None:
+        if "force" in out:
+            out["force"] = float(system.total_force)
+        if "bead_mass" in out:
+            out["bead_mass"] = float(system.mass) if config.integrator == "inertial" else None
+    return out
+
 
 def _is_number(value):
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
@@ -74,7 +185,7 @@ def _flatten(prefix, value, out):
 def summary_row(summary: dict) -> dict:
     """One flat row from a task summary (see module docstring for the column names)."""
     row = {"name": summary.get("name"), "task_id": summary.get("task_id")}
-    row.update(summary.get("parameters", {}))
+    row.update(resolved_parameters(summary.get("parameters", {})))
     for key, value in summary.get("observables", {}).items():
         column = key if key not in row else f"final_{key}"
         _flatten(column, value, row)
@@ -109,11 +220,11 @@ def gather(directory, write: bool = True) -> ResultsTable:
                              integrity="verified" if problem is None else "unsealed"))
         elif problem != "missing":
             logger.warning("%s: %s", sweep.result_path(name), problem)
-            rows.append(dict(name=name, task_id=task_id, **entry["parameters"],
-                             outcome="damaged", reason=problem, integrity="damaged"))
+            rows.append(dict(name=name, task_id=task_id,
+                             **resolved_parameters(entry["parameters"]), outcome="damaged", reason=problem, integrity="damaged"))
         else:
-            rows.append(dict(name=name, task_id=task_id, **entry["parameters"],
-                             outcome="unfinished" if sweep.has_checkpoint(name) else "pending"))
+            rows.append(dict(name=name, task_id=task_id,
+                             **resolved_parameters(entry["parameters"]), outcome="unfinished" if sweep.has_checkpoint(name) else "pending"))
     rows.sort(key=_sort_key)
     columns = []
     for row in rows:
@@ -121,6 +232,7 @@ def gather(directory, write: bool = True) -> ResultsTable:
     table = ResultsTable(columns, rows, units)
     if write:
         write_csv(sweep.table_csv, table)
+        write_units_csv(units_csv_path(sweep.table_csv), table)
         write_hdf5(sweep.table_h5, table)
     counts = {}
     for row in rows:
@@ -139,24 +251,52 @@ def write_csv(path: str, table: ResultsTable) -> None:
     write_text(path, buffer.getvalue())
 
 
+def units_csv_path(table_csv: str) -> str:
+    """``results.units.csv`` beside ``results.csv``."""
+    return table_csv[:-len(".csv")] + ".units.csv" if table_csv.endswith(".csv") \
+        else table_csv + ".units.csv"
+
+
+def write_units_csv(path: str, table: ResultsTable) -> None:
+    """``column,unit`` for every column of ``table`` that has a unit."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(["column", "unit"])
+    for name in table.columns:
+        unit = table.unit(name)
+        if unit:
+            writer.writerow([name, unit])
+    write_text(path, buffer.getvalue())
+
+
 def write_hdf5(path: str, table: ResultsTable) -> None:
-    """``/table/COLUMN`` datasets (float64 with NaN for missing, or UTF-8 strings)."""
+    """Root variables over the dimension scale ``task``, linked as ``/table/COLUMN`` (module
+    docstring)."""
     def write(h5):
         h5.attrs["format_version"] = TABLE_FORMAT
         h5.attrs["columns"] = json.dumps(table.columns)
         h5.attrs["units"] = json.dumps(table.units)
         h5.attrs["n_rows"] = len(table)
+        strings = h5py.string_dtype()
+        names = [str(row.get("name")) for row in table.rows]
+        task = h5.create_dataset("task", data=np.array(names, dtype=object), dtype=strings)
+        task.make_scale("task")
         group = h5.create_group("table")
         for name in table.columns:
-            values = table.column(name)
+            values = table.typed_column(name)
             if values.dtype == object:
-                group.create_dataset(name, data=values.astype(str).astype(object),
-                                     dtype=h5py.string_dtype())
+                dataset = h5.create_dataset(name, data=values.astype(str).astype(object),
+                                            dtype=strings)
+            elif values.dtype == bool:
+                dataset = h5.create_dataset(name, data=values.astype(np.int8))
+                dataset.attrs["dtype"] = "bool"
             else:
-                group.create_dataset(name, data=values)
-            base = name.rsplit("_", 1)[0] if name not in table.units else name
-            if base in table.units:
-                group[name].attrs["units"] = table.units[base]
+                dataset = h5.create_dataset(name, data=values)
+            dataset.dims[0].attach_scale(task)
+            unit = table.unit(name)
+            if unit:
+                dataset.attrs["units"] = unit
+            group[name] = dataset  # a hard link: the same dataset under /table/
 
     write_hdf5_atomically(path, write)
 
