@@ -166,6 +166,22 @@ def _gather_options(p):
                    help="only results.csv and results.h5 (no fits, figures, report)")
 
 
+def _movie_options(p):
+    p.add_argument("run_file", metavar="RUN.h5",
+                   help="a run file (simulate --out, or a sweep's tasks/NAME.h5)")
+    p.add_argument("--out", default=None,
+                   help="movie file (None: RUN.mp4, or RUN.gif with --format gif)")
+    p.add_argument("--format", default=None, choices=("mp4", "gif"),
+                   help="mp4 (ffmpeg of the imageio-ffmpeg package) or gif (Pillow); None: "
+                        "from the suffix of --out, else mp4")
+    p.add_argument("--window", default="follow", choices=("follow", "fixed"),
+                   help="follow: a square window that moves with the centre of mass; fixed: "
+                        "one window holding every frame")
+    p.add_argument("--fps", type=int, default=20, help="frames per second of the movie")
+    p.add_argument("--stride", type=int, default=1, help="draw every STRIDE-th stored frame")
+    p.add_argument("--dpi", type=int, default=100, help="pixels per inch (the frame is 4 in)")
+
+
 def _threshold_options(p):
     p.add_argument("--d", type=float, nargs="+", required=True, help="gaps d, in L")
     p.add_argument("--out", required=True, metavar="DIR", help="directory of the rounds")
@@ -342,6 +358,32 @@ def gather(args) -> int:
     return 0
 
 
+def movie(args) -> int:
+    from .analysis.movie import MissingPackage, default_output, make_movie
+
+    fmt = args.format or ("gif" if (args.out or "").lower().endswith(".gif") else "mp4")
+    out = args.out or default_output(args.run_file, fmt)
+    if args.fps < 1 or args.stride < 1 or args.dpi < 10:
+        return _error("movie", "--fps and --stride must be >= 1, --dpi >= 10")
+    if not os.path.isfile(args.run_file):
+        return _error("movie", f"{args.run_file}: no such run file")
+    try:
+        check_output_file(out)
+    except OutputPathError as error:
+        return _error("movie", f"--out: {error}")
+    try:
+        frames, trajectory = make_movie(args.run_file, out, fmt=fmt, window=args.window,
+                                        fps=args.fps, stride=args.stride, dpi=args.dpi)
+    except MissingPackage as error:
+        return _error("movie", error)
+    except KeyError as error:
+        return _error("movie", f"{args.run_file}: not a run file (no {error})")
+    note = (" (this run file holds the final positions only: one frame)"
+            if trajectory.get("final_only") else "")
+    print(f"wrote {out}: {frames} frame(s){note}")
+    return 0
+
+
 def threshold(args) -> int:
     from .sweep.campaign import world
     from .sweep.threshold import RoundSettings, threshold_search
@@ -375,6 +417,12 @@ COMMANDS = {
                "write DIR/results.csv, results.h5 and the paper's report",
                "Gather the finished tasks of DIR into results.csv and results.h5, then the "
                "paper's report (report.md, exponents.csv, phase_diagram.csv, figures/)."),
+    "movie": (_movie_options, movie, "render a run file's filaments as an mp4 or gif movie",
+              "Draw the filaments of one run file frame by frame in the plane of motion (x-z, "
+              "the field along -z; scene I's y offset projected away, filaments in two "
+              "colours), equal axes, the time in tau_c, a window following the centre of mass "
+              "(or --window fixed). MP4 needs imageio-ffmpeg (pip install "
+              "'filsed_mpi[view]'); --format gif needs nothing more."),
     "threshold": (_threshold_options, threshold,
                   "bisect the scene-III threshold B*(d) in rounds of sweeps",
                   "Locate B*(d) (docs/model.md §7) by bisection in log B, each round an "

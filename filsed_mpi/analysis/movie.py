@@ -1,0 +1,156 @@
+"""A movie of one run file: ``python -m filsed_mpi movie RUN.h5 --out RUN.mp4``.
+
+Every frame of the run's trajectory (``analysis.trajectory.load_trajectory``) is drawn in the
+plane of motion, ``x-z`` (the field points along ``-z``; scene I's filaments, offset in ``y``,
+are projected onto it and told apart by colour, as every pair is: filament 1 blue, filament 2
+orange), with equal axes, the time in tau_c in the top-left corner and an arrow for the field
+direction in the top-right one. The window follows the centre of mass of all beads (default,
+``window="follow"``: a square of fixed size, the largest extent of the beads about their centre
+of mass over the run plus a margin, so the scale never changes) or holds every frame at once
+(``window="fixed"``).
+
+MP4 is written through matplotlib's ``FFMpegWriter`` with the ffmpeg binary of the
+``imageio-ffmpeg`` package (``imageio_ffmpeg.get_ffmpeg_exe()``; no system ffmpeg needed), GIF
+through the ``PillowWriter`` (Pillow comes with matplotlib). A missing ``imageio-ffmpeg`` is
+``MissingPackage`` with a one-line message naming it (and ``--format gif``).
+"""
+import logging
+import os
+
+import numpy as np
+from matplotlib.animation import FFMpegWriter, PillowWriter
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from .trajectory import describe, load_trajectory
+
+logger = logging.getLogger(__name__)
+
+FORMATS = ("mp4", "gif")
+WINDOWS = ("follow", "fixed")
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+
+
+class MissingPackage(RuntimeError):
+    """An optional package the movie needs is not installed (the message says which)."""
+
+
+def ffmpeg_path() -> str:
+    """The ffmpeg binary of ``imageio-ffmpeg``; ``MissingPackage`` when it is not installed."""
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise MissingPackage("mp4 needs the package imageio-ffmpeg (pip install imageio-ffmpeg, "
+                             "or pip install 'filsed_mpi[view]'); or use --format gif") from None
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def _window(positions, follow, margin=0.08):
+    """``(centres (frames, 2), half-width)`` of the square x-z window of every frame."""
+    xz = positions[:, :, [0, 2]]
+    if follow:
+        centres = xz.mean(axis=1)
+        half = np.abs(xz - centres[:, None, :]).max()
+    else:
+        lo, hi = xz.min(axis=(0, 1)), xz.max(axis=(0, 1))
+        centres = np.repeat(((lo + hi) / 2)[None, :], len(xz), axis=0)
+        half = (hi - lo).max() / 2
+    half = max(float(half), 0.05) * (1 + 2 * margin)
+    return centres, half
+
+
+def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi=100,
+           size=4.0, title=None):
+    """Write the movie of ``trajectory`` (a ``load_trajectory`` dict) to ``out``; returns the
+    number of frames written."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {FORMATS} (got {fmt!r})")
+    if window not in WINDOWS:
+        raise ValueError(f"window must be one of {WINDOWS} (got {window!r})")
+    if fmt == "mp4":
+        import matplotlib
+
+        matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg_path()
+    time = np.asarray(trajectory["time"], dtype=float)[::stride]
+    positions = np.asarray(trajectory["positions"], dtype=float)[::stride]
+    filament = np.asarray(trajectory["filament"])
+    n_filaments = int(trajectory["n_filaments"])
+    centres, half = _window(positions, window == "follow")
+
+    fig = Figure(figsize=(size, size), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.set_aspect("equal", adjustable="box")
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.yaxis.set_major_locator(MaxNLocator(5))
+    ax.set_xlabel(r"$x$ [$L$]")
+    ax.set_ylabel(r"$z$ [$L$]")
+    scene = trajectory.get("scene", "")
+    heading = title if title is not None else describe(trajectory).rsplit(",", 1)[0]
+    if scene == "I":
+        heading += "\n(x-z projection; filaments offset in y)"
+    ax.set_title(heading, fontsize="small")
+    lines = [ax.plot([], [], "o-", ms=2.5, lw=1.2, color=COLOURS[k % len(COLOURS)],
+                     label=f"filament {k + 1}")[0] for k in range(n_filaments)]
+    if n_filaments > 1:
+        ax.legend(loc="lower right", fontsize="x-small", frameon=False)
+    clock = ax.text(0.03, 0.97, "", transform=ax.transAxes, ha="left", va="top",
+                    fontsize="small", family="monospace")
+    ax.annotate("", xy=(0.92, 0.78), xytext=(0.92, 0.95), xycoords="axes fraction",
+                arrowprops=dict(arrowstyle="-|>", color="0.3", lw=1.5))
+    ax.text(0.89, 0.865, r"$F_e$", transform=ax.transAxes, ha="right", va="center",
+            fontsize="small", color="0.3")
+    members = [filament == k for k in range(n_filaments)]
+
+    def draw(i):
+        for line, chosen in zip(lines, members):
+            line.set_data(positions[i, chosen, 0], positions[i, chosen, 2])
+        cx, cz = centres[i]
+        ax.set_xlim(cx - half, cx + half)
+        ax.set_ylim(cz - half, cz + half)
+        clock.set_text(f"t = {time[i]:7.2f} " + r"$\tau_c$")
+        return [*lines, clock]
+
+    # lay the figure out once, on the widest tick labels of the run, then freeze the layout:
+    # constrained layout on every frame would cost most of the render time
+    draw(int(np.argmax(np.abs(centres).sum(axis=1))))
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+    writer = (FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-vf",
+                                                         "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+              if fmt == "mp4" else PillowWriter(fps=fps))
+    # the writer's own loop (what FuncAnimation.save does, less its two extra draws a frame)
+    with writer.saving(fig, str(out), dpi):
+        for i in range(len(time)):
+            draw(i)
+            writer.grab_frame()
+    logger.info("wrote %s: %d frames", out, len(time))
+    return len(time)
+
+
+def make_movie(path, out, **options):
+    """The movie of the run file ``path``; returns ``(frames, trajectory)``. Written under a
+    temporary name beside ``out`` and renamed: a failed render leaves no half movie."""
+    trajectory = load_trajectory(path)
+    out = os.path.abspath(str(out))
+    folder, name = os.path.split(out)
+    os.makedirs(folder, exist_ok=True)
+    partial = os.path.join(folder, f".{name}.partial{os.path.splitext(name)[1]}")
+    try:
+        frames = render(trajectory, partial, **options)
+        os.replace(partial, out)
+    finally:
+        if os.path.exists(partial):
+            os.unlink(partial)
+    return frames, trajectory
+
+
+def default_output(path, fmt):
+    stem = str(path)
+    stem = stem[:-3] if stem.endswith(".h5") else stem
+    return f"{stem}.{fmt}"
+
+
+__all__ = ["render", "make_movie", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
+           "default_output"]
