@@ -190,7 +190,12 @@ def turning_time(t, tilt, fraction=1.0 / math.e):
 def shape_minima(path):
     """Number of local minima along the field of a filament's final shape (``/final``): 1 for
     a U, 2 for a W (docs/model.md §7). Minima shallower than ``1e-4 L`` are ignored."""
-    z = read_final_positions(path)[:, 2]
+    return minima_count(read_final_positions(path)[:, 2])
+
+
+def minima_count(z):
+    """Local minima of the heights ``z`` (bead order) deeper than ``1e-4 L``: 1 a U, 2 a W."""
+    z = np.asarray(z, dtype=float)
     count, k = 0, 1
     while k < len(z) - 1:
         if z[k] < z[k - 1] and z[k] <= z[k + 1]:

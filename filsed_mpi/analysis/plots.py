@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+from matplotlib.ticker import MaxNLocator
 
 logger = logging.getLogger(__name__)
 
@@ -253,4 +255,144 @@ def time_series_figure(t, series_by_label, ylabel, *, xlabel=LABELS["t"], logy=F
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(frameon=False, fontsize="small")
+    return _finish(fig, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# shapes (docs/model.md §6-7): the filaments themselves, in the x-z plane of motion
+
+#: Colour of filament 1, 2 in the snapshot panels and movies.
+FILAMENT_COLOURS = ("tab:blue", "tab:orange")
+
+
+def shapes_figure(shapes, *, path=None, ax=None):
+    """Steady single-filament shapes ``z(x)`` in the centre-of-mass frame, one curve per entry
+    (the paper's Fig. 1), equal axes: U and W shapes as they are.
+
+    Parameters
+    ----------
+    shapes : sequence of (label, x, z)
+        Bead coordinates in ``L`` relative to the centre of mass; the field points along
+        ``-z``.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, ax = _figure_of(ax) if ax is not None else new_figure(3.4, 2.8)
+    colours = _sequential(len(shapes))
+    for (label, x, z), colour in zip(shapes, colours):
+        ax.plot(x, z, "o-", ms=2, lw=1.2, color=colour, label=label)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(r"$x - x_\mathrm{cm}$ [$L$]")
+    ax.set_ylabel(r"$z - z_\mathrm{cm}$ [$L$]")
+    _field_arrow(ax)
+    ax.legend(frameon=False, fontsize="x-small", loc="lower center", ncol=2)
+    return _finish(fig, path)
+
+
+def _sequential(n):
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    return [cmap(0.1 + 0.75 * k / max(1, n - 1)) for k in range(n)]
+
+
+def _field_arrow(ax, x=0.95, top=0.95, length=0.16):
+    """The field direction (``-z``) as an arrow in the top-right corner of ``ax``."""
+    ax.annotate("", xy=(x, top - length), xytext=(x, top), xycoords="axes fraction",
+                arrowprops=dict(arrowstyle="-|>", color="0.35", lw=1.2))
+    ax.text(x - 0.03, top - length / 2, r"$F_e$", transform=ax.transAxes, ha="right",
+            va="center", fontsize="x-small", color="0.35")
+
+
+def snapshots_figure(frames, filament, *, title="", path=None):
+    """A pair at a few times in the lab frame: one panel per ``(t, positions)``, each a
+    square ``x-z`` window of the same size centred on the pair (tick labels are lab
+    coordinates, in ``L``), filament 1 blue, 2 orange, the time above each panel.
+
+    Parameters
+    ----------
+    frames : sequence of (t, positions)
+        ``t`` in tau_c, ``positions`` ``(beads, 3)`` in L.
+    filament : array_like of int
+        Filament index of each bead.
+    """
+    filament = np.asarray(filament)
+    n = len(frames)
+    fig = Figure(figsize=(1.7 * n + 0.6, 2.3), dpi=150, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    xz = [np.asarray(p, float)[:, [0, 2]] for _, p in frames]
+    half = 0.55 * max(float(np.ptp(p, axis=0).max()) for p in xz) + 0.05
+    for ax, (t, _), p in zip(axes, frames, xz):
+        for k in range(int(filament.max()) + 1):
+            chosen = filament == k
+            ax.plot(p[chosen, 0], p[chosen, 1], "o-", ms=1.5, lw=1.0,
+                    color=FILAMENT_COLOURS[k % len(FILAMENT_COLOURS)])
+        centre = (p.min(axis=0) + p.max(axis=0)) / 2
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_title(rf"$t = {t:.3g}\,\tau_c$", fontsize="small")
+        ax.tick_params(direction="in", which="both", top=True, right=True,
+                       labelsize="x-small")
+        ax.xaxis.set_major_locator(MaxNLocator(3))
+        ax.yaxis.set_major_locator(MaxNLocator(4))
+        ax.set_xlabel(r"$x$ [$L$]", fontsize="small")
+    axes[0].set_ylabel(r"$z$ [$L$]", fontsize="small")
+    _field_arrow(axes[-1])
+    if title:
+        fig.suptitle(title, fontsize="small")
+    return _finish(fig, path)
+
+
+def outcome_map(cells, *, path=None):
+    """Scene-III outcomes on the ``(B, d)`` grid with each run's final shape as a glyph.
+
+    Parameters
+    ----------
+    cells : sequence of dict
+        ``B``, ``d``, ``outcome`` (``OUTCOME_STYLE``), and ``positions`` (``(beads, 3)`` in
+        L, or None) with ``filament`` (index per bead): drawn in the cell, ``x-z`` about the
+        pair's centre, scaled to fit; the cell is tinted by the outcome's colour.
+    """
+    Bs = sorted({float(c["B"]) for c in cells})
+    ds = sorted({float(c["d"]) for c in cells})
+    fig, ax = new_figure(0.9 * len(Bs) + 2.2, 0.9 * len(ds) + 1.1)
+    ax.tick_params(top=False, right=False, direction="out")
+    # one scale for every glyph (the widest pair fills its cell), so shapes compare
+    extents = [float(np.ptp(np.asarray(c["positions"], float)[:, [0, 2]], axis=0).max())
+               for c in cells if c.get("positions") is not None]
+    scale = 0.9 / max(extents) if extents else 1.0
+    seen = set()
+    for cell in cells:
+        i, j = Bs.index(float(cell["B"])), ds.index(float(cell["d"]))
+        name = cell["outcome"] if cell["outcome"] in OUTCOME_STYLE else "undecided"
+        style = OUTCOME_STYLE[name]
+        ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, color=style["color"], alpha=0.18,
+                               lw=0, label=None if name in seen else style["label"]))
+        seen.add(name)
+        positions = cell.get("positions")
+        if positions is None:
+            continue
+        p = np.asarray(positions, float)[:, [0, 2]]
+        p = p - (p.min(axis=0) + p.max(axis=0)) / 2
+        filament = np.asarray(cell["filament"])
+        for k in range(int(filament.max()) + 1):
+            chosen = filament == k
+            ax.plot(i + scale * p[chosen, 0], j + scale * p[chosen, 1], "-", lw=1.0,
+                    color=FILAMENT_COLOURS[k % len(FILAMENT_COLOURS)])
+    for k in range(len(Bs) + 1):
+        ax.axvline(k - 0.5, color="0.8", lw=0.5)
+    for k in range(len(ds) + 1):
+        ax.axhline(k - 0.5, color="0.8", lw=0.5)
+    ax.set_xlim(-0.5, len(Bs) - 0.5)
+    ax.set_ylim(-0.5, len(ds) - 0.5)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xticks(range(len(Bs)), [f"{B:g}" for B in Bs])
+    ax.set_yticks(range(len(ds)), [f"{d:g}" for d in ds])
+    ax.set_xlabel(LABELS["B"])
+    ax.set_ylabel(LABELS["d"])
+    ax.legend(frameon=False, fontsize="x-small", loc="upper left", bbox_to_anchor=(1.0, 1.0))
     return _finish(fig, path)

@@ -30,9 +30,12 @@ from . import fits, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import all_exponents, claims, fmt
-from .measure import MISSING, T_SHORT, UNUSABLE, Runs, collect, phase_points, value_at
+from .measure import (MISSING, T_SHORT, UNUSABLE, Runs, classify_run, collect, minima_count,
+                      phase_points, value_at)
+from .trajectory import frames_at, load_trajectory
 
-__all__ = ["write_report", "print_summary", "make_figures", "exponent_row", "EXPONENT_COLUMNS"]
+__all__ = ["write_report", "print_summary", "make_figures", "shape_figures",
+           "write_shape_figures", "exponent_row", "EXPONENT_COLUMNS"]
 
 logger = logging.getLogger(__name__)
 
@@ -143,6 +146,131 @@ def _B_dependence_figures(runs):
     return out
 
 
+SHAPE_NAMES = {0: "straight", 1: "U", 2: "W"}
+
+
+def _trajectory_of(row):
+    try:
+        return load_trajectory(row["_path"])
+    except (OSError, KeyError, ValueError) as error:
+        logger.warning("%s: no positions: %s", row["_path"], error)
+        return None
+
+
+def _single_shapes_figure(runs):
+    """``shapes_single``: the steady (final) shape of every straight single run, one curve per
+    B (and N, mobility where the sweep varies them), in the centre-of-mass frame."""
+    rows = sorted(runs.select("single", main_only=False),
+                  key=lambda r: (float(r["B"]), r.get("N") or 0, str(r.get("mobility"))))
+    varies = {key: len({r.get(key) for r in rows}) > 1 for key in ("N", "mobility")}
+    shapes, seen = [], set()
+    for row in rows:
+        key = (float(row["B"]), row.get("N"), row.get("mobility"))
+        if key in seen:  # a nested sweep's copy of the same run
+            continue
+        trajectory = _trajectory_of(row)
+        if trajectory is None:
+            continue
+        seen.add(key)
+        p = np.asarray(trajectory["positions"][-1], float)
+        x, z = p[:, 0] - p[:, 0].mean(), p[:, 2] - p[:, 2].mean()
+        shape = SHAPE_NAMES.get(minima_count(p[:, 2]), f"{minima_count(p[:, 2])} minima")
+        label = (f"B = {float(row['B']):g}" + (f", N = {row['N']}" if varies["N"] else "")
+                 + (f", {row['mobility']}" if varies["mobility"] else "") + f" ({shape})")
+        shapes.append((label, x, z))
+    if not shapes:
+        return None
+    fig = plots.shapes_figure(shapes)
+    t_final = ", ".join(sorted({f"{float(r['t_final']):g}" for r in rows if r.get("t_final")}))
+    fig.axes[0].set_title("single filament, steady shapes", fontsize="small")
+    return ("shapes_single", fig,
+            f"single filament: steady shapes z(x) in the centre-of-mass frame at t = "
+            f"{t_final} tau_c, one curve per B (U: one minimum, W: two)")
+
+
+def _snapshot_stem(row):
+    stem = f"snapshots_{row['scene']}_B{float(row['B']):g}_d{float(row['d']):g}"
+    if row.get("pin_separation"):
+        stem += "_pinned"
+    if row.get("tilt"):
+        stem += f"_tilt{float(row['tilt']):g}"
+    return stem
+
+
+def _snapshot_figures(runs):
+    """``snapshots_SCENE_B<B>_d<d>``: every pair run of the main sweep at a few times, lab
+    frame (start and end only where the run file holds the final positions only)."""
+    out, taken = [], set()
+    for scene in ("I", "II", "III"):
+        rows = sorted(runs.select(scene, main_only=True, usable=False, tilted=None),
+                      key=lambda r: (float(r["B"]), float(r["d"]), bool(r.get("pin_separation"))))
+        for row in rows:
+            trajectory = _trajectory_of(row)
+            if trajectory is None:
+                continue
+            stem = _snapshot_stem(row)
+            if stem in taken:
+                stem += f"_{row['task_id'][:6]}"
+            taken.add(stem)
+            frames = frames_at(trajectory, count=4)
+            what = ("start and final shape (the run file holds no trajectory)"
+                    if trajectory.get("final_only") else f"{len(frames)} times")
+            title = (f"scene {scene}, B = {float(row['B']):g}, d = {float(row['d']):g} L"
+                     + (", pinned" if row.get("pin_separation") else "")
+                     + f": {row.get('outcome')}")
+            fig = plots.snapshots_figure(frames, trajectory["filament"], title=title)
+            out.append((stem, fig, f"{title}; lab frame, {what}"))
+    return out
+
+
+def _outcome_map_figure(runs, points):
+    """``III_outcome_map``: the free scene-III outcomes on the (B, d) grid of the main sweep,
+    each cell with the pair's final shape."""
+    by_name = {(p["source"], p["name"]): p for p in points}
+    cells = []
+    for row in runs.select("III", pinned=False, usable=False, main_only=True):
+        point = by_name.get((row["_source"], row["name"]))
+        outcome = point["outcome"] if point else classify_run(runs, row)[0]
+        trajectory = _trajectory_of(row)
+        cells.append(dict(B=row["B"], d=row["d"], outcome=outcome,
+                          positions=None if trajectory is None else trajectory["positions"][-1],
+                          filament=None if trajectory is None else trajectory["filament"]))
+    if not cells:
+        return None
+    fig = plots.outcome_map(cells)
+    fig.axes[0].set_title("scene III: outcome and final shape", fontsize="small")
+    return ("III_outcome_map", fig, "scene III outcomes on the B-d grid, each cell with the "
+            "pair's final shape (x-z, scaled to fit the cell)")
+
+
+def shape_figures(runs, points=None):
+    """The figures of the filaments themselves: ``[(stem, Figure, caption)]``."""
+    out = []
+    single = _single_shapes_figure(runs)
+    if single is not None:
+        out.append(single)
+    out += _snapshot_figures(runs)
+    if points is not None:
+        drawn = _outcome_map_figure(runs, points)
+        if drawn is not None:
+            out.append(drawn)
+    return out
+
+
+def write_shape_figures(directory, which=("shapes_single",)):
+    """Write the shape figures that need no fits (by default ``shapes_single`` alone: what the
+    end of ``run``/``default`` draws) into ``DIR/figures``; returns the paths written."""
+    sweep = SweepDirectory(directory)
+    runs = Runs(collect(directory, write_table=False, recursive=False))
+    written = []
+    drawn = [_single_shapes_figure(runs)] if which == ("shapes_single",) else \
+        [f for f in shape_figures(runs) if f[0] in which]
+    for item in drawn:
+        if item is not None:
+            written += plots.save_figure(item[1], os.path.join(sweep.figures, item[0]))
+    return written
+
+
 def make_figures(runs, exponents, points, brackets, outdir):
     """Write every figure; returns ``{stem: (Figure, caption)}``."""
     figures = {}
@@ -168,6 +296,9 @@ def make_figures(runs, exponents, points, brackets, outdir):
              "scene III, d = 0.5: v(t) of filament 1 for B = 5, 150, 1500")
 
     for drawn in _B_dependence_figures(runs):
+        keep(*drawn)
+
+    for drawn in shape_figures(runs, points):
         keep(*drawn)
 
     if points:

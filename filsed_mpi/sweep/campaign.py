@@ -202,6 +202,24 @@ def _print_gathered(directory):
     folder = SweepDirectory(directory)
     print(f"filsed_mpi: {len(table)} tasks gathered into {folder.table_csv} and results.h5"
           + (f"; {len(failed)} failed: {', '.join(failed)}" if failed else ""), flush=True)
+    _draw_shapes(directory)
+
+
+def _draw_shapes(directory):
+    """The figure that needs no fits, ``figures/shapes_single.png`` (a second or so; ``gather``
+    draws the rest). A figure that cannot be drawn or written is said, never fatal: the
+    results are in already."""
+    try:
+        from ..analysis.report import write_shape_figures
+
+        written = [p for p in write_shape_figures(directory) if str(p).endswith(".png")]
+    except Exception as error:  # noqa: BLE001 (a figure never fails a finished sweep)
+        print(f"filsed_mpi: the shape figure was not drawn: {error}", file=sys.stderr,
+              flush=True)
+        return
+    if written:
+        print(f"filsed_mpi: steady shapes -> {written[0]}; the report, fits and every figure: "
+              f"python -m filsed_mpi gather {directory}", flush=True)
 
 
 def sweep_status(directory):
