@@ -111,3 +111,47 @@ def test_save_figure_strips_a_suffix(tmp_path):
     written = save_figure(fig, tmp_path / "sub" / "fig.pdf")
     assert sorted(p.name for p in written) == ["fig.pdf", "fig.png"]
     assert all(p.stat().st_size > 0 for p in written)
+
+
+def test_log_axes_under_a_decade_have_tick_labels_that_do_not_overlap(tmp_path):
+    d = np.array([0.5, 0.6, 0.7, 0.85, 1.0])
+    fig = power_law_figure(d, 0.3 / d, None, LABELS["d"], LABELS["v_x"], expected=-1.0)
+    save_figure(fig, tmp_path / "short")
+    renderer = fig.canvas.get_renderer()
+    for axis in (fig.axes[0].xaxis, fig.axes[0].yaxis):
+        labels = [t for t in axis.get_ticklabels(which="both")
+                  if t.get_text() and t.get_visible()]
+        lo, hi = sorted(axis.get_view_interval())
+        inside = [t for t in labels if lo <= (t.get_position()[0] if axis is fig.axes[0].xaxis
+                                               else t.get_position()[1]) <= hi]
+        assert 2 <= len(inside) <= 6
+        boxes = sorted((t.get_window_extent(renderer) for t in inside),
+                       key=lambda b: b.x0 if axis is fig.axes[0].xaxis else b.y0)
+        for a, b in zip(boxes, boxes[1:]):
+            assert not a.overlaps(b), [t.get_text() for t in inside]
+
+
+def test_pdf_fonts_are_truetype(tmp_path):
+    fig = amplitude_vs_B(np.array([1.0, 10.0, 100.0]), np.array([1e-3, 1e-2, 0.1]))
+    pdf, = [p for p in save_figure(fig, tmp_path / "A_B") if p.suffix == ".pdf"]
+    data = pdf.read_bytes()
+    assert b"/Type3" not in data and b"/CIDFontType2" in data
+
+
+def test_shape_snapshot_and_outcome_map_figures(tmp_path):
+    from filsed_mpi.analysis.plots import outcome_map, shapes_figure, snapshots_figure
+
+    x = np.linspace(-0.5, 0.5, 10)
+    fig = shapes_figure([("B = 10 (U)", x, 0.01 * x**2), ("B = 1000 (W)", x, np.cos(6 * x))],
+                        path=tmp_path / "shapes_single")
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        "B = 10 (U)", "B = 1000 (W)"]
+    assert (tmp_path / "shapes_single.png").stat().st_size > 1000
+    pair = np.zeros((20, 3))
+    pair[:, 0] = np.r_[x - 0.8, x + 0.8]
+    filament = np.repeat([0, 1], 10)
+    fig = snapshots_figure([(0.0, pair), (5.0, pair - [0, 0, 6])], filament, title="III")
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylim()[1] < 0  # lab frame: it fell
+    fig = outcome_map([dict(B=10, d=0.5, outcome="approach", positions=pair, filament=filament),
+                       dict(B=100, d=0.5, outcome="separate", positions=None, filament=None)])
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["10", "100"]

@@ -14,7 +14,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import (FixedLocator, FuncFormatter, LogLocator, MaxNLocator,
+                               NullFormatter)
 
 logger = logging.getLogger(__name__)
 
@@ -58,18 +59,59 @@ def _figure_of(ax):
     return ax.figure, ax
 
 
+#: TrueType (Type 42) fonts in PDF and PostScript: text stays text that journals and editors
+#: accept (Type 3, matplotlib's default, is refused by many).
+SAVE_RC = {"pdf.fonttype": 42, "ps.fonttype": 42}
+
+
 def save_figure(fig, path, formats=("png", "pdf")):
-    """Write ``fig`` to ``path`` with each suffix in ``formats``; returns the paths."""
+    """Write ``fig`` to ``path`` with each suffix in ``formats``; returns the paths. Log axes
+    spanning under a decade get readable ticks first (``tidy_log_axes``); PDF fonts are
+    TrueType (``SAVE_RC``)."""
+    import matplotlib
+
     stem = Path(path)
     stem = stem.with_suffix("") if stem.suffix in {"." + f for f in formats} else stem
     stem.parent.mkdir(parents=True, exist_ok=True)
+    tidy_log_axes(fig)
     written = []
-    for fmt in formats:
-        target = stem.parent / f"{stem.name}.{fmt}"
-        fig.savefig(target, format=fmt, dpi=300 if fmt == "png" else None)
-        written.append(target)
-        logger.info("wrote %s", target)
+    with matplotlib.rc_context(SAVE_RC):
+        for fmt in formats:
+            target = stem.parent / f"{stem.name}.{fmt}"
+            fig.savefig(target, format=fmt, dpi=300 if fmt == "png" else None)
+            written.append(target)
+            logger.info("wrote %s", target)
     return written
+
+
+def _short_log_ticks(lo, hi):
+    """Tick positions for a log axis from ``lo`` to ``hi`` (under two decades): the first
+    of 1-2-5, 1..9 per decade that puts 2 to 6 ticks inside, else 2 rounded geometric steps."""
+    decades = range(int(np.floor(np.log10(lo))) - 1, int(np.ceil(np.log10(hi))) + 1)
+    for subs in ((1, 2, 5), (1, 2, 3, 4, 5, 6, 7, 8, 9)):
+        ticks = [m * 10.0**e for e in decades for m in subs if lo <= m * 10.0**e <= hi]
+        if 2 <= len(ticks) <= 6:
+            return ticks
+    if hi / lo <= 1:
+        return [lo]
+    return sorted({float(f"{t:.2g}") for t in np.geomspace(lo, hi, 4)[1:-1]})
+
+
+def tidy_log_axes(fig):
+    """On every log axis of ``fig`` spanning under two decades: major ticks from
+    ``_short_log_ticks`` labelled in plain numbers (``%g``), unlabelled minor ticks; matplotlib
+    would otherwise label the minor ticks too and the labels overlap."""
+    for ax in fig.axes:
+        for axis, limits in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            if axis.get_scale() != "log":
+                continue
+            lo, hi = sorted(limits)
+            if not (lo > 0 and np.isfinite(hi)) or hi / lo >= 100:
+                continue
+            axis.set_major_locator(FixedLocator(_short_log_ticks(lo, hi)))
+            axis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+            axis.set_minor_locator(LogLocator(subs="all"))
+            axis.set_minor_formatter(NullFormatter())
 
 
 def _finish(fig, path):

@@ -178,8 +178,8 @@ def work_precision_figure(rows, title="", path=None):
                     color=line.get_color(), markersize=6, label="  (cost extrapolated)")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("wall time (s, one core)")
-    ax.set_ylabel(r"error of the bead positions ($L$)")
+    ax.set_xlabel("wall time [s] (one core)")
+    ax.set_ylabel(r"error of the bead positions [$L$]")
     if title:
         ax.set_title(title, fontsize=8)
     ax.legend(fontsize=6)
