@@ -83,6 +83,11 @@ def test_figures_are_written_and_have_the_expected_axes(small_sweep, small_repor
         assert isinstance(fig, Figure) and caption
         for fmt in ("png", "pdf"):
             assert (small_sweep / "figures" / f"{stem}.{fmt}").stat().st_size > 1000
+    # the filaments themselves: steady single shapes, pair snapshots, the outcome map
+    assert "shapes_single" in figures and "III_outcome_map" in figures
+    assert {"snapshots_I_B1_d0.5", "snapshots_III_B1_d2"} <= set(figures)
+    legend = [t.get_text() for t in figures["shapes_single"][0].axes[0].get_legend().get_texts()]
+    assert legend and legend[0].startswith("B = 1 (")
     fig, _ = figures["III_phase_diagram"]
     ax = fig.axes[0]
     assert ax.get_xscale() == "log" and "B" in ax.get_xlabel() and "d" in ax.get_ylabel()

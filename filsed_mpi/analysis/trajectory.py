@@ -8,8 +8,8 @@ trajectory every run file holds from run-file format 3 on):
 - ``scene``, ``parameters`` (the ``SimulationConfig`` fields), ``position_error`` ``(frames,)``
   in L (NaN where unknown).
 
-Run files written before trajectories existed hold the final positions only
-(``/final/positions``): they give one frame, at ``t_final``, and ``trajectory["final_only"]``
+Run files written before trajectories existed, or with ``trajectory = "none"``, hold the final
+positions only (``/final/positions``): they give one frame, at ``t_final``, and ``trajectory["final_only"]``
 is True. ``start_frame(parameters)`` rebuilds the straight start of a run
 (``SimulationConfig.build``: every run starts there, bit for bit), so that a figure can show
 start and end even then.
@@ -34,7 +34,7 @@ def load_trajectory(path) -> dict:
             out = dict(reader(str(path)))
         except (KeyError, ValueError):  # a run file from before trajectories
             out = None
-        if out is not None:
+        if out is not None and len(out["time"]) > 0:  # (trajectory "none": no frames)
             out.setdefault("final_only", len(out["time"]) <= 1)
             return out
     return _final_only(path)
