@@ -1,8 +1,9 @@
 """Straight-rod theory (simulation.theory, docs/model.md §7): closed forms vs exact bead sums.
 
-The paper's printed appendix formulas could not be retrieved (see the theory module
-docstring), so there is no test of them here. Every closed form is tested against quadrature
-and against the N -> infinity limit of the exact Oseen bead sums. The tolerances come from the
+Every closed form is tested against quadrature and against the N -> infinity limit of the
+exact Oseen bead sums; the paper's printed appendix (theory.APPENDIX) is tested against the same
+limits at the end: printed-correct entries agree, the misprinted ones do not, their
+corrections do. The tolerances come from the
 error terms derived in the module docstring, as each comment says.
 """
 import numpy as np
@@ -398,3 +399,61 @@ def test_rigid_isolated_rod_is_slightly_slower_than_the_mean_bead_speed():
     vb = T.isolated_rod_velocity_bead_sum(N, L, GAMMA0, F)
     assert np.allclose(Om, 0.0, atol=1e-14) and np.allclose(U[0, :2], 0.0, atol=1e-15)
     assert -U[0, 2] / vb == pytest.approx(0.98493, abs=1e-5)
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's appendix, printed and corrected, against the bead sums (docs/paper.md)
+# ---------------------------------------------------------------------------------------------
+
+APPENDIX_D = (0.2, 0.5, 1.0, 2.0, 5.0)
+MISPRINTED = ("A.II", "C.vz", "C.omega")
+
+
+def _bead_limit(key, d):
+    """N -> infinity of the bead sum: Richardson on N = 400, 800 (error C_1/N, module doc)."""
+    return 2.0 * T.appendix_bead_sum(key, d, 800) - T.appendix_bead_sum(key, d, 400)
+
+
+@pytest.mark.parametrize("key", [k for k in T.APPENDIX if k != "A.contact"])
+@pytest.mark.parametrize("d", APPENDIX_D)
+def test_corrected_appendix_is_the_bead_sum_limit(key, d):
+    """Measured: the Richardson limit agrees with the corrected form to < 2e-5 relative."""
+    assert T.appendix_corrected(key, d) == pytest.approx(_bead_limit(key, d), rel=1e-4)
+
+
+@pytest.mark.parametrize("key", [k for k in T.APPENDIX if k != "A.contact"])
+def test_printed_appendix_correct_or_misprinted(key):
+    """A.I, A.III as printed are exact; A.II, C.vz, C.omega miss the bead sums by > 5%
+    at every d (measured: 35-50%, 9.4-1770%, 9x and more)."""
+    for d in APPENDIX_D:
+        printed, limit = T.appendix_printed(key, d), _bead_limit(key, d)
+        if key in MISPRINTED:
+            assert abs(printed / limit - 1.0) > 0.05
+        else:
+            assert printed == pytest.approx(limit, rel=1e-4)
+
+
+def test_printed_contact_value_is_the_collinear_limit():
+    """A.contact, 3 ln(sqrt 2) a F_e/(L gamma0) = 2 ln 2 P: the d -> 0 limit of III."""
+    assert T.appendix_printed("A.contact", 0.0) == pytest.approx(2 * np.log(2))
+    assert float(T.appendix_corrected("A.III", 1e-9)) == pytest.approx(2 * np.log(2), rel=1e-6)
+    assert float(T.appendix_corrected("A.contact", 1.0)) == pytest.approx(2 * np.log(2))
+
+
+def test_corrected_II_is_I_plus_the_ez_ez_part_and_printed_II_counts_it_twice():
+    """Printed II = printed I + 4 (S - d)/L; the e_z e_z kernel part adds 2 (S - d)/L."""
+    for d in APPENDIX_D:
+        S = np.hypot(1.0, d)
+        assert T.appendix_corrected("A.II", d) == pytest.approx(
+            T.appendix_corrected("A.I", d) + 2 * (S - d), rel=1e-12)
+        assert T.appendix_printed("A.II", d) == pytest.approx(
+            T.appendix_printed("A.I", d) + 4 * (S - d), rel=1e-12)
+
+
+def test_corrected_rotation_far_field_and_printed_factor_nine():
+    """C.omega far: (L/d)^2 (1 - 3L^2/(5 d^2)); the printed leading term is 9/d^2."""
+    d = 20.0
+    assert float(T.appendix_corrected("C.omega", d)) == pytest.approx(
+        (1 - 0.6 / d**2) / d**2, rel=1e-5)
+    assert T.appendix_printed("C.omega", d) / float(T.appendix_corrected("C.omega", d)) \
+        == pytest.approx(9.0, rel=2e-3)

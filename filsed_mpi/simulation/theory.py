@@ -12,8 +12,10 @@ Derivation
 Every formula is derived from the Oseen tensor of docs/model.md §2 and checked against the
 exact bead sum for ``N -> infinity`` (``tests/test_theory.py``). None is quoted from the
 appendix of the paper (Llopis, Pagonabarraga, Cosentino Lagomarsino, Lowe, Phys. Rev. E 2007,
-arXiv:0710.1558), of which docs/model.md §7 says at least one printed formula is wrong; the
-formulas below are the reference to compare that appendix with, term by term.
+arXiv:0710.1558); the printed appendix is compared with them term by term at the end of this
+module (:data:`APPENDIX`; docs/paper.md, "The appendix, formula by formula"): I and III are
+printed correctly, the coplanar II velocity and the two results of the rotation appendix are
+not.
 
 Conventions
 -----------
@@ -597,3 +599,89 @@ def isolated_rod_velocity_slender_body(L, b, eta, total_force):
     ``-z``.
     """
     return total_force * np.log(L / b) / (4.0 * np.pi * eta * L)
+
+
+# --------------------------------------------------------------------------------------------
+# The paper's appendix, as printed, and corrected (docs/paper.md, "The appendix, formula by
+# formula")
+# --------------------------------------------------------------------------------------------
+
+#: Entries of the paper's appendix A ("Initial sedimentation velocities") and C ("Rotation of
+#: filaments"): key -> (where it is printed, our geometry, quantity). Velocities are the mean
+#: induced sedimentation speed of the receiving rod in units of ``P = (3a/4L) F_e/gamma0 =
+#: F_e/(8 pi eta L)`` (the paper's prefactor; ``F_e`` the force on one filament), the rotation
+#: rate in units of ``P/L``. ``d`` in units of ``L``.
+APPENDIX = {
+    "A.III": ("appendix A, collinear pair (geometry III), 3rd equation", "III", "v"),
+    "A.II": ("appendix A, coplanar pair (geometry II), 4th equation", "II", "v"),
+    "A.I": ("appendix A, eq. (a5), geometry I", "I", "v"),
+    "A.contact": ("appendix A, text after (a5): III at contact", "III", "v"),
+    "C.vz": ("appendix C, eq. (totalvel): induced part", "V", "v"),
+    "C.omega": ("appendix C, eq. (hydrovel_ang)", "V", "omega"),
+}
+
+
+def appendix_printed(key, d):
+    """The appendix expression ``key`` (:data:`APPENDIX`) as printed, ``L = 1``, units above.
+
+    Printed forms (``S = sqrt(d^2 + L^2)``):
+
+    * A.III: ``(d/L) ln[d(d+2L)/(d+L)^2] + 2 ln[(d+2L)/(d+L)]``
+    * A.II: ``2 S/L - 2 d/L + ln[(L+S)/(S-L)]``
+    * A.I: ``2 d/L - 2 S/L + ln[(L+S)/(S-L)]``
+    * A.contact: ``3 ln(sqrt 2) a F_e/(L gamma0)``, i.e. ``2 ln 2`` (any ``d``)
+    * C.vz: ``2/(3d) + (2/L) ln(L + S)`` (dimensionally inconsistent; read with ``L = 1``)
+    * C.omega: ``(9 a F_e/(4 gamma0 L^2)) [3/d^2 - 7L^2/(12 d^4)]``, i.e. ``3 [3/d^2 -
+      7/(12 d^4)]`` in units of ``P/L`` (the accompanying ``I omega = ... [3/d - 7L^2/(12
+      d^4)]`` is dimensionally inconsistent)
+    """
+    d = np.asarray(d, dtype=float)
+    S = np.hypot(1.0, d)
+    ln_ratio = np.log((1.0 + S) / (S - 1.0))
+    if key == "A.III":
+        return d * np.log(d * (d + 2.0) / (d + 1.0) ** 2) + 2.0 * np.log((d + 2.0) / (d + 1.0))
+    if key == "A.II":
+        return 2.0 * S - 2.0 * d + ln_ratio
+    if key == "A.I":
+        return 2.0 * d - 2.0 * S + ln_ratio
+    if key == "A.contact":
+        return 2.0 * np.log(2.0) + 0.0 * d
+    if key == "C.vz":
+        return 2.0 / (3.0 * d) + 2.0 * np.log(1.0 + S)
+    if key == "C.omega":
+        return 3.0 * (3.0 / d**2 - 7.0 / (12.0 * d**4))
+    raise KeyError(key)
+
+
+def appendix_corrected(key, d):
+    """What the appendix expression ``key`` should read: our continuum limit, same units.
+
+    ``A.III``, ``A.I``, ``A.contact`` are printed correctly (``A.contact`` is the ``d -> 0``
+    limit of III). ``A.II`` should read ``ln[(L+S)/(S-L)] = 2 asinh(L/d)``: the printed
+    ``2 S/L - 2 d/L`` must cancel against the ``e_z e_z`` part of the kernel. ``C.vz`` should read
+    ``4 asinh(L/d) - 6 (S - d)/L``, ``C.omega`` ``(12 d/L) [(1/2) asinh(L/d) - (S - d)/L]``, far
+    field ``(L/d)^2 (1 - 3L^2/(5 d^2))``.
+    """
+    d = np.asarray(d, dtype=float)
+    geometry, quantity = APPENDIX[key][1:]
+    if key == "A.contact":
+        return -induced_velocity_asymptotic("III", 0.0 * d + 1e-300, 1.0, 1.0, 1.0 / (8 * np.pi),
+                                            regime="near") + 0.0 * d
+    if quantity == "v":
+        return -induced_velocity_continuum(geometry, d, 1.0, 1.0, 1.0 / (8.0 * np.pi))
+    return induced_angular_velocity_continuum(geometry, d, 1.0, 1.0, 1.0 / (8.0 * np.pi))
+
+
+def appendix_bead_sum(key, d, N):
+    """The bead-sum value of the appendix quantity ``key`` at ``N`` beads per rod, same units.
+
+    ``N = 30`` is the project's filament; the ``N -> infinity`` limit is the continuum
+    (:func:`appendix_corrected`, error ``C_1/N``). ``A.contact`` is III at the given ``d``.
+    """
+    geometry, quantity = APPENDIX[key][1:]
+    gamma0, F = 1.0, 1.0
+    _, _, eta = _bead_constants(N, 1.0, gamma0)
+    P = F / (8.0 * np.pi * eta)
+    if quantity == "v":
+        return -induced_velocity_bead_sum(geometry, d, N, 1.0, gamma0, F) / P
+    return induced_angular_velocity_bead_sum(geometry, d, N, 1.0, gamma0, F) / P
