@@ -107,6 +107,13 @@ def _simulate_options(p):
     g.add_argument("--steric-strength", type=float, default=100.0,
                    help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one "
                         "bead's weight overlaps two beads by 1%% of a radius)")
+    g.add_argument("--perturbation", type=float, default=0.0,
+                   help="rms amplitude in L of a random transverse displacement of the initial "
+                        "beads, projected onto the bonds, in [0, 0.1] (0: straight, no random "
+                        "numbers)")
+    g.add_argument("--seed", type=int, default=0,
+                   help="integer >= 0 seeding the random numbers, with the other physical "
+                        "parameters (simulation/randomness.py)")
     n = p.add_argument_group("numerics (docs/numerics.md)")
     n.add_argument("--integrator", default="implicit", choices=INTEGRATOR_NAMES,
                    help="implicit (overdamped, adaptive), inertial (the paper's MD scheme) or "

@@ -17,6 +17,10 @@ from .scenes import SCENES
 INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
 CONTACT_MODES = ("stop", "repel")
 MAX_BEADS_PER_FILAMENT = 1000
+#: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
+#: filament (and pairs at d = 0.2 start in contact).
+MAX_PERTURBATION = 0.1
+MAX_SEED = 2**63 - 1
 
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
@@ -97,6 +101,14 @@ class SimulationConfig:
     error_estimate : bool
         Run the shadow trajectory that gives every result its error (``stepping``). Only
         benchmarks of the fixed-step baselines switch it off; adaptive steps need it.
+    perturbation : float
+        rms amplitude, in ``L``, of a random displacement of the initial beads transverse to
+        each filament, projected back onto the bonds (``randomness.perturb_initial_positions``),
+        in ``[0, MAX_PERTURBATION]``. ``0`` (default): the exact straight start, no random
+        number drawn.
+    seed : int
+        Non-negative integer seed of the run's random numbers (``randomness.generator``: the
+        seed and the other physical parameters together).
     """
 
     scene: str = "single"
@@ -119,6 +131,8 @@ class SimulationConfig:
     contact: str = "stop"
     steric_strength: float = 100.0
     error_estimate: bool = True
+    perturbation: float = 0.0
+    seed: int = 0
 
     @property
     def adaptive(self) -> bool:
@@ -158,7 +172,17 @@ class SimulationConfig:
         self._validate_stepping()
         self._validate_sampling()
         self._validate_scene()
+        self._validate_randomness()
         return self
+
+    def _validate_randomness(self) -> None:
+        if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
+                or not 0.0 <= self.perturbation <= MAX_PERTURBATION:
+            raise ConfigError("perturbation", f"must be a number in [0, {MAX_PERTURBATION:g}] L "
+                                              f"(got {self.perturbation!r})")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) \
+                or not 0 <= self.seed <= MAX_SEED:
+            raise ConfigError("seed", f"must be an integer in [0, 2^63 - 1] (got {self.seed!r})")
 
     def _validate_kinds(self) -> None:
         _choice("scene", self.scene, tuple(SCENES))
@@ -254,6 +278,11 @@ class SimulationConfig:
         """
         scene = SCENES[self.scene]
         positions = scene.initial_positions(self.N, self.L, self.d, float(self.tilt))
+        if self.perturbation > 0.0:
+            from .randomness import generator, perturb_initial_positions
+            positions = perturb_initial_positions(positions, scene.n_fil, self.N, float(self.L),
+                                                  float(self.perturbation),
+                                                  generator(self, "initial"))
         separation = (0.0, 0.0, 0.0)
         if scene.n_fil == 2:
             centres = positions.reshape(2, self.N, 3).mean(axis=1)

@@ -9,6 +9,7 @@ two-filament scenes), with common run settings and optional per-scene overrides:
     d = [0.2, 0.5, 1.0]                    # in L; or { from = 0.2, to = 1.0, count = 5 }
     t_end = 10.0                           # tau_c
     pin_separation = false                 # or true, or [false, true]
+    seeds = [0, 1, 2]                      # or { count = 16 } (seeds 0..15), { first = 16, count = 16 }
     [run]                                  # any other SimulationConfig field
     N = 30
     dt = 0.01
@@ -40,10 +41,10 @@ from ..simulation.scenes import SCENES
 logger = logging.getLogger(__name__)
 
 #: Keys of [sweep] that span the product, and the scalar ones.
-SWEEP_AXES = ("scenes", "B", "d", "pin_separation")
+SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds")
 SWEEP_SCALARS = ("t_end",)
 #: Config fields the [sweep] table owns; [run] may not set them.
-SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end")
+SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed")
 CHECKPOINT_KEYS = ("every", "every_steps")
 DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: Allowed wall-clock checkpoint intervals, seconds (one day at most).
@@ -97,6 +98,10 @@ class Task:
             text += f"-d{c.d:g}"
         if c.pin_separation:
             text += "-pinned"
+        if c.perturbation:
+            text += f"-p{c.perturbation:g}"
+        if c.seed or c.perturbation:
+            text += f"-s{c.seed}"
         return text
 
     @property
@@ -136,7 +141,7 @@ class Sweep:
 #: Config fields added after the first sweeps were run, with the default value under which they
 #: are left out of a task's identity: a directory made before a field existed keeps resuming
 #: (its tasks keep their names), and a task that sets the field to another value is a new task.
-IDENTITY_OPTIONAL = {"order": 2}
+IDENTITY_OPTIONAL = {"order": 2, "perturbation": 0.0, "seed": 0}
 
 
 def canonical_json(config: SimulationConfig) -> str:
@@ -243,20 +248,22 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
             for scene in scenes]
     # count before building anything: a range table can describe any number of values
-    count = sum(len(B) * len(d) * len(pins) for _, _, _, B, d, pins, _ in axes)
+    count = sum(len(B) * len(d) * len(pins) * len(seeds)
+                for _, _, _, B, d, pins, _, seeds in axes)
     if count > MAX_TASKS:
         raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
                                           f"split the sweep")
     tasks = {}
-    for scene, origin, local_run, B_values, d_values, pins, t_end in axes:
+    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds in axes:
         for B in B_values:
             for d in d_values:
                 for pin in pins:
-                    values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin,
-                                  t_end=t_end)
-                    config = _validated(source, origin, values)
-                    task = Task(config, task_identity(config), estimated_cost(config))
-                    tasks.setdefault(task.task_id, task)  # repeated values give one task
+                    for seed in seeds:
+                        values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin,
+                                      t_end=t_end, seed=seed)
+                        config = _validated(source, origin, values)
+                        task = Task(config, task_identity(config), estimated_cost(config))
+                        tasks.setdefault(task.task_id, task)  # repeated values give one task
     if not tasks:
         raise SweepError(source, "sweep", "the product of the lists is empty: no task to run")
     ordered = sorted(tasks.values(), key=lambda task: (-task.cost, task.task_id))
@@ -296,7 +303,7 @@ def _tables(source, spec):
 
 
 def _scene_axes(source, scene, sweep, run_fields, override):
-    """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end)``.
+    """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end, seeds)``.
 
     ``origin`` maps each field to the dotted key it came from (for error messages). ``d`` and
     ``pin_separation`` of ``[sweep]`` are ignored for one-filament scenes (one sweep serves all
@@ -329,7 +336,8 @@ def _scene_axes(source, scene, sweep, run_fields, override):
         d_values, pins = [None], [False]
     t_end = _number(source, origin.get("t_end", "sweep.t_end"),
                     local.get("t_end", SimulationConfig.t_end))
-    return scene, origin, local_run, B_values, d_values, pins, t_end
+    seeds = _seeds(source, origin.get("seeds", "sweep.seeds"), local.get("seeds", [0]))
+    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds
 
 
 # ------------------------------------------------------------------------------------------
@@ -420,6 +428,37 @@ def _values(source, key, value):
         return [float(f"{start + (stop - start) * i / (count - 1):.12g}") for i in range(count)]
     raise SweepError(source, key, f"must be a number, a list of numbers or a range table, "
                                   f"got {_kind(value)}")
+
+
+def _seeds(source, key, value):
+    """``seeds``: a non-negative integer, a list of them, or ``{ count = n }`` / ``{ first = k,
+    count = n }`` (seeds ``k .. k + n - 1``; ``count`` limited as the other range tables)."""
+    def seed(k, v):
+        if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < 2**63:
+            raise SweepError(source, k, f"must be an integer in [0, 2^63 - 1], got {v!r}")
+        return v
+
+    if isinstance(value, int) and not isinstance(value, bool):
+        return [seed(key, value)]
+    if isinstance(value, list):
+        if not value:
+            raise SweepError(source, key, "is an empty list: the product has no task")
+        return list(dict.fromkeys(seed(f"{key}[{i}]", v) for i, v in enumerate(value)))
+    if isinstance(value, dict):
+        _known(source, key, value, ("first", "count"))
+        if "count" not in value:
+            raise SweepError(source, f"{key}.count", "missing from the range table")
+        count = value["count"]
+        if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+            raise SweepError(source, f"{key}.count", f"must be an integer >= 1, got {count!r}")
+        if count > MAX_TASKS:
+            raise SweepError(source, f"{key}.count", f"must be <= {MAX_TASKS} (a sweep holds at "
+                                                     f"most {MAX_TASKS} tasks), got {count}")
+        first = seed(f"{key}.first", value.get("first", 0))
+        seed(f"{key}.count", first + count - 1)
+        return list(range(first, first + count))
+    raise SweepError(source, key, f"must be an integer, a list of integers or a table "
+                                  f"{{ count = n }}, got {_kind(value)}")
 
 
 def _field_types():
