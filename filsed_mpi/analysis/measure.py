@@ -33,7 +33,12 @@ Measurements (units of docs/model.md §3; filament 1 unless said)
 - *outcome* of a free scene-III run (``classify_run``): ``failed`` for a run that failed
   numerically (its own category, never dropped), else ``phases.classify_pair`` of its series;
   ``phase_points`` lists them and brackets ``B*(d)`` per ``d`` (``phases.threshold_bracket``).
-- *shape* (``shape_minima``): the number of local minima along the field of a final shape.
+- *shape* (``shape_minima``, ``minima_count``): the number of local minima of the height
+  ``z`` along a final filament, in bead order, deeper than ``MINIMUM_DEPTH = 1e-4 L`` below the
+  lower of the highest points on either side: 1 is a U, 2 a W, anything else "other".
+- *perturbed* runs (``perturbation > 0``, ``is_perturbed``) are ensemble members
+  (``analysis.ensembles``): ``Runs.select`` leaves them out unless asked, so the laws, the
+  references ``A0``, ``v0`` and the phase diagram see the exact straight starts only.
 """
 import logging
 import math
@@ -77,6 +82,13 @@ def collect(directory, write_table=True, recursive=True):
     return rows
 
 
+def is_perturbed(row) -> bool:
+    """Whether a task started from a seeded random perturbation (``perturbation > 0``; rows
+    from before the field count as 0). Those runs are ensemble members (``analysis.ensembles``)
+    and are kept out of the laws, the references and the phase diagram."""
+    return bool(row.get("perturbation"))
+
+
 def is_tilted(row) -> bool:
     """Whether a task started tilted (``tilt != 0``; rows from before the field count as 0)."""
     return bool(row.get("tilt"))
@@ -95,9 +107,10 @@ class Runs:
         return self._series[row["_path"]]
 
     def select(self, scene, pinned=None, B=None, d=None, usable=True, main_only=False,
-               tilted=False):
+               tilted=False, perturbed=False):
         """Finished rows of ``scene``; ``usable`` drops failed runs, ``main_only`` the nested
-        sweeps; ``tilted``: False the straight starts only, True the tilted ones, None both."""
+        sweeps; ``tilted``: False the straight starts only, True the tilted ones, None both;
+        ``perturbed`` likewise for the seeded perturbed starts (``is_perturbed``)."""
         out = []
         for row in self.rows:
             if row.get("scene") != scene or row["_path"] is None:
@@ -109,6 +122,8 @@ class Runs:
             if pinned is not None and bool(row.get("pin_separation")) != pinned:
                 continue
             if tilted is not None and is_tilted(row) != tilted:
+                continue
+            if perturbed is not None and is_perturbed(row) != perturbed:
                 continue
             if B is not None and not _same(row.get("B"), B):
                 continue
@@ -187,17 +202,27 @@ def turning_time(t, tilt, fraction=1.0 / math.e):
     return float(t[k - 1] + w * (t[k] - t[k - 1]))
 
 
-def shape_minima(path):
-    """Number of local minima along the field of a filament's final shape (``/final``): 1 for
-    a U, 2 for a W (docs/model.md §7). Minima shallower than ``1e-4 L`` are ignored."""
-    z = read_final_positions(path)[:, 2]
+#: Least depth, in L, of a local minimum of z along a filament that ``minima_count`` counts.
+MINIMUM_DEPTH = 1e-4
+
+
+def minima_count(z, depth=MINIMUM_DEPTH):
+    """Local minima of ``z`` (heights along the field of one filament's beads, in bead order)
+    deeper than ``depth``: a bead lower than its predecessor and not higher than its successor,
+    whose depth below the lower of the highest points on either side exceeds ``depth``."""
     count, k = 0, 1
     while k < len(z) - 1:
         if z[k] < z[k - 1] and z[k] <= z[k + 1]:
-            depth = min(z[:k].max(), z[k + 1:].max()) - z[k]
-            count += depth > 1e-4
+            dip = min(z[:k].max(), z[k + 1:].max()) - z[k]
+            count += dip > depth
         k += 1
     return count
+
+
+def shape_minima(path):
+    """Number of local minima along the field of a filament's final shape (``/final``): 1 for
+    a U, 2 for a W (docs/model.md §7). Minima shallower than ``1e-4 L`` are ignored."""
+    return minima_count(read_final_positions(path)[:, 2])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,10 @@ claims of ``laws.py`` on it, and writes into ``DIR`` (paths from ``store.sweepdi
   (``measure.classify_run``: ``phases.classify_pair``, or ``failed`` for runs that failed
   numerically: their own category, never dropped); ``threshold.csv``: per ``d`` the bracket of
   ``B*(d)`` (``phases.threshold_bracket``).
+- ``ensembles.csv`` (``analysis.ensembles``), when the tree holds seeded perturbed runs: per
+  ensemble (tasks differing only in the seed) every final observable's mean and 95% interval,
+  the U, W, other shape fractions with Wilson intervals; a section of ``report.md`` and the
+  figure of the W and U fractions against ``B``.
 - ``figures/*.png`` and ``*.pdf`` (``plots.py``), and ``report.md`` with all of it, the list
   of missing (pending, unfinished) and failed tasks, and the claims of docs/model.md §7 with
   their verdicts (``laws.CLAIMS``).
@@ -26,7 +30,7 @@ import os
 
 import numpy as np
 
-from . import fits, plots
+from . import ensembles, fits, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import all_exponents, claims, fmt
@@ -253,6 +257,15 @@ def write_report(directory, tol=0.1):
     write_text(sweep.file("threshold.csv"), _csv(THRESHOLD_COLUMNS, bracket_rows))
     figures = make_figures(runs, exponents, points, brackets, sweep.figures)
     claim_list = claims(runs, exponents, points, brackets)
+    ensemble_rows = ensembles.ensemble_rows(rows)
+    if ensemble_rows:
+        write_text(sweep.file("ensembles.csv"), _csv(ensembles.COLUMNS, ensemble_rows))
+        fig = ensembles.shape_fraction_figure(ensemble_rows)
+        if fig is not None:
+            stem = "single_shape_fractions"
+            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            figures[stem] = (fig, "single filament, perturbed ensembles: fraction of W and U "
+                                  "final shapes against B (95% Wilson intervals)")
 
     n_sweeps = len(find_sweep_directories(directory))
     md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
@@ -266,12 +279,14 @@ def write_report(directory, tol=0.1):
     md += _exponent_table(exponent_rows) + [""]
     md += _threshold_table(bracket_rows, points) + [""]
     md += _claims_section(claim_list)
+    if ensemble_rows:
+        md += [""] + ensembles.report_section(ensemble_rows)
     md += ["", "## Figures", ""]
     for stem, (_, caption) in figures.items():
         md += [f"### {caption}", "", f"![{caption}](figures/{stem}.png)", ""]
     write_text(sweep.file("report.md"), "\n".join(md) + "\n")
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
-                claims=claim_list, figures=figures, points=points)
+                claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows)
 
 
 def print_summary(report, directory):
