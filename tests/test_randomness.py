@@ -102,3 +102,26 @@ perturbation = 0.001
             parse_sweep(text % bad)
     with pytest.raises(SweepError):
         parse_sweep(text.replace("perturbation", "seed") % "[1]")
+
+
+def test_sweep_axis_perturbations_and_scene_override():
+    text = """[sweep]
+scenes = ["single", "III"]
+B = [100]
+d = [0.2]
+seeds = { count = 2 }
+perturbations = [1e-3, 1e-2]
+[scene.III]
+seeds = [5]
+perturbations = [1e-2]
+"""
+    tasks = parse_sweep(text).tasks
+    single = sorted((t.config.perturbation, t.config.seed) for t in tasks
+                    if t.config.scene == "single")
+    assert single == [(1e-3, 0), (1e-3, 1), (1e-2, 0), (1e-2, 1)]
+    assert [(t.config.perturbation, t.config.seed) for t in tasks
+            if t.config.scene == "III"] == [(1e-2, 5)]
+    with pytest.raises(SweepError):
+        parse_sweep(text + "[run]\nperturbation = 0.001\n")
+    with pytest.raises(SweepError):
+        parse_sweep(text.replace("[1e-3, 1e-2]", "[0.5]"))

@@ -74,7 +74,8 @@ def test_checkpoint_settings():
 
 
 def test_run_keys_come_from_the_config_fields():
-    allowed = set(SimulationConfig.field_names()) - {"scene", "B", "d", "t_end", "pin_separation"}
+    allowed = set(SimulationConfig.field_names()) - {"scene", "B", "d", "t_end", "pin_separation",
+                                                     "seed"}  # seed: the [sweep] axis seeds
     with pytest.raises(SweepError) as error:
         parse_sweep(GOOD + "bogus = 1\n")
     for name in allowed:

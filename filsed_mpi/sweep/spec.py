@@ -10,6 +10,7 @@ two-filament scenes), with common run settings and optional per-scene overrides:
     t_end = 10.0                           # tau_c
     pin_separation = false                 # or true, or [false, true]
     seeds = [0, 1, 2]                      # or { count = 16 } (seeds 0..15), { first = 16, count = 16 }
+    perturbations = [1e-3, 1e-2]           # L; or set perturbation in [run] (one value)
     [run]                                  # any other SimulationConfig field
     N = 30
     dt = 0.01
@@ -28,6 +29,7 @@ they appear in. Tasks are ordered most expensive first (``estimated_cost``), tie
 so that dynamic claiming finishes with the short tasks and balances the load.
 """
 import hashlib
+import itertools
 import json
 import logging
 import math
@@ -41,7 +43,7 @@ from ..simulation.scenes import SCENES
 logger = logging.getLogger(__name__)
 
 #: Keys of [sweep] that span the product, and the scalar ones.
-SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds")
+SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations")
 SWEEP_SCALARS = ("t_end",)
 #: Config fields the [sweep] table owns; [run] may not set them.
 SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed")
@@ -248,22 +250,21 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
             for scene in scenes]
     # count before building anything: a range table can describe any number of values
-    count = sum(len(B) * len(d) * len(pins) * len(seeds)
-                for _, _, _, B, d, pins, _, seeds in axes)
+    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts)
+                for _, _, _, B, d, pins, _, seeds, perts in axes)
     if count > MAX_TASKS:
         raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
                                           f"split the sweep")
     tasks = {}
-    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds in axes:
-        for B in B_values:
-            for d in d_values:
-                for pin in pins:
-                    for seed in seeds:
-                        values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin,
-                                      t_end=t_end, seed=seed)
-                        config = _validated(source, origin, values)
-                        task = Task(config, task_identity(config), estimated_cost(config))
-                        tasks.setdefault(task.task_id, task)  # repeated values give one task
+    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts in axes:
+        for B, d, pin, seed, pert in itertools.product(B_values, d_values, pins, seeds, perts):
+            values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin, t_end=t_end,
+                          seed=seed)
+            if pert is not None:
+                values["perturbation"] = pert
+            config = _validated(source, origin, values)
+            task = Task(config, task_identity(config), estimated_cost(config))
+            tasks.setdefault(task.task_id, task)  # repeated values give one task
     if not tasks:
         raise SweepError(source, "sweep", "the product of the lists is empty: no task to run")
     ordered = sorted(tasks.values(), key=lambda task: (-task.cost, task.task_id))
@@ -303,7 +304,8 @@ def _tables(source, spec):
 
 
 def _scene_axes(source, scene, sweep, run_fields, override):
-    """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end, seeds)``.
+    """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end, seeds,
+    perturbations)`` (``perturbations`` ``[None]`` when the axis is not given: ``[run]``'s).
 
     ``origin`` maps each field to the dotted key it came from (for error messages). ``d`` and
     ``pin_separation`` of ``[sweep]`` are ignored for one-filament scenes (one sweep serves all
@@ -337,7 +339,15 @@ def _scene_axes(source, scene, sweep, run_fields, override):
     t_end = _number(source, origin.get("t_end", "sweep.t_end"),
                     local.get("t_end", SimulationConfig.t_end))
     seeds = _seeds(source, origin.get("seeds", "sweep.seeds"), local.get("seeds", [0]))
-    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds
+    if "perturbations" in local:
+        if "perturbation" in local_run:
+            raise SweepError(source, origin["perturbations"], "give perturbations (an axis) or "
+                                                              "perturbation (one value), not both")
+        perts = list(dict.fromkeys(_values(source, origin["perturbations"],
+                                           local["perturbations"])))
+    else:
+        perts = [None]
+    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts
 
 
 # ------------------------------------------------------------------------------------------
