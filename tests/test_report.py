@@ -65,7 +65,10 @@ def test_end_to_end_report_has_the_exponent_table(small_sweep, small_report):
     for r in rows:
         if r["exponent"]:
             assert int(r["n_points"]) >= 4 and float(r["window_lo"]) <= float(r["window_hi"])
-            assert r["verdict"] in ("reproduced", "contradicted")
+            assert r["verdict"] in ("reproduced", "contradicted", "out of the asymptotic range")
+            # d <= 2 here: no far-field law's window reaches d >= 3 L (laws.reaches_regime)
+            if r["quantity"] in ("A/A0-1 (I)", "v/v0-1 (I)", "D (III)"):
+                assert r["verdict"] == "out of the asymptotic range"
     phase = list(csv.DictReader(open(small_sweep / "phase_diagram.csv")))
     assert len(phase) == 4 and {p["d"] for p in phase} == {"0.3", "0.5", "1", "2"}
     assert not small_report["missing"]
@@ -74,6 +77,8 @@ def test_end_to_end_report_has_the_exponent_table(small_sweep, small_report):
     assert verdicts["Tilted filament turns perpendicular in a time ~ 1/B"] == \
         "no data (add single runs with tilt)"
     assert "not tested" not in text
+    assert "fits are *out of the asymptotic range*" in text
+    assert "smoke test" not in text     # only the default sweep says so
 
 
 def test_figures_are_written_and_have_the_expected_axes(small_sweep, small_report):
@@ -217,3 +222,35 @@ def test_tilted_runs_give_the_turning_time_law_and_stay_out_of_the_references(sm
     full = {(r["quantity"], r["B"]): r for r in csv.DictReader(open(small_sweep
                                                                     / "exponents.csv"))}
     assert {key: row for key, row in rows.items() if key[0] != "t_turn(B)"} == full
+
+
+def test_default_sweep_report_says_smoke_test_first(tmp_path):
+    from filsed_mpi.store.sweepdir import SweepDirectory
+    from filsed_mpi.sweep.spec import DEFAULT_SWEEP_TOML
+
+    (tmp_path / "sweep.toml").write_text(DEFAULT_SWEEP_TOML)
+    rows = [{"exponent": -1.0, "verdict": "out of the asymptotic range"},
+            {"exponent": -2.0, "verdict": "reproduced"}]
+    md = "\n".join(report._scope_note(SweepDirectory(str(tmp_path)), rows))
+    assert md.startswith("**This is the default sweep, a smoke test")
+    assert "1 of 2 fits are *out of the asymptotic range*" in md
+
+
+def test_out_of_range_rule():
+    from filsed_mpi.analysis import laws
+    from types import SimpleNamespace
+
+    law = {l.key: l for l in laws.LAWS}
+    fit = lambda lo, hi, p: SimpleNamespace(window=(lo, hi), exponent=p, ci95=(p, p),
+                                            window_shift=0.0)
+    assert laws.verdict(fit(0.5, 2.0, -1.0), -1.0, law["v/v0-1 (I)"]) == \
+        "out of the asymptotic range"
+    assert laws.verdict(fit(1.0, 3.0, -1.5), -1.0, law["v/v0-1 (I)"]) == "contradicted"
+    assert laws.verdict(fit(0.2, 0.7, -0.5), -0.5, law["omega near (III pinned)"]) == \
+        "reproduced"
+    assert laws.verdict(fit(0.7, 2.0, -0.5), -0.5, law["omega near (III pinned)"]) == \
+        "out of the asymptotic range"
+    assert laws.verdict(fit(100, 1000, 1.0), 1.0, law["A(B)"]) == "out of the asymptotic range"
+    # the centre-distance fit of III is shifted by L
+    assert laws.verdict(fit(3.5, 3.9, -2.0), -2.0, law["D (III)"], shift=1.0) == \
+        "out of the asymptotic range"

@@ -13,9 +13,14 @@
 Verdict rule of a law: *reproduced* when ``|p - p_paper| <= max(half-width of ci95,
 |window_shift|, 0.1 |p_paper|)``; the simulations are deterministic, so statistical intervals
 are tiny and the window shift (the exponent's change when one more pre-asymptotic point is
-included) and a 10% allowance stand for the systematic error. Otherwise *contradicted*. A claim
-made of one law per ``B`` is *reproduced* (or *contradicted*) when every fitted ``B`` is,
-*partly reproduced* when they differ, *no fit* when none could be fitted.
+included) and a 10% allowance stand for the systematic error. Otherwise *contradicted*. Before
+either: *out of the asymptotic range* when the fit window does not reach the law's regime
+(``reaches_regime``): a law at large ``d`` needs the window's far end at ``d >= 3 L``
+(``FAR_D``), one at small ``d`` its near end at ``d <= 0.5 L`` (``NEAR_D``), one at small ``B``
+its near end at ``B <= 50`` (``SMALL_B``); such a fit tests the crossover, not the law, and is
+neither verdict. A claim made of one law per ``B`` is *reproduced* (or *contradicted*, or out
+of range) when every fitted ``B`` is, *partly reproduced* when they differ, *no fit* when none
+could be fitted.
 
 Scene III laws are stated in the gap ``d`` (docs/model.md §5); they are also fitted against the
 centre distance ``d + L`` (``exponent_vs_centre_distance``), the distance a far field decays
@@ -58,6 +63,7 @@ class Law:
     main_only: bool = True   # the sweep itself, not the sweeps nested in it
     ylabel: str = ""         # axis label of the figure (default plots.LABELS[quantity])
     text: str = ""
+    regime: float | None = None  # bound of x of the asymptotic regime (None: regime_bound)
 
 
 LAWS = (
@@ -131,10 +137,42 @@ def fit_law(runs, law, B=None, shift=0.0):
     return fit, "", (x, y, e, y0, e0)
 
 
-def verdict(fit, expected):
-    """``reproduced`` / ``contradicted`` by the rule of the module docstring."""
+#: Where each kind of law is asymptotic (module docstring, "out of the asymptotic range"):
+#: far-field laws in d from d = 3 L (the corrections of a rod of length L are O(L^2/d^2), under
+#: 10% there, theory.py), near-field ones up to d = 0.5 L, small-B laws up to B = 50 (the
+#: paper's "B < 50").
+FAR_D, NEAR_D, SMALL_B = 3.0, 0.5, 50.0
+OUT_OF_RANGE = "out of the asymptotic range"
+
+
+def regime_bound(law):
+    """``law.regime``, or the default bound of its abscissa and asymptote (``FAR_D`` ...)."""
+    if law.regime is not None:
+        return law.regime
+    if law.x == "d":
+        return FAR_D if law.asymptote == "large" else NEAR_D
+    return SMALL_B if law.asymptote == "small" else None
+
+
+def reaches_regime(fit, law, shift=0.0):
+    """Whether the fit window reaches the law's regime: for a law at large ``x`` the window's
+    far end is at ``x >= bound``, at small ``x`` its near end at ``x <= bound`` (``shift`` is
+    the abscissa's shift, as in ``fit_law``)."""
+    bound = regime_bound(law)
+    if bound is None or fit is None:
+        return True
+    if law.asymptote == "large":
+        return fit.window[1] >= bound + shift
+    return fit.window[0] <= bound + shift
+
+
+def verdict(fit, expected, law=None, shift=0.0):
+    """``reproduced`` / ``contradicted`` by the rule of the module docstring, or
+    ``out of the asymptotic range`` when ``law`` is given and the window does not reach it."""
     if fit is None:
         return "no fit"
+    if law is not None and not reaches_regime(fit, law, shift):
+        return OUT_OF_RANGE
     half = 0.5 * (fit.ci95[1] - fit.ci95[0])
     shift = abs(fit.window_shift) if math.isfinite(fit.window_shift) else 0.0
     allowed = max(half, shift, 0.1 * abs(expected))
@@ -159,7 +197,7 @@ def all_exponents(runs):
                 # the centres are d + L apart (L = 1 in the units of d)
                 centre, _, _ = fit_law(runs, law, B, shift=1.0)
             results.append(dict(law=law, B=B, fit=fit, reason=reason, points=points,
-                                verdict=verdict(fit, law.expected), centre_fit=centre))
+                                verdict=verdict(fit, law.expected, law), centre_fit=centre))
     return results
 
 
@@ -222,7 +260,8 @@ def law_lines(exponents, key):
             centre = r.get("centre_fit")
             extra = ("" if centre is None else
                      f"; against the centre distance d + L: p = {centre.exponent:.3f} "
-                     f"± {centre.stderr:.3f}, {verdict(centre, r['law'].expected)}")
+                     f"± {centre.stderr:.3f}, "
+                     f"{verdict(centre, r['law'].expected, r['law'], shift=1.0)}")
             lines.append(f"{where}p = {fit.exponent:.3f} ± {fit.stderr:.3f} on "
                          f"[{fit.window[0]:g}, {fit.window[1]:g}] ({fit.n_points} pts, "
                          f"shift {fmt(fit.window_shift, 2)}{extra}) -> {r['verdict']}")

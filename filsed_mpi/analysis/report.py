@@ -33,7 +33,7 @@ import numpy as np
 from . import ensembles, fits, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
-from .laws import all_exponents, claims, fmt
+from .laws import OUT_OF_RANGE, all_exponents, claims, fmt
 from .measure import MISSING, T_SHORT, UNUSABLE, Runs, collect, phase_points, value_at
 
 __all__ = ["write_report", "print_summary", "make_figures", "exponent_row", "EXPONENT_COLUMNS"]
@@ -186,6 +186,35 @@ def make_figures(runs, exponents, points, brackets, outdir):
 # ---------------------------------------------------------------------------------------------
 # report.md
 
+def _is_default_sweep(sweep):
+    from ..sweep.spec import DEFAULT_SWEEP_TOML
+
+    try:
+        with open(sweep.spec_path, encoding="utf-8") as handle:
+            return handle.read().strip() == DEFAULT_SWEEP_TOML.strip()
+    except OSError:
+        return False
+
+
+def _scope_note(sweep, exponent_rows):
+    """The report's first words on what the sweep can test: the default sweep is a smoke test;
+    any sweep with fits outside their laws' regime says how many (laws.reaches_regime)."""
+    fitted = [r for r in exponent_rows if "exponent" in r]
+    out = [r for r in fitted if r["verdict"] == OUT_OF_RANGE]
+    md = []
+    if _is_default_sweep(sweep):
+        md += ["**This is the default sweep, a smoke test of the pipeline, not the paper**: its "
+               "distances (d = 0.2 .. 2 L) and flexibilities (B = 10, 100, 1000) do not reach "
+               "the asymptotic ranges of most of the paper's laws. `make paper` (jobs/paper.toml, "
+               "docs/paper.md) is the test of the paper.", ""]
+    if out:
+        md += [f"{len(out)} of {len(fitted)} fits are *{OUT_OF_RANGE}*: their window does not "
+               f"reach the regime the law is stated for (far laws in d need d >= 3 L, near ones "
+               f"d <= 0.5 L, small-B ones B <= 50: `analysis/laws.py`, `reaches_regime`); they "
+               f"are neither reproduced nor contradicted.", ""]
+    return md
+
+
 def _task_lists(missing, failed):
     md = []
     if missing:
@@ -275,6 +304,7 @@ def write_report(directory, tol=0.1):
           f"Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
           f"`filsed_mpi/analysis/measure.py`, laws, claims and verdict rules in "
           f"`filsed_mpi/analysis/laws.py`.", ""]
+    md += _scope_note(sweep, exponent_rows)
     md += _task_lists(missing, failed)
     md += _exponent_table(exponent_rows) + [""]
     md += _threshold_table(bracket_rows, points) + [""]
