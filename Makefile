@@ -67,8 +67,12 @@ clean:
 	find . -name __pycache__ -prune -exec rm -rf {} +
 
 # Every figure of the paper (docs/paper.md): the sweep, B*(d) by bisection in
-# rounds seeded by the sweep, then gather (report.md, exponents.csv, phase_diagram.csv, figures/).
+# rounds seeded by the sweep, the tilted filaments, the seeded perturbation ensembles (nested
+# sweeps), then gather (report.md, exponents.csv, phase_diagram.csv, ensembles.csv, figures/).
 paper: install
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper.toml --out paper
 	mpirun -q -n 2 $(PY) -m filsed_mpi threshold --d 0.2 0.5 1 2 --seed paper --tol 0.1 --out paper/threshold
+	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_tilt.toml --out paper/tilt
+	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles.toml --out paper/ensembles/main
+	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles_1e5.toml --out paper/ensembles/B1e5
 	$(PY) -m filsed_mpi gather paper
