@@ -228,6 +228,7 @@ def test_default_sweep_report_says_smoke_test_first(tmp_path):
     from filsed_mpi.store.sweepdir import SweepDirectory
     from filsed_mpi.sweep.spec import DEFAULT_SWEEP_TOML
 
+    assert DEFAULT_SWEEP_TOML.startswith(report.DEFAULT_SWEEP_MARKER)
     (tmp_path / "sweep.toml").write_text(DEFAULT_SWEEP_TOML)
     rows = [{"exponent": -1.0, "verdict": "out of the asymptotic range"},
             {"exponent": -2.0, "verdict": "reproduced"}]

@@ -186,12 +186,14 @@ def make_figures(runs, exponents, points, brackets, outdir):
 # ---------------------------------------------------------------------------------------------
 # report.md
 
-def _is_default_sweep(sweep):
-    from ..sweep.spec import DEFAULT_SWEEP_TOML
+#: The first line of ``sweep.spec.DEFAULT_SWEEP_TOML`` (analysis does not import sweep).
+DEFAULT_SWEEP_MARKER = "# The default sweep of `mpirun -n 2 python -m filsed_mpi default`"
 
+
+def _is_default_sweep(sweep):
     try:
         with open(sweep.spec_path, encoding="utf-8") as handle:
-            return handle.read().strip() == DEFAULT_SWEEP_TOML.strip()
+            return handle.read().startswith(DEFAULT_SWEEP_MARKER)
     except OSError:
         return False
 

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, fields
 from ..model.mobility import MOBILITY_KINDS
 from .system import FilamentSystem
 from .scenes import SCENES
+from .fields import IDENTITY_OPTIONAL  # noqa: F401  (re-exported for sweep.spec)
 
 INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
 CONTACT_MODES = ("stop", "repel")

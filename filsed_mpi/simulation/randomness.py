@@ -11,7 +11,7 @@ Left out of the key, besides ``seed``, are the numerics (:data:`NUMERICS_FIELDS`
 steps, tolerance, sampling, ``t_end``): a run repeated at a tighter ``rtol``, with another
 integrator or extended to a later ``t_end`` starts from the same perturbed beads, so
 convergence checks and extensions compare like with like. Fields added later that hold their
-default (``sweep.spec.IDENTITY_OPTIONAL``) are left out too, so adding a field never changes
+default (``fields.IDENTITY_OPTIONAL``) are left out too, so adding a field never changes
 the numbers of an existing config.
 
 Streams (:data:`STREAMS`) separate the uses: ``initial`` (the perturbed start,
@@ -24,6 +24,7 @@ import json
 import numpy as np
 
 from ..model.constraints import max_bond_error, project_bond_lengths
+from .fields import IDENTITY_OPTIONAL
 
 #: Stream ids: the last word of the spawn key. Never renumber (it would change every draw).
 STREAMS = {"initial": 0, "thermal": 1}
@@ -39,8 +40,6 @@ PROJECTION_INCREMENT = 0.05
 def parameter_key(config) -> tuple:
     """Eight 32-bit words of SHA-256 of the canonical JSON of ``config``'s physical fields
     (without ``seed``, the :data:`NUMERICS_FIELDS` and later fields at their default)."""
-    from ..sweep.spec import IDENTITY_OPTIONAL
-
     values = {key: value for key, value in config.as_dict().items()
               if key != "seed" and key not in NUMERICS_FIELDS
               and not (key in IDENTITY_OPTIONAL and value == IDENTITY_OPTIONAL[key])}

@@ -38,6 +38,7 @@ import typing
 from dataclasses import dataclass
 
 from ..simulation.config import DEFAULT_DT, ConfigError, SimulationConfig
+from ..simulation.config import IDENTITY_OPTIONAL as _IDENTITY_OPTIONAL
 from ..simulation.scenes import SCENES
 
 logger = logging.getLogger(__name__)
@@ -141,9 +142,10 @@ class Sweep:
 
 
 #: Config fields added after the first sweeps were run, with the default value under which they
-#: are left out of a task's identity: a directory made before a field existed keeps resuming
-#: (its tasks keep their names), and a task that sets the field to another value is a new task.
-IDENTITY_OPTIONAL = {"order": 2, "perturbation": 0.0, "seed": 0}
+#: are left out of a task's identity (defined in ``simulation.config``, which the seeded
+#: generator also reads): a directory made before a field existed keeps resuming (its tasks keep
+#: their names), and a task that sets the field to another value is a new task.
+IDENTITY_OPTIONAL = _IDENTITY_OPTIONAL
 
 
 def canonical_json(config: SimulationConfig) -> str:
