@@ -9,7 +9,8 @@ Tasks whose configs differ only in ``seed`` and that start perturbed (``perturba
   not inaccurate): mean, sample standard deviation, and the 95% confidence interval of the mean,
   ``mean +- t_{0.975, n-1} s / sqrt(n)`` (Student t over seeds; none for ``n < 2``);
 - per filament the fraction of final shapes that are U (one minimum of ``z`` along the
-  filament), W (two) and other (none, or three and more), counted by
+  filament), W (two) and other (none, or three and more; none is a filament whose lowest
+  point is an end bead, as a tilted filament of scene III), counted by
   ``measure.minima_count`` (minima deeper than ``measure.MINIMUM_DEPTH = 1e-4 L``), and for a
   pair the fraction with a W in either filament, each with the 95% Wilson score interval;
 - the number of members, of failed ones (kept out of the means and fractions, counted), and of
@@ -178,7 +179,9 @@ def report_section(erows):
           "| ensemble | seeds (usable) | U | W | other | A_1 mean [95%] | outcomes |",
           "|---|---|---|---|---|---|---|"]
     by_group = {}
-    for r in erows:
+    order = lambda r: (r["scene"], r.get("d") or 0.0, r["B"], r["mobility"], r["contact"],
+                       r["perturbation"], r["t_end"])
+    for r in sorted(erows, key=order):
         by_group.setdefault(_label(r), []).append(r)
     for label, rs in by_group.items():
         q = {r["quantity"]: r for r in rs}
