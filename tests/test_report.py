@@ -79,6 +79,7 @@ def test_end_to_end_report_has_the_exponent_table(small_sweep, small_report):
     assert "not tested" not in text
     assert "fits are *out of the asymptotic range*" in text
     assert "smoke test" not in text     # only the default sweep says so
+    assert "## The appendix, formula by formula" in text and "misprint" in text
 
 
 def test_figures_are_written_and_have_the_expected_axes(small_sweep, small_report):

@@ -261,6 +261,38 @@ def _threshold_table(bracket_rows, points):
     return md + ["", "Outcomes: " + ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))]
 
 
+#: The appendix entries the report tabulates and the verdict on each (docs/paper.md, "The
+#: appendix, formula by formula"; tests/test_theory.py checks both).
+APPENDIX_VERDICTS = {"A.III": "correct", "A.II": "misprint: the terms 2S/L - 2d/L do not belong",
+                     "A.I": "correct (text: separation along y, not z)",
+                     "C.vz": "misprint: dimensionally inconsistent",
+                     "C.omega": "misprint: leading term 9x, wrong correction"}
+APPENDIX_D = (0.2, 0.5, 1.0, 2.0)
+
+
+def _appendix_section():
+    """The paper's appendix against ours and the bead sums (``simulation.theory.APPENDIX``)."""
+    from ..simulation import theory
+
+    md = ["## The appendix, formula by formula (straight rods, t = 0, Oseen)", "",
+          "Each cell: printed / ours / bead sum at N = 30 / bead sum N -> infinity (Richardson "
+          "on N = 200, 400). Velocities in P = (3a/4L) F_e/gamma0, rotation in P/L, L = 1 "
+          "(`simulation/theory.py`: `appendix_printed`, `appendix_corrected`, "
+          "`appendix_bead_sum`).", "",
+          "| entry | " + " | ".join(f"d = {d:g}" for d in APPENDIX_D) + " | verdict |",
+          "|---|" + "---|" * len(APPENDIX_D) + "---|"]
+    for key, verdict_text in APPENDIX_VERDICTS.items():
+        cells = []
+        for d in APPENDIX_D:
+            limit = (2 * theory.appendix_bead_sum(key, d, 400)
+                     - theory.appendix_bead_sum(key, d, 200))
+            cells.append(f"{float(theory.appendix_printed(key, d)):.4f} / "
+                         f"{float(theory.appendix_corrected(key, d)):.4f} / "
+                         f"{theory.appendix_bead_sum(key, d, 30):.4f} / {limit:.4f}")
+        md.append(f"| {theory.APPENDIX[key][0]} | " + " | ".join(cells) + f" | {verdict_text} |")
+    return md + [""]
+
+
 def _claims_section(claim_list):
     md = ["## The paper's claims, point by point", ""]
     for claim, verdict_text, lines in claim_list:
@@ -313,6 +345,7 @@ def write_report(directory, tol=0.1):
     md += _claims_section(claim_list)
     if ensemble_rows:
         md += [""] + ensembles.report_section(ensemble_rows)
+    md += [""] + _appendix_section()
     md += ["", "## Figures", ""]
     for stem, (_, caption) in figures.items():
         md += [f"### {caption}", "", f"![{caption}](figures/{stem}.png)", ""]
