@@ -324,15 +324,41 @@ def saturation_exponent(ev):
 
 
 def first_W_shape(ev):
-    """The smallest ``B`` whose final shape has two minima (``inf``: none)."""
+    """``(B_straight, B_perturbed)``: the smallest ``B`` whose final shape has two minima, from
+    the straight starts and from the seeded perturbed ones (``analysis.ensembles``; ``inf``:
+    none)."""
+    from .ensembles import final_shapes
+
     singles = _singles(ev)
-    if not singles:
+    perturbed = sorted(ev.runs.select("single", perturbed=True), key=lambda r: r["B"])
+    if not singles and not perturbed:
         return None
     minima = {float(r["B"]): shape_minima(r["_path"]) for r in singles}
     W = [B for B, n in minima.items() if n >= 2]
-    return Finding(min(W) if W else math.inf,
-                   ["minima of the final shape: " + ", ".join(f"{B:g}: {n}" for B, n in
-                                                              sorted(minima.items()))])
+    lines = ["minima of the final shape, straight starts: "
+             + ", ".join(f"{B:g}: {n}" for B, n in sorted(minima.items()))] if minima else []
+    counts = {}
+    for r in perturbed:
+        key = (float(r["B"]), float(r["perturbation"]), float(r["t_end"]))
+        k, n = counts.get(key, (0, 0))
+        counts[key] = (k + (final_shapes(r)[0] == "W"), n + 1)
+    if counts:
+        lines.append("W among seeded perturbed starts (ensembles.csv, report section "
+                     "'Ensembles'): " + ", ".join(f"B = {B:g}, {p:g} L, t = {t:g}: {k}/{n}"
+                                                  for (B, p, t), (k, n) in sorted(counts.items())))
+    W_perturbed = [B for (B, _, _), (k, _) in counts.items() if k]
+    return Finding((min(W) if W else math.inf, min(W_perturbed) if W_perturbed else math.inf),
+                   lines)
+
+
+def _W_rule(first):
+    straight, perturbed = first
+    if straight < math.inf:
+        return "reproduced" if straight >= 200 else "contradicted"
+    if perturbed < math.inf:
+        return (f"reproduced from perturbed starts (B >= {perturbed:g}); never from the "
+                f"straight one" if perturbed >= 200 else "contradicted")
+    return "not seen"
 
 
 def turning_notes(ev):
@@ -501,8 +527,7 @@ CLAIMS = (
     Claim("Single filament: A saturates near B ~ 200", saturation_exponent,
           holds_if(lambda slope: slope < 0.3)),
     Claim("Single filament: W-shaped shapes (two minima) beyond saturation", first_W_shape,
-          lambda B: "not seen" if B == math.inf else "reproduced" if B >= 200
-          else "contradicted"),
+          _W_rule),
     Claim("Tilted filament turns perpendicular in a time ~ 1/B", "t_turn(B)",
           no_data="no data (add single runs with tilt)", notes=turning_notes),
     Claim("Scene I: the filaments keep their separation d", centre_distance_change,
