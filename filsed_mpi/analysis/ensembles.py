@@ -214,7 +214,7 @@ def shape_fraction_figure(erows):
         if r["scene"] != "single" or r["quantity"] not in ("shape_W_1", "shape_U_1"):
             continue
         label = (f"{r['quantity'][6]}: {r['mobility']}, {r['contact']}, "
-                 f"{r['perturbation']:g} L")
+                 f"{r['perturbation']:g} L, t = {r['t_end']:g}")
         lines.setdefault(label, []).append((r["B"], r["mean"], r["ci95_lo"], r["ci95_hi"]))
     if not lines:
         return None
@@ -230,3 +230,33 @@ def shape_fraction_figure(erows):
     ax.set_ylim(-0.05, 1.05)
     ax.legend(frameon=False, fontsize="x-small")
     return fig
+
+
+def shape_examples_figure(rows):
+    """Final shapes ``z(x)`` of one W and one U member of the single-filament ensembles (the
+    largest ``B`` that has both), each shifted to its lowest point; None without both."""
+    from . import plots
+
+    singles = [r for r in rows if r.get("scene") == "single" and r.get("_path")
+               and is_perturbed(r) and r.get("outcome") not in UNUSABLE]
+    examples = {}
+    for r in sorted(singles, key=lambda r: (-float(r["B"]), r.get("seed") or 0)):
+        shape = final_shapes(r)[0]
+        if shape in ("U", "W"):
+            examples.setdefault(float(r["B"]), {}).setdefault(shape, r)
+    both = [B for B, found in examples.items() if len(found) == 2]
+    if not both:
+        return None, ""
+    B = max(both)
+    fig, ax = plots.new_figure(4.2, 3.0)
+    for shape, r in sorted(examples[B].items()):
+        p = read_final_positions(r["_path"])
+        ax.plot(p[:, 0] - p[:, 0].mean(), p[:, 2] - p[:, 2].min(), "o-", ms=2,
+                label=f"{shape}: seed {r.get('seed')}, {r['perturbation']:g} L, "
+                      f"t = {r['t_end']:g}")
+    ax.set_xlabel("x [L]")
+    ax.set_ylabel("z - z_min [L]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(frameon=False, fontsize="x-small")
+    return fig, (f"single filament, B = {B:g}, perturbed starts: a W and a U final shape "
+                 f"(RPY ensembles)")

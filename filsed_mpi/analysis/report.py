@@ -329,6 +329,10 @@ def write_report(directory, tol=0.1):
             plots.save_figure(fig, os.path.join(sweep.figures, stem))
             figures[stem] = (fig, "single filament, perturbed ensembles: fraction of W and U "
                                   "final shapes against B (95% Wilson intervals)")
+        fig, caption = ensembles.shape_examples_figure(rows)
+        if fig is not None:
+            plots.save_figure(fig, os.path.join(sweep.figures, "single_W_and_U_shapes"))
+            figures["single_W_and_U_shapes"] = (fig, caption)
 
     n_sweeps = len(find_sweep_directories(directory))
     md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
