@@ -636,16 +636,16 @@ def appendix_printed(key, d):
       d^4)]`` is dimensionally inconsistent)
     """
     d = np.asarray(d, dtype=float)
+    if key == "A.contact":
+        return 2.0 * np.log(2.0) + 0.0 * d
     S = np.hypot(1.0, d)
-    ln_ratio = np.log((1.0 + S) / (S - 1.0))
+    ln_ratio = 2.0 * np.arcsinh(1.0 / d)      # ln[(L+S)/(S-L)], without the cancellation
     if key == "A.III":
         return d * np.log(d * (d + 2.0) / (d + 1.0) ** 2) + 2.0 * np.log((d + 2.0) / (d + 1.0))
     if key == "A.II":
         return 2.0 * S - 2.0 * d + ln_ratio
     if key == "A.I":
         return 2.0 * d - 2.0 * S + ln_ratio
-    if key == "A.contact":
-        return 2.0 * np.log(2.0) + 0.0 * d
     if key == "C.vz":
         return 2.0 / (3.0 * d) + 2.0 * np.log(1.0 + S)
     if key == "C.omega":
