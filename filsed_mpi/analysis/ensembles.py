@@ -16,7 +16,7 @@ Tasks whose configs differ only in ``seed`` and that start perturbed (``perturba
 - the number of members, of failed ones (kept out of the means and fractions, counted), and of
   run outcomes (``completed``, ``collide``).
 
-The half-width of a mean's interval falls as ``t_{0.975, n-1} / sqrt(n)``: 1.24 s at 4 seeds,
+The half-width of a mean's interval falls as ``t_{0.975, n-1} / sqrt(n)``: 1.59 s at 4 seeds,
 0.84 s at 8, 0.53 s at 16, 0.37 s at 32; a fraction's Wilson interval at ``p`` near 0 is about
 ``[0, 3.8/n]`` (0 of 8: [0, 0.32]; 0 of 32: [0, 0.11]).
 """
