@@ -13,6 +13,10 @@ claims of ``laws.py`` on it, and writes into ``DIR`` (paths from ``store.sweepdi
   (``measure.classify_run``: ``phases.classify_pair``, or ``failed`` for runs that failed
   numerically: their own category, never dropped); ``threshold.csv``: per ``d`` the bracket of
   ``B*(d)`` (``phases.threshold_bracket``).
+- ``ensembles.csv`` (``analysis.ensembles``), when the tree holds seeded perturbed runs: per
+  ensemble (tasks differing only in the seed) every final observable's mean and 95% interval,
+  the U, W, other shape fractions with Wilson intervals; a section of ``report.md`` and the
+  figure of the W and U fractions against ``B``.
 - ``figures/*.png`` and ``*.pdf`` (``plots.py``), and ``report.md`` with all of it, the list
   of missing (pending, unfinished) and failed tasks, and the claims of docs/model.md §7 with
   their verdicts (``laws.CLAIMS``).
@@ -26,10 +30,10 @@ import os
 
 import numpy as np
 
-from . import fits, plots
+from . import ensembles, fits, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
-from .laws import all_exponents, claims, fmt
+from .laws import OUT_OF_RANGE, all_exponents, claims, fmt
 from .measure import (MISSING, T_SHORT, UNUSABLE, Runs, classify_run, collect, minima_count,
                       phase_points, value_at)
 from .trajectory import frames_at, load_trajectory
@@ -313,6 +317,37 @@ def make_figures(runs, exponents, points, brackets, outdir):
 # ---------------------------------------------------------------------------------------------
 # report.md
 
+#: The first line of ``sweep.spec.DEFAULT_SWEEP_TOML`` (analysis does not import sweep).
+DEFAULT_SWEEP_MARKER = "# The default sweep of `mpirun -n 2 python -m filsed_mpi default`"
+
+
+def _is_default_sweep(sweep):
+    try:
+        with open(sweep.spec_path, encoding="utf-8") as handle:
+            return handle.read().startswith(DEFAULT_SWEEP_MARKER)
+    except OSError:
+        return False
+
+
+def _scope_note(sweep, exponent_rows):
+    """The report's first words on what the sweep can test: the default sweep is a smoke test;
+    any sweep with fits outside their laws' regime says how many (laws.reaches_regime)."""
+    fitted = [r for r in exponent_rows if "exponent" in r]
+    out = [r for r in fitted if r["verdict"] == OUT_OF_RANGE]
+    md = []
+    if _is_default_sweep(sweep):
+        md += ["**This is the default sweep, a smoke test of the pipeline, not the paper**: its "
+               "distances (d = 0.2 .. 2 L) and flexibilities (B = 10, 100, 1000) do not reach "
+               "the asymptotic ranges of most of the paper's laws. `make paper` (jobs/paper.toml, "
+               "docs/paper.md) is the test of the paper.", ""]
+    if out:
+        md += [f"{len(out)} of {len(fitted)} fits are *{OUT_OF_RANGE}*: their window does not "
+               f"reach the regime the law is stated for (far laws in d need d >= 3 L, near ones "
+               f"d <= 0.5 L, small-B ones B <= 50: `analysis/laws.py`, `reaches_regime`); they "
+               f"are neither reproduced nor contradicted.", ""]
+    return md
+
+
 def _task_lists(missing, failed):
     md = []
     if missing:
@@ -358,6 +393,38 @@ def _threshold_table(bracket_rows, points):
     return md + ["", "Outcomes: " + ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))]
 
 
+#: The appendix entries the report tabulates and the verdict on each (docs/paper.md, "The
+#: appendix, formula by formula"; tests/test_theory.py checks both).
+APPENDIX_VERDICTS = {"A.III": "correct", "A.II": "misprint: the terms 2S/L - 2d/L do not belong",
+                     "A.I": "correct (text: separation along y, not z)",
+                     "C.vz": "misprint: dimensionally inconsistent",
+                     "C.omega": "misprint: leading term 9x, wrong correction"}
+APPENDIX_D = (0.2, 0.5, 1.0, 2.0)
+
+
+def _appendix_section():
+    """The paper's appendix against ours and the bead sums (``simulation.theory.APPENDIX``)."""
+    from ..simulation import theory
+
+    md = ["## The appendix, formula by formula (straight rods, t = 0, Oseen)", "",
+          "Each cell: printed / ours / bead sum at N = 30 / bead sum N -> infinity (Richardson "
+          "on N = 200, 400). Velocities in P = (3a/4L) F_e/gamma0, rotation in P/L, L = 1 "
+          "(`simulation/theory.py`: `appendix_printed`, `appendix_corrected`, "
+          "`appendix_bead_sum`).", "",
+          "| entry | " + " | ".join(f"d = {d:g}" for d in APPENDIX_D) + " | verdict |",
+          "|---|" + "---|" * len(APPENDIX_D) + "---|"]
+    for key, verdict_text in APPENDIX_VERDICTS.items():
+        cells = []
+        for d in APPENDIX_D:
+            limit = (2 * theory.appendix_bead_sum(key, d, 400)
+                     - theory.appendix_bead_sum(key, d, 200))
+            cells.append(f"{float(theory.appendix_printed(key, d)):.4f} / "
+                         f"{float(theory.appendix_corrected(key, d)):.4f} / "
+                         f"{theory.appendix_bead_sum(key, d, 30):.4f} / {limit:.4f}")
+        md.append(f"| {theory.APPENDIX[key][0]} | " + " | ".join(cells) + f" | {verdict_text} |")
+    return md + [""]
+
+
 def _claims_section(claim_list):
     md = ["## The paper's claims, point by point", ""]
     for claim, verdict_text, lines in claim_list:
@@ -385,6 +452,19 @@ def write_report(directory, tol=0.1):
     write_text(sweep.file("threshold.csv"), _csv(THRESHOLD_COLUMNS, bracket_rows))
     figures = make_figures(runs, exponents, points, brackets, sweep.figures)
     claim_list = claims(runs, exponents, points, brackets)
+    ensemble_rows = ensembles.ensemble_rows(rows)
+    if ensemble_rows:
+        write_text(sweep.file("ensembles.csv"), _csv(ensembles.COLUMNS, ensemble_rows))
+        fig = ensembles.shape_fraction_figure(ensemble_rows)
+        if fig is not None:
+            stem = "single_shape_fractions"
+            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            figures[stem] = (fig, "single filament, perturbed ensembles: fraction of W and U "
+                                  "final shapes against B (95% Wilson intervals)")
+        fig, caption = ensembles.shape_examples_figure(rows)
+        if fig is not None:
+            plots.save_figure(fig, os.path.join(sweep.figures, "single_W_and_U_shapes"))
+            figures["single_W_and_U_shapes"] = (fig, caption)
 
     n_sweeps = len(find_sweep_directories(directory))
     md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
@@ -394,16 +474,20 @@ def write_report(directory, tol=0.1):
           f"Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
           f"`filsed_mpi/analysis/measure.py`, laws, claims and verdict rules in "
           f"`filsed_mpi/analysis/laws.py`.", ""]
+    md += _scope_note(sweep, exponent_rows)
     md += _task_lists(missing, failed)
     md += _exponent_table(exponent_rows) + [""]
     md += _threshold_table(bracket_rows, points) + [""]
     md += _claims_section(claim_list)
+    if ensemble_rows:
+        md += [""] + ensembles.report_section(ensemble_rows)
+    md += [""] + _appendix_section()
     md += ["", "## Figures", ""]
     for stem, (_, caption) in figures.items():
         md += [f"### {caption}", "", f"![{caption}](figures/{stem}.png)", ""]
     write_text(sweep.file("report.md"), "\n".join(md) + "\n")
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
-                claims=claim_list, figures=figures, points=points)
+                claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows)
 
 
 def print_summary(report, directory):
