@@ -5,6 +5,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# The optional viewers (MDAnalysis, imageio-ffmpeg, pandas, xarray, h5netcdf): the tests prove
+# the files open in them, so `make test` installs them; `make run` stays light without them.
+VIEW_STAMP := $(VENV)/.installed-view
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 # Open MPI refuses root without both variables; more ranks than cores need oversubscription.
@@ -38,7 +41,11 @@ $(STAMP): pyproject.toml
 run: install
 	mpirun -q -n 2 $(PY) -m filsed_mpi default
 
-test: install
+$(VIEW_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[test,view]'
+	@touch $(VIEW_STAMP)
+
+test: install $(VIEW_STAMP)
 	$(PY) -m pytest -q -m "not slurm"
 
 # The Slurm job scripts under a real one-node Slurm set up on this machine (as root, Debian:
