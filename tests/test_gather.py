@@ -48,16 +48,8 @@ def test_gather_writes_csv_and_hdf5_with_a_row_per_task(tmp_path):
 
 
 def test_gather_names_a_damaged_task_and_tabulates_the_good_ones(tmp_path):
-    tasks = tmp_path / "tasks"
-    tasks.mkdir()
-    manifest = {"tasks": {}}
-    for name, B in (("III-B10-aaaa", 10.0), ("III-B1-bbbb", 1.0)):
-        image = f"run file of {name}".encode()
-        (tasks / f"{name}.json").write_text(json.dumps(seal(_summary(name, B), image)))
-        (tasks / f"{name}.h5").write_bytes(image)
-        manifest["tasks"][name[-4:]] = {"name": name, "parameters": {"scene": "III", "B": B}}
-    (tasks / "III-B1-bbbb.h5").write_bytes(b"run file of III-B1-bbbX")  # one flipped byte
-    (tmp_path / "sweep.json").write_text(json.dumps(manifest))
+    _gathered(tmp_path)
+    (tmp_path / "tasks" / "III-B1-bbbb.h5").write_bytes(b"run file of III-B1-bbbX")  # one byte
     table = gather(str(tmp_path))
     damaged, good = table.rows
     assert damaged["outcome"] == "damaged" and "checksum mismatch" in damaged["reason"]
