@@ -568,3 +568,30 @@ def test_mutated_command_lines_exit_0_or_2_without_a_traceback(capsys):
             assert len(captured.err.strip().splitlines()) == 1, (arguments, captured.err)
         statuses[status] = statuses.get(status, 0) + 1
     assert statuses.get(2, 0) > 50
+
+
+def test_out_through_a_symbolic_link_writes_the_target_and_keeps_the_link(tmp_path):
+    """`os.replace` used to replace the link itself with the new file."""
+    target = tmp_path / "results" / "run.h5"
+    target.parent.mkdir()
+    target.write_bytes(b"old")
+    link = tmp_path / "latest.h5"
+    link.symlink_to(target)
+    result = _filsed("simulate", "--t-end", "0.02", "--N", "5", "--out", str(link), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert link.is_symlink() and target.read_bytes()[:4] == b"\x89HDF"
+
+
+@pytest.mark.mpi
+def test_a_usage_error_under_mpirun_is_one_line(tmp_path):
+    """Every exit-2 message under mpirun came with ten lines of Open MPI boilerplate; the
+    Makefile and job scripts run ``mpirun -q``."""
+    (tmp_path / "bad.toml").write_text('[sweep]\nscenes = ["single"]\nB = [0]\n')
+    result = subprocess.run(["mpirun", "-q", "-n", "2", sys.executable, "-m", "filsed_mpi",
+                             "run", "bad.toml", "--out", "x"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "filsed_mpi run: error: bad.toml: sweep.B: must be a finite number > 0 (got 0.0) "
+        "(task single B=0)"]
+    assert not (tmp_path / "x").exists()
