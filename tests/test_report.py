@@ -147,6 +147,7 @@ def test_threshold_driver_finds_a_known_threshold_on_a_stub():
     assert rounds == len(calls) < 12
 
 
+@pytest.mark.mpi
 def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
     out = tmp_path / "thr"
     arguments = ["-m", "filsed_mpi", "threshold", "--d", "0.5", "--B-lo", "1", "--B-hi", "2000",
