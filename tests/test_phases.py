@@ -188,3 +188,73 @@ def test_classifications_plug_into_the_bisection():
         return classify_pair(**trajectory(1.5 + rate * T))
     bracket, _ = bisect_threshold(run_and_classify, 10.0, 1000.0, tol=0.1)
     assert bracket.lo < 200.0 <= bracket.hi
+
+
+# --- rule 4' (PhaseThresholds.fit_sigmas, phases.CONVERGING): the late-time slope ----------
+
+def _ar1_noise(rng, n, sigma, rho):
+    e = np.empty(n)
+    e[0] = rng.normal(0.0, sigma)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal(0.0, sigma * math.sqrt(1.0 - rho * rho))
+    return e
+
+
+def test_late_drift_white_noise_standard_error():
+    from filsed_mpi.analysis.phases import late_drift
+    rng = np.random.default_rng(1)
+    slopes, ses = [], []
+    for _ in range(200):
+        y = 2.0 + 1e-3 * T + rng.normal(0.0, 1e-3, T.size)
+        m, se, n_eff = late_drift(T, y)
+        slopes.append(m)
+        ses.append(se)
+    # the estimate is unbiased and its standard error matches the scatter within 20%
+    assert abs(np.mean(slopes) - 1e-3) < 3 * np.std(slopes) / math.sqrt(200)
+    assert np.std(slopes) == pytest.approx(np.mean(ses), rel=0.2)
+
+
+def test_late_drift_correlated_noise_is_not_overconfident():
+    from filsed_mpi.analysis.phases import late_drift
+    rng = np.random.default_rng(2)
+    z = []
+    for _ in range(200):
+        y = 2.0 + _ar1_noise(rng, T.size, 1e-3, 0.9)    # zero drift, correlated noise
+        m, se, n_eff = late_drift(T, y)
+        assert n_eff < T.size / 5
+        z.append(m / se)
+    # with the correlation accounted for, |m|/se stays of order 1 (naive se: ~ 4x larger z)
+    assert np.std(z) < 1.5
+    assert np.mean(np.abs(z) > 5.0) == 0.0
+
+
+def test_converging_rule_decides_a_slow_steady_drift():
+    from filsed_mpi.analysis.phases import CONVERGING
+    rng = np.random.default_rng(3)
+    for sign, expected in ((+1, "separate"), (-1, "approach")):
+        # the d = 1, B = 245 run: a transient, then a steady drift of 5.5e-4 L/tau_c, 0.0055 L
+        # over the tail: under rule 4's 0.5% floor (undecided), significant under rule 4'
+        com = 2.0 - 0.06 * (1.0 - np.exp(-T / 1.5)) + sign * 5.5e-4 * T
+        com = com + rng.normal(0.0, 1e-6, T.size)
+        series = trajectory(com)
+        assert classify_pair(**series).outcome == "undecided"
+        assert classify_pair(**series, thresholds=CONVERGING).outcome == expected
+
+
+def test_converging_rule_leaves_zero_drift_undecided():
+    from filsed_mpi.analysis.phases import CONVERGING
+    rng = np.random.default_rng(4)
+    undecided = 0
+    for _ in range(50):
+        com = 2.0 + _ar1_noise(rng, T.size, 1e-4, 0.8)
+        series = trajectory(com)
+        undecided += classify_pair(**series, thresholds=CONVERGING).outcome == "undecided"
+    assert undecided == 50
+
+
+def test_converging_rule_curving_tail_is_undecided():
+    from filsed_mpi.analysis.phases import CONVERGING
+    # the tail still turns (a parabola with its vertex inside the tail): its linear slope is
+    # small against what the curvature can fake, so no sign is claimed
+    com = 2.0 + 1e-4 * (T - 16.0) ** 2
+    assert classify_pair(**trajectory(com), thresholds=CONVERGING).outcome == "undecided"

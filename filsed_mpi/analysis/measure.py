@@ -228,15 +228,16 @@ def shape_minima(path):
 # ---------------------------------------------------------------------------------------------
 # scene-III outcomes
 
-def classify_run(runs, row):
+def classify_run(runs, row, thresholds=phases.PhaseThresholds()):
     """Outcome of one free scene-III run: ``failed`` (numerical failure, its own category) or
-    ``phases.classify_pair`` of its series."""
+    ``phases.classify_pair`` of its series (with ``thresholds``; the threshold search passes
+    ``phases.CONVERGING``)."""
     if row.get("outcome") in UNUSABLE:  # numerics, not physics: their own category
         return "failed", f"{row.get('outcome')}: {row.get('reason') or ''}"
     s = runs.series(row)
     result = phases.classify_pair(s["t"], s["com_separation"], separation=s.get("separation"),
                                   tilt=s.get("tilt"), v_x=s.get("v_x"),
-                                  run_outcome=row.get("outcome"))
+                                  run_outcome=row.get("outcome"), thresholds=thresholds)
     return result.outcome, result.reason
 
 

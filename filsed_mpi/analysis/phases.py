@@ -40,6 +40,18 @@ mass first approach by 0.04 L, then separate for good). In order:
    disagreement gives ``undecided``.
 5. ``undecided`` otherwise (no significant drift: run longer).
 
+4'. With ``fit_sigmas = k`` set (``CONVERGING``, ``k = 5``: the threshold search's rule),
+   step 4 instead fits the tail of ``com_separation`` by least squares (``late_drift``) with a
+   standard error from the residuals' scatter, inflated by ``sqrt(n / n_eff)`` for their
+   lag-1 autocorrelation (``n_eff = 1`` for smooth residuals: the conservative limit), and
+   calls the drift significant when ``|m| > k se``, with no floor on the change. Near ``B*``
+   the late drift of a deterministic run is steady but small (``d = 1``, ``B = 245``:
+   ``-5.5e-4 L/tau_c``, 0.0055 L over the tail, under the 0.5% floor of rule 4, yet thousands
+   of standard errors), so this rule decides runs that rule 4 leaves ``undecided``; the
+   oscillation test (3) and the ``v_x`` agreement still apply, and a run whose tail still
+   curves enough to fake the slope stays ``undecided``. Monotone: the outcome is the sign of
+   the slope or nothing.
+
 Noise of a series is estimated from second differences, ``1.4826 median|Delta^2 s| / sqrt 6``,
 which a smooth trajectory leaves near zero (so deterministic runs are judged by the
 ``min_relative_change`` and tolerance floors) and white noise of std ``sigma`` gives ``sigma``.
@@ -76,6 +88,14 @@ class PhaseThresholds:
     oscillation_sigmas: float = 8.0
     min_reversals: int = 2
     contact_distance: float | None = None
+    #: None: rule 4 as documented (``trend_sigmas`` and the ``min_relative_change`` floor).
+    #: A number ``k``: rule 4' (``late_drift``), the threshold search's rule: the sign of the
+    #: fitted slope is significant when ``|m| > k * se_corr``; no floor on the change.
+    fit_sigmas: float | None = None
+
+
+#: The rule of the threshold search (``sweep.threshold``): rule 4' with ``k = 5``.
+CONVERGING = PhaseThresholds(fit_sigmas=5.0)
 
 
 @dataclass(frozen=True)
@@ -166,6 +186,37 @@ def sign_changes(series, band: float) -> int:
     return count
 
 
+def late_drift(t, series):
+    """Least-squares slope of ``series`` against ``t`` and its standard error, with the
+    correlation of the residuals accounted for.
+
+    ``m`` is the ordinary least-squares slope, ``r`` the residuals, ``sigma`` their rms
+    (``n - 2`` degrees of freedom), ``rho`` their lag-1 autocorrelation (clipped to
+    ``[0, 1)``), ``n_eff = n (1 - rho) / (1 + rho)`` clipped to ``[1, n]`` (AR(1) effective
+    sample size) and ``se = sigma / sqrt(Sxx) * sqrt(n / n_eff)``. White residuals give the
+    ordinary standard error; smooth, systematic residuals (a curving trajectory, rho -> 1) give
+    ``n_eff = 1``, the conservative limit ``sigma sqrt(n / Sxx) ~ sqrt(12) sigma / T``: a slope
+    counts only when it exceeds what the curvature of the window could fake.
+
+    Returns ``(m, se, n_eff)``; ``se = 0`` for an exactly linear series.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(series, dtype=float)
+    n = t.size
+    if n < 3:
+        return float("nan"), float("inf"), float(n)
+    centred = t - t.mean()
+    sxx = float(centred @ centred)
+    slope = float(centred @ (y - y.mean()) / sxx)
+    resid = y - y.mean() - slope * centred
+    ss = float(resid @ resid)
+    sigma = math.sqrt(ss / (n - 2))
+    rho = float(resid[1:] @ resid[:-1] / ss) if ss > 0 else 0.0
+    rho = min(max(rho, 0.0), 1.0 - 1e-12)
+    n_eff = min(max(n * (1.0 - rho) / (1.0 + rho), 1.0), float(n))
+    return slope, sigma / math.sqrt(sxx) * math.sqrt(n / n_eff), n_eff
+
+
 def classify_pair(t, com_separation, separation=None, tilt=None, v_x=None,
                   run_outcome="completed", thresholds=PhaseThresholds()):
     """Classify a scene-III trajectory by the rule of the module docstring.
@@ -248,8 +299,14 @@ def classify_pair(t, com_separation, separation=None, tilt=None, v_x=None,
     if oscillating:
         detail = ", ".join(f"{name} {reversals[name]}x" for name in oscillating)
         return PhaseClassification("unsteady", f"oscillation in the tail: {detail}", **numbers)
-    significant = (abs(drift) > th.trend_sigmas * drift_se
-                   and abs(change) > th.min_relative_change * float(np.mean(st)))
+    if th.fit_sigmas is None:
+        significant = (abs(drift) > th.trend_sigmas * drift_se
+                       and abs(change) > th.min_relative_change * float(np.mean(st)))
+    else:  # rule 4': the late-time slope, significant against its correlated residuals
+        drift, drift_se, _ = late_drift(tt, st)
+        change = drift * (tt[-1] - tt[0])
+        numbers.update(drift=drift, drift_stderr=drift_se, change=change)
+        significant = abs(drift) > th.fit_sigmas * drift_se
     if not significant:
         return PhaseClassification(
             "undecided", f"no significant drift: change {change:+.3g} L over the tail "

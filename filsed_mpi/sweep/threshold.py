@@ -123,7 +123,8 @@ def _seed_results(seed, d_values, settings):
             continue
         for d in d_values:
             if math.isclose(float(row["d"]), d, rel_tol=1e-9):
-                known[d].append((float(row["B"]), classify_run(runs, row)[0]))
+                outcome = classify_run(runs, row, phases.CONVERGING)[0]
+                known[d].append((float(row["B"]), outcome))
     return known
 
 
@@ -139,7 +140,7 @@ def threshold_search(comm, out, d_values, settings: RoundSettings, *, B_lo=5.0, 
         results = {}
         for d in plan:
             runs = Runs(collect(round_directory(out, d, k), write_table=False))
-            results[d] = [(float(r["B"]), classify_run(runs, r)[0])
+            results[d] = [(float(r["B"]), classify_run(runs, r, phases.CONVERGING)[0])
                           for r in runs.select("III", pinned=False, usable=False)]
             print(f"threshold: round {k}, d = {d:g}: "
                   + ", ".join(f"B={B:.4g} {o}" for B, o in sorted(results[d])), flush=True)
