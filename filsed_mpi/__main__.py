@@ -211,6 +211,8 @@ def _threshold_options(p):
                    help="hydrodynamic interaction")
     p.add_argument("--seed", metavar="SWEEP_DIR", default=None,
                    help="reuse the free scene-III runs of this sweep directory")
+    p.add_argument("--extensions", type=int, default=2,
+                   help="run a round's undecided B again with 2x, 4x, ... t_end, this often")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -413,7 +415,7 @@ def threshold(args) -> int:
                              mobility=args.mobility)
     return threshold_search(world(), args.out, args.d, settings, B_lo=args.B_lo,
                             B_hi=args.B_hi, tol=args.tol, max_rounds=args.max_rounds,
-                            seed=args.seed)
+                            seed=args.seed, extensions=args.extensions)
 
 
 #: name -> (options, handler, one-line help, description)

@@ -23,6 +23,13 @@ re-plans the same rounds, finds their directories, skips finished tasks and cont
 the phase diagram. Results of an earlier sweep can seed the search (``--seed SWEEP_DIR``:
 its free scene-III runs at the same ``d``, ``N``, ``t_end``).
 
+Runs are classified with ``phases.CONVERGING`` (rule 4' of ``analysis.phases``: the sign of
+the tail's fitted drift of the centre-of-mass distance, significant at 5 standard errors
+corrected for the residuals' correlation). A run still ``undecided`` is extended: the round's
+undecided ``B`` run again from the start with twice the ``t_end`` into
+``DIR/d<d>/round<k>x1/`` (then ``x2``, four times, up to ``extensions``), and the longer run's
+outcome replaces the shorter one's.
+
 Outcomes on neither side of the threshold (``unsteady``, ``undecided``, ``failed``) do not
 close a bracket; ``next_points`` splits the gaps beside them. A ``d`` whose results have no
 side at all after the starting points, or whose bracket cannot be narrowed, stops with a
@@ -31,7 +38,7 @@ message; ``--max-rounds`` bounds the work.
 import logging
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..analysis import phases
 from ..analysis.measure import Runs, classify_run, collect
@@ -129,31 +136,57 @@ def _seed_results(seed, d_values, settings):
 
 
 def threshold_search(comm, out, d_values, settings: RoundSettings, *, B_lo=5.0, B_hi=5000.0,
-                     tol=0.1, max_rounds=10, seed=None) -> int:
+                     tol=0.1, max_rounds=10, seed=None, extensions=2) -> int:
     """Every rank: locate ``B*(d)`` for each ``d`` into ``out`` (module docstring); rank 0
-    plans and reports. Returns the exit status."""
+    plans and reports. ``extensions``: how many times a round's ``undecided`` runs are run
+    again, each time with twice the ``t_end`` (``DIR/d<d>/round<k>x<j>/``). Returns the exit
+    status."""
     rank, size = comm.Get_rank(), comm.Get_size()
     d_values = [float(d) for d in d_values]
 
-    def evaluate_round(k, plan):
-        run_round(comm, comm.bcast(plan), k, out, settings)
+    def classify_round(k, plan, suffix=""):
         results = {}
         for d in plan:
-            runs = Runs(collect(round_directory(out, d, k), write_table=False))
+            runs = Runs(collect(round_directory(out, d, k) + suffix, write_table=False))
             results[d] = [(float(r["B"]), classify_run(runs, r, phases.CONVERGING)[0])
                           for r in runs.select("III", pinned=False, usable=False)]
+        return results
+
+    def evaluate_round(k, plan):
+        comm.bcast((k, "", settings.t_end, plan))
+        run_round(comm, plan, k, out, settings)
+        results = classify_round(k, plan)
+        t_end = settings.t_end
+        for j in range(1, extensions + 1):
+            # undecided runs (no significant late drift) again, from the start, twice as long
+            again = {d: sorted(B for B, o in pairs if o == "undecided")
+                     for d, pairs in results.items()}
+            again = {d: B for d, B in again.items() if B}
+            if not again:
+                break
+            t_end *= 2.0
+            suffix = f"x{j}"
+            longer = replace(settings, t_end=t_end)
+            comm.bcast((k, suffix, t_end, again))
+            run_round(comm, again, k, out, longer, suffix)
+            extended = classify_round(k, again, suffix)
+            for d, pairs in extended.items():
+                new = dict(pairs)
+                results[d] = [(B, new.get(B, o)) for B, o in results[d]]
+                print(f"threshold: round {k} extended to t_end = {t_end:g}, d = {d:g}: "
+                      + ", ".join(f"B={B:.4g} {o}" for B, o in sorted(pairs)), flush=True)
+        for d in plan:
             print(f"threshold: round {k}, d = {d:g}: "
                   + ", ".join(f"B={B:.4g} {o}" for B, o in sorted(results[d])), flush=True)
         return results
 
     if rank != 0:
-        k = 0
         while True:
-            plan = comm.bcast(None)
-            if not plan:
+            message = comm.bcast(None)
+            if not message:
                 return EXIT_OK
-            run_round(comm, plan, k, out, settings)
-            k += 1
+            k, suffix, t_end, plan = message
+            run_round(comm, plan, k, out, replace(settings, t_end=t_end), suffix)
     known = _seed_results(seed, d_values, settings) if seed else None
     brackets, _, rounds = locate_thresholds(
         d_values, evaluate_round, B_lo=B_lo, B_hi=B_hi, tol=tol, n=size,
@@ -169,10 +202,12 @@ def threshold_search(comm, out, d_values, settings: RoundSettings, *, B_lo=5.0, 
     return EXIT_OK
 
 
-def run_round(comm, plan, k, out, settings):
-    """Every rank: the sweeps of round ``k`` (one per ``d``, in order) through the campaign."""
+def run_round(comm, plan, k, out, settings, suffix=""):
+    """Every rank: the sweeps of round ``k`` (one per ``d``, in order) through the campaign;
+    ``suffix`` names an extension of the round (``x1``: its undecided runs, longer)."""
     for d, B_values in sorted(plan.items()):
-        status = run_sweep(round_sweep(d, B_values, settings, k), round_directory(out, d, k),
+        status = run_sweep(round_sweep(d, B_values, settings, k),
+                           round_directory(out, d, k) + suffix,
                            comm=comm, command="threshold")
         if status != EXIT_OK:
             raise SystemExit(status)
