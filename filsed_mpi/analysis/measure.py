@@ -241,12 +241,13 @@ def classify_run(runs, row, thresholds=phases.PhaseThresholds()):
     return result.outcome, result.reason
 
 
-def phase_points(runs, tol=0.1):
+def phase_points(runs, tol=0.1, thresholds=phases.CONVERGING):
     """Rows ``(d, B, outcome, reason, source, name)`` of every free scene-III run, and
-    ``{d: ThresholdBracket}``."""
+    ``{d: ThresholdBracket}``. Classified with ``phases.CONVERGING`` by default, the rule of
+    the threshold search, so ``threshold.csv`` brackets as ``threshold`` did."""
     points = []
     for row in runs.select("III", pinned=False, usable=False):
-        outcome, reason = classify_run(runs, row)
+        outcome, reason = classify_run(runs, row, thresholds)
         points.append(dict(d=float(row["d"]), B=float(row["B"]), outcome=outcome,
                            reason=reason, source=row["_source"], name=row["name"]))
     points.sort(key=lambda p: (p["d"], p["B"]))

@@ -30,7 +30,7 @@ import os
 
 import numpy as np
 
-from . import ensembles, fits, plots
+from . import ensembles, fits, phases, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import OUT_OF_RANGE, all_exponents, claims, fmt
@@ -234,7 +234,8 @@ def _outcome_map_figure(runs, points):
     cells = []
     for row in runs.select("III", pinned=False, usable=False, main_only=True):
         point = by_name.get((row["_source"], row["name"]))
-        outcome = point["outcome"] if point else classify_run(runs, row)[0]
+        outcome = (point["outcome"] if point
+                   else classify_run(runs, row, phases.CONVERGING)[0])
         trajectory = _trajectory_of(row)
         cells.append(dict(B=row["B"], d=row["d"], outcome=outcome,
                           positions=None if trajectory is None else trajectory["positions"][-1],
