@@ -78,7 +78,7 @@ clean:
 # sweeps), then gather (report.md, exponents.csv, phase_diagram.csv, ensembles.csv, figures/).
 paper: install
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper.toml --out paper
-	mpirun -q -n 2 $(PY) -m filsed_mpi threshold --d 0.2 0.5 1 2 --seed paper --tol 0.1 --out paper/threshold
+	mpirun -q -n 2 $(PY) -m filsed_mpi threshold --d 0.2 0.5 1 2 --seed paper --tol 0.02 --out paper/threshold
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_tilt.toml --out paper/tilt
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles.toml --out paper/ensembles/main
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles_1e5.toml --out paper/ensembles/B1e5

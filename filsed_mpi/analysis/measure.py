@@ -32,7 +32,7 @@ Measurements (units of docs/model.md §3; filament 1 unless said)
   ``B`` (docs/model.md §7).
 - *outcome* of a free scene-III run (``classify_run``): ``failed`` for a run that failed
   numerically (its own category, never dropped), else ``phases.classify_pair`` of its series;
-  ``phase_points`` lists them and brackets ``B*(d)`` per ``d`` (``phases.threshold_bracket``).
+  ``phase_points`` lists them (with ``phases.CONVERGING``, the late-drift rule) and brackets ``B*(d)`` per ``d`` (``phases.threshold_bracket``).
 - *shape* (``shape_minima``, ``minima_count``): the number of local minima of the height
   ``z`` along a final filament, in bead order, deeper than ``MINIMUM_DEPTH = 1e-4 L`` below the
   lower of the highest points on either side: 1 is a U, 2 a W, anything else "other".

@@ -4,7 +4,8 @@ Two pure pieces, no files, no MPI:
 
 - ``classify_pair`` turns one scene-III trajectory (time series of docs/model.md §6) into one
   of ``approach``, ``separate``, ``collide``, ``unsteady`` or ``undecided``
-  (``analysis.measure.classify_run`` applies it to a run, for the report's phase diagram);
+  (``analysis.measure.classify_run`` applies it to a run; the report's phase diagram and the
+  threshold search with ``CONVERGING``, rule 4' below);
 - ``threshold_bracket`` / ``next_points`` / ``bisect_threshold`` locate ``B*(d)``
   (docs/model.md §7: below it the pair tilts, rotates and approaches; above it the filaments
   separate) by bisection in ``log B``. The threshold driver (``sweep.threshold``) runs it in
