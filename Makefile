@@ -18,7 +18,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: install mpi run test test-slurm stability convergence bench bench-runner paper clean
+.PHONY: install mpi run test test-slurm stability convergence bench bench-runner paper paper-largeB clean
 
 install: mpi $(STAMP)
 
@@ -83,3 +83,10 @@ paper: install
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles.toml --out paper/ensembles/main
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles_1e5.toml --out paper/ensembles/B1e5
 	$(PY) -m filsed_mpi gather paper
+
+# The large-B regime of scene III (docs/paper.md, "Large B"): RPY, repel, d = 0.2 and 1,
+# B = 100 .. 1e5, 20 tau_c (about 3 min on 2 shared cores). Its own tree: its RPY runs must not
+# enter the Oseen phase diagram and B*(d) of ./paper/ (phase_points groups by d only).
+paper-largeB: install
+	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_largeB.toml --out paper-largeB
+	$(PY) -m filsed_mpi gather paper-largeB

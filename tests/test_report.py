@@ -261,3 +261,18 @@ def test_out_of_range_rule():
     # the centre-distance fit of III is shifted by L
     assert laws.verdict(fit(3.5, 3.9, -2.0), -2.0, law["D (III)"], shift=1.0) == \
         "out of the asymptotic range"
+
+
+def test_large_B_extremum_needs_the_tail_spread():
+    from filsed_mpi.analysis.laws import _interior_extrema, _minimum_rule, _settling_rule
+    rows = [(1e3, 0.02, 0.001), (3e3, 0.005, 0.001), (1e4, 0.03, 0.001)]
+    assert _interior_extrema(rows, 1, 2) == [3e3]
+    noisy = [(1e3, 0.02, 0.01), (3e3, 0.005, 0.01), (1e4, 0.03, 0.01)]
+    assert _interior_extrema(noisy, 1, 2) == []          # within the tails' spread: no regime
+    monotone = [(1e3, 0.01, 0.0), (3e3, 0.02, 0.0), (1e4, 0.03, 0.0)]
+    assert _interior_extrema(monotone, 1, 2) == []
+    assert _settling_rule((0, 3)) == "contradicted"
+    assert _settling_rule((3, 3)) == "reproduced"
+    assert _minimum_rule(("D", "v_x")) == "reproduced"
+    assert _minimum_rule(("D",)) == "partly (D only)"
+    assert _minimum_rule(()) == "contradicted"

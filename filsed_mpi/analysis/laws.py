@@ -521,6 +521,105 @@ def large_B_unsteady(ev):
                    [f"{k}/{n} runs with B >= 1000 unsteady, {f} failed (Oseen singularity)"])
 
 
+#: Large-B regime (jobs/paper_largeB.toml): RPY runs, tail = last half of the run.
+LARGE_B_MIN = 100.0
+#: An interior extremum of a tail mean counts when it differs from both neighbours by more
+#: than ``EXTREMUM_SIGMAS`` times the sum of their tail standard deviations.
+EXTREMUM_SIGMAS = 1.0
+#: A conformation is "unsteady" when a tail standard deviation of D exceeds this fraction of
+#: |D|'s tail mean, or when the phase rule calls the run unsteady.
+UNSTEADY_RELATIVE = 0.1
+
+
+def large_B_tails(ev):
+    """``{d: [(B, v_x mean, v_x std, D mean, D std, outcome)]}`` over the tail (last half) of
+    the free, straight scene-III RPY runs with ``B >= LARGE_B_MIN``, increasing ``B``; ``D`` of
+    filament 1. Failed runs are left out."""
+    outcome_of = {(p["source"], p["name"]): p["outcome"] for p in ev.points}
+    table = {}
+    for row in ev.runs.select("III", pinned=False):
+        if row.get("mobility") != "rpy" or float(row["B"]) < LARGE_B_MIN:
+            continue
+        s = ev.runs.series(row)
+        t = np.asarray(s["t"], dtype=float)
+        if t.size < 4 or "v_x" not in s or "D" not in s:
+            continue
+        tail = t >= t[-1] - 0.5 * (t[-1] - t[0])
+        v_x = np.asarray(s["v_x"], dtype=float)[tail]
+        D = np.asarray(s["D"], dtype=float).reshape(len(t), -1)[tail, 0]
+        table.setdefault(round(float(row["d"]), 9), []).append(
+            (float(row["B"]), float(np.mean(v_x)), float(np.std(v_x)), float(np.mean(D)),
+             float(np.std(D)), outcome_of.get((row["_source"], row["name"]), "-")))
+    return {d: sorted(rows) for d, rows in sorted(table.items())}
+
+
+def _interior_extrema(rows, mean, std):
+    """``B`` of the significant interior extrema of ``|mean|`` (minima and maxima)."""
+    found = []
+    for a, b, c in zip(rows, rows[1:], rows[2:]):
+        left, mid, right = abs(a[mean]), abs(b[mean]), abs(c[mean])
+        band_l = EXTREMUM_SIGMAS * (a[std] + b[std])
+        band_r = EXTREMUM_SIGMAS * (b[std] + c[std])
+        if (mid < left - band_l and mid < right - band_r) or (
+                mid > left + band_l and mid > right + band_r):
+            found.append(b[0])
+    return found
+
+
+def large_B_minimum(ev):
+    """v_x(B) and D(B) over the tail at large B: where |tail mean| has a significant interior
+    extremum (``_interior_extrema``). Value: the observables (``v_x``, ``D``) with an
+    extremum at ``1000 <= B <= 10000`` at some ``d``; None with fewer than 3 ``B`` per ``d``."""
+    table = large_B_tails(ev)
+    if not table:
+        return None
+    lines, near, per_d = [], set(), []
+    for d, rows in table.items():
+        lines.append(f"d = {d:g} (RPY, repel; tail = last half): B: v_x mean ± std | "
+                     f"D_1 mean ± std | outcome")
+        for B, vm, vs, Dm, Ds, outcome in rows:
+            lines.append(f"  B = {B:g}: {vm:+.4f} ± {vs:.4f} | {Dm:+.4f} ± {Ds:.4f} | {outcome}")
+        ext_v, ext_D = _interior_extrema(rows, 1, 2), _interior_extrema(rows, 3, 4)
+        per_d.append(f"d = {d:g}: |v_x| extrema at B = {ext_v or 'none'}, "
+                     f"|D_1| extrema at B = {ext_D or 'none'}")
+        for name, found in (("v_x", ext_v), ("D", ext_D)):
+            if any(1000.0 <= B <= 10000.0 for B in found):
+                near.add(name)
+    if all(len(rows) < 3 for rows in table.values()):
+        return Finding(None, lines)
+    return Finding(tuple(sorted(near)), lines + per_d)
+
+
+def _minimum_rule(names):
+    if len(names) == 2:
+        return "reproduced"
+    return "contradicted" if not names else f"partly ({names[0]} only)"
+
+
+def large_B_settling(ev):
+    """Conformations at B >= 1e4: unsteady if the phase rule says so or D's tail spread
+    exceeds ``UNSTEADY_RELATIVE`` of its mean. Value: ``(unsteady, of)``."""
+    table = large_B_tails(ev)
+    chosen = [(d, r) for d, rows in table.items() for r in rows if r[0] >= 1e4]
+    if not chosen:
+        return None
+    lines, k = [], 0
+    for d, (B, vm, vs, Dm, Ds, outcome) in chosen:
+        unsteady = outcome == "unsteady" or Ds > UNSTEADY_RELATIVE * abs(Dm)
+        k += unsteady
+        lines.append(f"d = {d:g}, B = {B:g}: D_1 tail {Dm:+.4f} ± {Ds:.4f} "
+                     f"(spread/|mean| {Ds / abs(Dm) if Dm else math.inf:.3g}), "
+                     f"{outcome} -> {'unsteady' if unsteady else 'settled'}")
+    return Finding((k, len(chosen)), lines)
+
+
+def _settling_rule(kn):
+    k, n = kn
+    if k == n:
+        return "reproduced"
+    return "contradicted" if k == 0 else f"partly ({k}/{n} unsteady)"
+
+
 #: The claims of docs/model.md §7, point by point, in the paper's order.
 CLAIMS = (
     Claim("Single filament: A grows linearly with B for B < 50", "A(B)"),
@@ -559,6 +658,11 @@ CLAIMS = (
           holds_if(lambda closed: closed > 0)),
     Claim("Scene III: at very large B the motion is unsteady", large_B_unsteady,
           lambda unsteady: "reproduced" if unsteady else "not seen"),
+    Claim("Scene III large B: v_x and D reach an extremum near B ~ 3000 and fall again",
+          large_B_minimum, _minimum_rule,
+          no_data="no data (jobs/paper_largeB.toml)"),
+    Claim("Scene III large B: the conformations never settle (B >= 1e4)", large_B_settling,
+          _settling_rule, no_data="no data (jobs/paper_largeB.toml)"),
 )
 
 
