@@ -166,6 +166,19 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
             for path in (out / "d0.5" / "round00" / "tasks").iterdir()} == written
 
 
+def test_threshold_extends_undecided_runs(tmp_path):
+    # d = 4, B = 500 at 2 tau_c: no significant late drift yet (undecided); the round runs it
+    # again from the start to 4 tau_c, where it separates
+    out = tmp_path / "thr"
+    arguments = ["-m", "filsed_mpi", "threshold", "--d", "4", "--B-lo", "150", "--B-hi", "500",
+                 "--max-rounds", "1", "--t-end", "2", "--extensions", "1", "--out", str(out)]
+    result = run_mpi(2, arguments, timeout=180)
+    assert result.returncode == 0, result.stderr
+    assert "threshold: round 0 extended to t_end = 4, d = 4: B=500 separate" in result.stdout
+    assert "threshold: round 0, d = 4: B=150 approach, B=500 separate" in result.stdout
+    assert len(list((out / "d4" / "round00x1" / "tasks").glob("*.h5"))) == 1
+
+
 def test_failed_runs_are_listed_and_their_own_phase(tmp_path):
     """The inertial scheme at dt = 0.01 tau_c fails at once (docs/numerics.md): a failed scene-III
     run is listed in report.md, left out of the fits and counted as ``failed`` in the diagram."""
