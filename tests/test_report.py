@@ -168,6 +168,19 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
             for path in (out / "d0.5" / "round00" / "tasks").iterdir()} == written
 
 
+def test_threshold_extends_undecided_runs(tmp_path):
+    # d = 4, B = 500 at 2 tau_c: no significant late drift yet (undecided); the round runs it
+    # again from the start to 4 tau_c, where it separates
+    out = tmp_path / "thr"
+    arguments = ["-m", "filsed_mpi", "threshold", "--d", "4", "--B-lo", "150", "--B-hi", "500",
+                 "--max-rounds", "1", "--t-end", "2", "--extensions", "1", "--out", str(out)]
+    result = run_mpi(2, arguments, timeout=180)
+    assert result.returncode == 0, result.stderr
+    assert "threshold: round 0 extended to t_end = 4, d = 4: B=500 separate" in result.stdout
+    assert "threshold: round 0, d = 4: B=150 approach, B=500 separate" in result.stdout
+    assert len(list((out / "d4" / "round00x1" / "tasks").glob("*.h5"))) == 1
+
+
 def test_failed_runs_are_listed_and_their_own_phase(tmp_path):
     """The inertial scheme at dt = 0.01 tau_c fails at once (docs/numerics.md): a failed scene-III
     run is listed in report.md, left out of the fits and counted as ``failed`` in the diagram."""
@@ -266,3 +279,18 @@ def test_out_of_range_rule():
     # the centre-distance fit of III is shifted by L
     assert laws.verdict(fit(3.5, 3.9, -2.0), -2.0, law["D (III)"], shift=1.0) == \
         "out of the asymptotic range"
+
+
+def test_large_B_extremum_needs_the_tail_spread():
+    from filsed_mpi.analysis.laws import _interior_extrema, _minimum_rule, _settling_rule
+    rows = [(1e3, 0.02, 0.001), (3e3, 0.005, 0.001), (1e4, 0.03, 0.001)]
+    assert _interior_extrema(rows, 1, 2) == [3e3]
+    noisy = [(1e3, 0.02, 0.01), (3e3, 0.005, 0.01), (1e4, 0.03, 0.01)]
+    assert _interior_extrema(noisy, 1, 2) == []          # within the tails' spread: no regime
+    monotone = [(1e3, 0.01, 0.0), (3e3, 0.02, 0.0), (1e4, 0.03, 0.0)]
+    assert _interior_extrema(monotone, 1, 2) == []
+    assert _settling_rule((0, 3)) == "contradicted"
+    assert _settling_rule((3, 3)) == "reproduced"
+    assert _minimum_rule(("D", "v_x")) == "reproduced"
+    assert _minimum_rule(("D",)) == "partly (D only)"
+    assert _minimum_rule(()) == "contradicted"

@@ -32,7 +32,7 @@ Measurements (units of docs/model.md §3; filament 1 unless said)
   ``B`` (docs/model.md §7).
 - *outcome* of a free scene-III run (``classify_run``): ``failed`` for a run that failed
   numerically (its own category, never dropped), else ``phases.classify_pair`` of its series;
-  ``phase_points`` lists them and brackets ``B*(d)`` per ``d`` (``phases.threshold_bracket``).
+  ``phase_points`` lists them (with ``phases.CONVERGING``, the late-drift rule) and brackets ``B*(d)`` per ``d`` (``phases.threshold_bracket``).
 - *shape* (``shape_minima``, ``minima_count``): the number of local minima of the height
   ``z`` along a final filament, in bead order, deeper than ``MINIMUM_DEPTH = 1e-4 L`` below the
   lower of the highest points on either side: 1 is a U, 2 a W, anything else "other".
@@ -228,24 +228,26 @@ def shape_minima(path):
 # ---------------------------------------------------------------------------------------------
 # scene-III outcomes
 
-def classify_run(runs, row):
+def classify_run(runs, row, thresholds=phases.PhaseThresholds()):
     """Outcome of one free scene-III run: ``failed`` (numerical failure, its own category) or
-    ``phases.classify_pair`` of its series."""
+    ``phases.classify_pair`` of its series (with ``thresholds``; the threshold search passes
+    ``phases.CONVERGING``)."""
     if row.get("outcome") in UNUSABLE:  # numerics, not physics: their own category
         return "failed", f"{row.get('outcome')}: {row.get('reason') or ''}"
     s = runs.series(row)
     result = phases.classify_pair(s["t"], s["com_separation"], separation=s.get("separation"),
                                   tilt=s.get("tilt"), v_x=s.get("v_x"),
-                                  run_outcome=row.get("outcome"))
+                                  run_outcome=row.get("outcome"), thresholds=thresholds)
     return result.outcome, result.reason
 
 
-def phase_points(runs, tol=0.1):
+def phase_points(runs, tol=0.1, thresholds=phases.CONVERGING):
     """Rows ``(d, B, outcome, reason, source, name)`` of every free scene-III run, and
-    ``{d: ThresholdBracket}``."""
+    ``{d: ThresholdBracket}``. Classified with ``phases.CONVERGING`` by default, the rule of
+    the threshold search, so ``threshold.csv`` brackets as ``threshold`` did."""
     points = []
     for row in runs.select("III", pinned=False, usable=False):
-        outcome, reason = classify_run(runs, row)
+        outcome, reason = classify_run(runs, row, thresholds)
         points.append(dict(d=float(row["d"]), B=float(row["B"]), outcome=outcome,
                            reason=reason, source=row["_source"], name=row["name"]))
     points.sort(key=lambda p: (p["d"], p["B"]))
