@@ -174,11 +174,8 @@ def power_law_figure(x, y, fit=None, xlabel="", ylabel="", *, yerr=None, expecte
                     zorder=3)
     if fit is not None:
         x_line = np.geomspace(*fit.window, 50)
-        accepted = getattr(fit, "window_accepted", True)
-        # a window that failed the straight-line test gives a slope, not an exponent: say so
-        ax.plot(x_line, fit.prefactor * x_line**fit.exponent, "-" if accepted else ":",
-                color="tab:red", zorder=2,
-                label=f"fit: {fit.label()}" + ("" if accepted else " (no power law)"))
+        ax.plot(x_line, fit.prefactor * x_line**fit.exponent, "-", color="tab:red",
+                label=f"fit: {fit.label()}", zorder=2)
         if expected is None:
             expected = fit.expected
     if expected is not None:
