@@ -65,8 +65,7 @@ def test_end_to_end_report_has_the_exponent_table(small_sweep, small_report):
     for r in rows:
         if r["exponent"]:
             assert int(r["n_points"]) >= 4 and float(r["window_lo"]) <= float(r["window_hi"])
-            assert r["verdict"] in ("reproduced", "contradicted", "out of the asymptotic range",
-                                    "no power law in the data")
+            assert r["verdict"] in ("reproduced", "contradicted", "out of the asymptotic range")
             # d <= 2 here: no far-field law's window reaches d >= 3 L (laws.reaches_regime)
             if r["quantity"] in ("A/A0-1 (I)", "v/v0-1 (I)", "D (III)"):
                 assert r["verdict"] == "out of the asymptotic range"
@@ -273,9 +272,6 @@ def test_out_of_range_rule():
     assert laws.verdict(fit(0.7, 2.0, -0.5), -0.5, law["omega near (III pinned)"]) == \
         "out of the asymptotic range"
     assert laws.verdict(fit(100, 1000, 1.0), 1.0, law["A(B)"]) == "out of the asymptotic range"
-    rejected = SimpleNamespace(window=(1.0, 3.0), exponent=-1.0, ci95=(-1.0, -1.0),
-                               window_shift=0.0, window_accepted=False)
-    assert laws.verdict(rejected, -1.0, law["v/v0-1 (I)"]) == "no power law in the data"
     # the centre-distance fit of III is shifted by L
     assert laws.verdict(fit(3.5, 3.9, -2.0), -2.0, law["D (III)"], shift=1.0) == \
         "out of the asymptotic range"

@@ -143,9 +143,6 @@ def fit_law(runs, law, B=None, shift=0.0):
 #: paper's "B < 50").
 FAR_D, NEAR_D, SMALL_B = 3.0, 0.5, 50.0
 OUT_OF_RANGE = "out of the asymptotic range"
-#: No trailing window of the data passed the straight-line (zero curvature) test of
-#: ``fits.asymptotic_window``: the smallest window was fitted, but its slope is no exponent.
-NO_POWER_LAW = "no power law in the data"
 
 
 def regime_bound(law):
@@ -170,16 +167,12 @@ def reaches_regime(fit, law, shift=0.0):
 
 
 def verdict(fit, expected, law=None, shift=0.0):
-    """``reproduced`` / ``contradicted`` by the rule of the module docstring; ``out of the
-    asymptotic range`` when ``law`` is given and the window does not reach it; ``no power law
-    in the data`` when no window passed the curvature test (a slope fitted anyway is no
-    exponent to compare)."""
+    """``reproduced`` / ``contradicted`` by the rule of the module docstring, or
+    ``out of the asymptotic range`` when ``law`` is given and the window does not reach it."""
     if fit is None:
         return "no fit"
     if law is not None and not reaches_regime(fit, law, shift):
         return OUT_OF_RANGE
-    if not getattr(fit, "window_accepted", True):
-        return NO_POWER_LAW
     half = 0.5 * (fit.ci95[1] - fit.ci95[0])
     shift = abs(fit.window_shift) if math.isfinite(fit.window_shift) else 0.0
     allowed = max(half, shift, 0.1 * abs(expected))

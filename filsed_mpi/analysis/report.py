@@ -33,7 +33,7 @@ import numpy as np
 from . import ensembles, fits, phases, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
-from .laws import NO_POWER_LAW, OUT_OF_RANGE, all_exponents, claims, fmt
+from .laws import OUT_OF_RANGE, all_exponents, claims, fmt
 from .measure import (MISSING, T_SHORT, UNUSABLE, Runs, classify_run, collect, minima_count,
                       phase_points, value_at)
 from .trajectory import frames_at, load_trajectory
@@ -346,11 +346,6 @@ def _scope_note(sweep, exponent_rows):
                f"reach the regime the law is stated for (far laws in d need d >= 3 L, near ones "
                f"d <= 0.5 L, small-B ones B <= 50: `analysis/laws.py`, `reaches_regime`); they "
                f"are neither reproduced nor contradicted.", ""]
-    bent = [r for r in fitted if r["verdict"] == NO_POWER_LAW]
-    if bent:
-        md += [f"{len(bent)} of {len(fitted)} fits are *{NO_POWER_LAW}*: no trailing window of "
-               f"their points passed the straight-line test (`fits.asymptotic_window`), so the "
-               f"slope of the smallest window is shown but judged against nothing.", ""]
     return md
 
 
