@@ -75,7 +75,8 @@ clean:
 
 # Every figure of the paper (docs/paper.md): the sweep, B*(d) by bisection in
 # rounds seeded by the sweep, the tilted filaments, the seeded perturbation ensembles (nested
-# sweeps), then gather (report.md, exponents.csv, phase_diagram.csv, ensembles.csv, figures/).
+# sweeps), then gather (report.md, exponents.csv, phase_diagram.csv, ensembles.csv, figures/);
+# then the large-B regime into its own tree (below). About 9 min on 2 cores, measured.
 paper: install
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper.toml --out paper
 	mpirun -q -n 2 $(PY) -m filsed_mpi threshold --d 0.2 0.5 1 2 --seed paper --tol 0.02 --out paper/threshold
@@ -83,6 +84,7 @@ paper: install
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles.toml --out paper/ensembles/main
 	mpirun -q -n 2 $(PY) -m filsed_mpi run jobs/paper_ensembles_1e5.toml --out paper/ensembles/B1e5
 	$(PY) -m filsed_mpi gather paper
+	$(MAKE) --no-print-directory paper-largeB
 
 # The large-B regime of scene III (docs/paper.md, "Large B"): RPY, repel, d = 0.2 and 1,
 # B = 100 .. 1e5, 20 tau_c (about 3 min on 2 shared cores). Its own tree: its RPY runs must not
