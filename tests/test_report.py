@@ -147,11 +147,17 @@ def test_threshold_driver_finds_a_known_threshold_on_a_stub():
     assert rounds == len(calls) < 12
 
 
+def _threshold_arguments(out, d, B_lo, B_hi, *extra):
+    """One round of ``threshold`` at one ``d``, 2 tau_c, into ``out``."""
+    return ["-m", "filsed_mpi", "threshold", "--d", f"{d:g}", "--B-lo", f"{B_lo:g}",
+            "--B-hi", f"{B_hi:g}", "--max-rounds", "1", "--t-end", "2", *extra,
+            "--out", str(out)]
+
+
 @pytest.mark.mpi
 def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
     out = tmp_path / "thr"
-    arguments = ["-m", "filsed_mpi", "threshold", "--d", "0.5", "--B-lo", "1", "--B-hi", "2000",
-                 "--max-rounds", "1", "--N", "10", "--t-end", "2", "--out", str(out)]
+    arguments = _threshold_arguments(out, 0.5, 1, 2000, "--N", "10")
     result = run_mpi(2, arguments, timeout=120)
     assert result.returncode == 0, result.stderr
     assert "threshold: round 0, d = 0.5" in result.stdout
@@ -167,13 +173,13 @@ def test_threshold_driver_runs_a_real_round_under_mpi(tmp_path):
             for path in (out / "d0.5" / "round00" / "tasks").iterdir()} == written
 
 
+@pytest.mark.mpi
 def test_threshold_extends_undecided_runs(tmp_path):
     # d = 4, B = 500 at 2 tau_c: no significant late drift yet (undecided); the round runs it
     # again from the start to 4 tau_c, where it separates
     out = tmp_path / "thr"
-    arguments = ["-m", "filsed_mpi", "threshold", "--d", "4", "--B-lo", "150", "--B-hi", "500",
-                 "--max-rounds", "1", "--t-end", "2", "--extensions", "1", "--out", str(out)]
-    result = run_mpi(2, arguments, timeout=180)
+    result = run_mpi(2, _threshold_arguments(out, 4, 150, 500, "--extensions", "1"),
+                     timeout=180)
     assert result.returncode == 0, result.stderr
     assert "threshold: round 0 extended to t_end = 4, d = 4: B=500 separate" in result.stdout
     assert "threshold: round 0, d = 4: B=150 approach, B=500 separate" in result.stdout
