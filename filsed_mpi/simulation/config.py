@@ -141,6 +141,8 @@ class SimulationConfig:
     trajectory: str = "every"
     perturbation: float = 0.0
     seed: int = 0
+    kT: float = 0.0
+    no_field: bool = False
 
     @property
     def adaptive(self) -> bool:

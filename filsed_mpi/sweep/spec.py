@@ -11,6 +11,8 @@ two-filament scenes), with common run settings and optional per-scene overrides:
     pin_separation = false                 # or true, or [false, true]
     seeds = [0, 1, 2]                      # or { count = 16 } (seeds 0..15), { first = 16, count = 16 }
     perturbations = [1e-3, 1e-2]           # L; or set perturbation in [run] (one value)
+    kT = [1e-4, 1e-3, 1e-2]                # F_e L (thermal energy; or kT in [run]: one value)
+    # Pe = [1e4, 1e3, 100, inf]            # or the Peclet number F_e L / kT: kT = 1/Pe, inf = 0
     [run]                                  # any other SimulationConfig field
     N = 30
     dt = 0.01
@@ -44,7 +46,9 @@ from ..simulation.scenes import SCENES
 logger = logging.getLogger(__name__)
 
 #: Keys of [sweep] that span the product, and the scalar ones.
-SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations")
+SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations", "kT", "Pe")
+#: The two spellings of the thermal axis: ``kT`` (F_e L) or the Peclet number ``Pe = 1/kT``.
+THERMAL_AXES = ("kT", "Pe")
 SWEEP_SCALARS = ("t_end",)
 #: Config fields the [sweep] table owns; [run] may not set them.
 SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed")
@@ -103,7 +107,9 @@ class Task:
             text += "-pinned"
         if c.perturbation:
             text += f"-p{c.perturbation:g}"
-        if c.seed or c.perturbation:
+        if c.kT:
+            text += f"-Pe{1.0 / c.kT:g}"
+        if c.seed or c.perturbation or c.kT:
             text += f"-s{c.seed}"
         return text
 
@@ -252,18 +258,25 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
             for scene in scenes]
     # count before building anything: a range table can describe any number of values
-    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts)
-                for _, _, _, B, d, pins, _, seeds, perts in axes)
+    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts) * len(kTs)
+                for _, _, _, B, d, pins, _, seeds, perts, kTs in axes)
     if count > MAX_TASKS:
         raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
                                           f"split the sweep")
     tasks = {}
-    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts in axes:
-        for B, d, pin, seed, pert in itertools.product(B_values, d_values, pins, seeds, perts):
+    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs in axes:
+        for B, d, pin, seed, pert, kT in itertools.product(B_values, d_values, pins, seeds,
+                                                            perts, kTs):
             values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin, t_end=t_end,
                           seed=seed)
             if pert is not None:
                 values["perturbation"] = pert
+            if kT is not None:
+                # a value of the thermal axis that draws no random number (kT = 0, Pe = inf,
+                # unperturbed): the deterministic run, once (at the first seed), not per seed
+                if kT == 0.0 and not values.get("perturbation") and seed != seeds[0]:
+                    continue
+                values["kT"] = kT
             config = _validated(source, origin, values)
             task = Task(config, task_identity(config), estimated_cost(config))
             tasks.setdefault(task.task_id, task)  # repeated values give one task
@@ -307,7 +320,8 @@ def _tables(source, spec):
 
 def _scene_axes(source, scene, sweep, run_fields, override):
     """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end, seeds,
-    perturbations)`` (``perturbations`` ``[None]`` when the axis is not given: ``[run]``'s).
+    perturbations, kT values)`` (``perturbations``, ``kT values`` ``[None]`` when the axis is
+    not given: ``[run]``'s).
 
     ``origin`` maps each field to the dotted key it came from (for error messages). ``d`` and
     ``pin_separation`` of ``[sweep]`` are ignored for one-filament scenes (one sweep serves all
@@ -349,7 +363,58 @@ def _scene_axes(source, scene, sweep, run_fields, override):
                                            local["perturbations"])))
     else:
         perts = [None]
-    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts
+    kTs = _thermal_axis(source, scene, sweep, override, local, local_run)
+    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs
+
+
+def _thermal_axis(source, scene, sweep, override, local, local_run):
+    """The ``kT`` values of one scene, from the axis ``kT`` (F_e L, each >= 0) or ``Pe`` (the
+    Peclet number F_e L / kT, each > 0; ``inf`` is the deterministic run, kT = 0); ``[None]``
+    when neither is given (``[run]``'s ``kT``, default 0). One of the two, and not with
+    ``kT`` in ``[run]``."""
+    def where(key):
+        return f"scene.{scene}.{key}" if key in override else f"sweep.{key}"
+
+    given = [key for key in THERMAL_AXES if key in local]
+    if not given:
+        return [None]
+    if len(given) == 2:
+        raise SweepError(source, where("Pe"), "give kT or Pe (= 1/kT), not both")
+    key = given[0]
+    if "kT" in local_run:
+        raise SweepError(source, where(key), f"give {key} (an axis) in [sweep] or kT (one "
+                                             f"value) in [run], not both")
+    if key == "kT":
+        values = _values(source, where(key), local[key])
+        for i, value in enumerate(values):
+            if value < 0.0:
+                raise SweepError(source, f"{where(key)}[{i}]" if isinstance(local[key], list)
+                                 else where(key), f"must be >= 0 (F_e L), got {value!r}")
+        return list(dict.fromkeys(values))
+    return list(dict.fromkeys(0.0 if math.isinf(pe) else 1.0 / pe
+                              for pe in _peclets(source, where(key), local[key])))
+
+
+def _peclets(source, key, value):
+    """Peclet numbers: a number, a list of them (``inf`` allowed: no noise) or a range table;
+    each > 0."""
+    if _is_number(value) or (isinstance(value, list) and value):
+        items = value if isinstance(value, list) else [value]
+        out = []
+        for i, item in enumerate(items):
+            dotted = f"{key}[{i}]" if isinstance(value, list) else key
+            if not _is_number(item):
+                raise SweepError(source, dotted, f"must be a number, got {_kind(item)} "
+                                                 f"{item!r}")
+            if math.isnan(item) or item <= 0:
+                raise SweepError(source, dotted, f"must be > 0 (inf: no noise), got {item!r}")
+            out.append(float(item))
+        return out
+    values = _values(source, key, value)  # a range table (or a mistake, said there)
+    for value_ in values:
+        if value_ <= 0:
+            raise SweepError(source, key, f"must be > 0, got {value_!r}")
+    return values
 
 
 # ------------------------------------------------------------------------------------------
