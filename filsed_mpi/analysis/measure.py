@@ -36,9 +36,10 @@ Measurements (units of docs/model.md §3; filament 1 unless said)
 - *shape* (``shape_minima``, ``minima_count``): the number of local minima of the height
   ``z`` along a final filament, in bead order, deeper than ``MINIMUM_DEPTH = 1e-4 L`` below the
   lower of the highest points on either side: 1 is a U, 2 a W, anything else "other".
-- *perturbed* runs (``perturbation > 0``, ``is_perturbed``) are ensemble members
-  (``analysis.ensembles``): ``Runs.select`` leaves them out unless asked, so the laws, the
-  references ``A0``, ``v0`` and the phase diagram see the exact straight starts only.
+- *perturbed* runs (``perturbation > 0``, ``is_perturbed``) and *noisy* ones (``kT > 0``,
+  ``is_noisy``) are ensemble members (``analysis.ensembles``): ``Runs.select`` leaves them out
+  unless asked, so the laws, the references ``A0``, ``v0`` and the phase diagram see the exact
+  deterministic straight starts only.
 """
 import logging
 import math
@@ -89,6 +90,18 @@ def is_perturbed(row) -> bool:
     return bool(row.get("perturbation"))
 
 
+def is_noisy(row) -> bool:
+    """Whether a task ran with thermal noise (``kT > 0``; rows from before the field count as
+    0). Like the perturbed runs, those are ensemble members (``analysis.ensembles``), kept out
+    of the laws, the references and the deterministic phase diagram."""
+    return bool(row.get("kT"))
+
+
+def is_ensemble_member(row) -> bool:
+    """Perturbed (``is_perturbed``) or noisy (``is_noisy``): a member of a seed ensemble."""
+    return is_perturbed(row) or is_noisy(row)
+
+
 def is_tilted(row) -> bool:
     """Whether a task started tilted (``tilt != 0``; rows from before the field count as 0)."""
     return bool(row.get("tilt"))
@@ -107,10 +120,11 @@ class Runs:
         return self._series[row["_path"]]
 
     def select(self, scene, pinned=None, B=None, d=None, usable=True, main_only=False,
-               tilted=False, perturbed=False):
+               tilted=False, perturbed=False, noisy=False):
         """Finished rows of ``scene``; ``usable`` drops failed runs, ``main_only`` the nested
         sweeps; ``tilted``: False the straight starts only, True the tilted ones, None both;
-        ``perturbed`` likewise for the seeded perturbed starts (``is_perturbed``)."""
+        ``perturbed`` likewise for the seeded perturbed starts (``is_perturbed``), ``noisy``
+        for the runs with thermal noise (``is_noisy``)."""
         out = []
         for row in self.rows:
             if row.get("scene") != scene or row["_path"] is None:
@@ -124,6 +138,8 @@ class Runs:
             if tilted is not None and is_tilted(row) != tilted:
                 continue
             if perturbed is not None and is_perturbed(row) != perturbed:
+                continue
+            if noisy is not None and is_noisy(row) != noisy:
                 continue
             if B is not None and not _same(row.get("B"), B):
                 continue

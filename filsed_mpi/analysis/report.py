@@ -13,10 +13,15 @@ claims of ``laws.py`` on it, and writes into ``DIR`` (paths from ``store.sweepdi
   (``measure.classify_run``: ``phases.classify_pair``, or ``failed`` for runs that failed
   numerically: their own category, never dropped); ``threshold.csv``: per ``d`` the bracket of
   ``B*(d)`` (``phases.threshold_bracket``).
-- ``ensembles.csv`` (``analysis.ensembles``), when the tree holds seeded perturbed runs: per
-  ensemble (tasks differing only in the seed) every final observable's mean and 95% interval,
-  the U, W, other shape fractions with Wilson intervals; a section of ``report.md`` and the
-  figure of the W and U fractions against ``B``.
+- ``ensembles.csv`` (``analysis.ensembles``), when the tree holds seeded perturbed or noisy
+  (``kT > 0``) runs: per ensemble (tasks differing only in the seed) every final observable's
+  mean and 95% interval with its unit and its deterministic value, the U, W, other shape
+  fractions with Wilson intervals, for scene III the outcome probabilities (also wide in
+  ``phase_probabilities.csv``); ``*.units.csv`` sidecars and ``ensembles.h5`` (xarray, over
+  the dimension ``row``); a section of ``report.md``; the figures of the W and U fractions
+  against ``B``, of every observable's distribution per ensemble (``ensemble_*``), the phase
+  diagram with a Peclet axis (``III_phase_diagram_Pe``) and ``P(together)`` against ``B``
+  (``III_together_d*``).
 - ``figures/*.png`` and ``*.pdf`` (``plots.py``), and ``report.md`` with all of it, the list
   of missing (pending, unfinished) and failed tasks, and the claims of docs/model.md §7 with
   their verdicts (``laws.CLAIMS``).
@@ -32,6 +37,8 @@ import numpy as np
 
 from . import ensembles, fits, phases, plots
 from ..store.atomic import write_text
+from .table import ResultsTable, units_csv_path, write_hdf5 as write_table_hdf5, \
+    write_units_csv
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import OUT_OF_RANGE, all_exponents, claims, fmt
 from .measure import (MISSING, T_SHORT, UNUSABLE, Runs, classify_run, collect, minima_count,
@@ -455,7 +462,20 @@ def write_report(directory, tol=0.1):
     claim_list = claims(runs, exponents, points, brackets)
     ensemble_rows = ensembles.ensemble_rows(rows)
     if ensemble_rows:
-        write_text(sweep.file("ensembles.csv"), _csv(ensembles.COLUMNS, ensemble_rows))
+        _write_ensemble_tables(sweep, ensemble_rows)
+        for stem, fig, caption in ensembles.distribution_figures(rows):
+            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            figures[stem] = (fig, caption)
+        fig = ensembles.phase_diagram_figure(ensemble_rows, points)
+        if fig is not None:
+            stem = "III_phase_diagram_Pe"
+            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            figures[stem] = (fig, "scene III: B-d phase diagram with a Peclet axis, one panel "
+                                  "per Pe (Pe = infinity: the deterministic runs), colour: "
+                                  "probability that the pair comes together over the seeds")
+        for stem, fig, caption in ensembles.together_figures(ensemble_rows, points):
+            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            figures[stem] = (fig, caption)
         fig = ensembles.shape_fraction_figure(ensemble_rows)
         if fig is not None:
             stem = "single_shape_fractions"
@@ -489,6 +509,25 @@ def write_report(directory, tol=0.1):
     write_text(sweep.file("report.md"), "\n".join(md) + "\n")
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
                 claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows)
+
+
+def _write_ensemble_tables(sweep, erows):
+    """``ensembles.csv`` and ``phase_probabilities.csv`` with their ``*.units.csv`` sidecars,
+    and ``ensembles.h5`` (netCDF-style, dimension ``row``) that xarray reads."""
+    columns = ensembles.COLUMNS
+    table = ResultsTable(("name",) + columns,
+                         [dict(r, name=f"{k:05d} {ensembles._label(r)}: {r['quantity']}")
+                          for k, r in enumerate(erows)], ensembles.TABLE_UNITS)
+    path = sweep.file("ensembles.csv")
+    write_text(path, _csv(columns, erows))
+    write_units_csv(units_csv_path(path), ResultsTable(columns, [], ensembles.TABLE_UNITS))
+    write_table_hdf5(sweep.file("ensembles.h5"), table, dimension="row")
+    prows = ensembles.phase_rows(erows)
+    if prows:
+        path = sweep.file("phase_probabilities.csv")
+        write_text(path, _csv(ensembles.PHASE_COLUMNS, prows))
+        write_units_csv(units_csv_path(path),
+                        ResultsTable(ensembles.PHASE_COLUMNS, [], ensembles.TABLE_UNITS))
 
 
 def print_summary(report, directory):

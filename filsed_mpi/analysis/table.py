@@ -271,9 +271,9 @@ def write_units_csv(path: str, table: ResultsTable) -> None:
     write_text(path, buffer.getvalue())
 
 
-def write_hdf5(path: str, table: ResultsTable) -> None:
-    """Root variables over the dimension scale ``task``, linked as ``/table/COLUMN`` (module
-    docstring)."""
+def write_hdf5(path: str, table: ResultsTable, dimension: str = "task") -> None:
+    """Root variables over the dimension scale ``dimension`` (``task``: the rows' ``name``),
+    linked as ``/table/COLUMN`` (module docstring)."""
     def write(h5):
         h5.attrs["format_version"] = TABLE_FORMAT
         h5.attrs["columns"] = json.dumps(table.columns)
@@ -281,8 +281,8 @@ def write_hdf5(path: str, table: ResultsTable) -> None:
         h5.attrs["n_rows"] = len(table)
         strings = h5py.string_dtype()
         names = [str(row.get("name")) for row in table.rows]
-        task = h5.create_dataset("task", data=np.array(names, dtype=object), dtype=strings)
-        task.make_scale("task")
+        task = h5.create_dataset(dimension, data=np.array(names, dtype=object), dtype=strings)
+        task.make_scale(dimension)
         group = h5.create_group("table")
         for name in table.columns:
             values = table.typed_column(name)
