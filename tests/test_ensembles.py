@@ -281,3 +281,9 @@ def test_peclet_job_parses_into_the_issue_ensemble():
     assert len({t.config.B for t in noisy}) == 4 and {t.config.N for t in noisy} == {20}
     assert {t.config.mobility for t in sweep.tasks} == {"rpy"}
     assert len(sweep.tasks) - len(noisy) == 4  # the deterministic twins, once per B
+
+
+def test_gather_prints_the_outcome_probabilities(gathered, tree, capsys):
+    report.print_summary(gathered, str(tree))
+    out = capsys.readouterr().out
+    assert "III B=10 d=0.5 Pe=100: P(approach or collide) = 0.75 [0.30, 0.95] over 4 seeds" in out

@@ -102,7 +102,16 @@ def quantity_unit(name):
         return SCALAR_OBSERVABLES[name]
     name = name[len("final_"):] if name.startswith("final_") else name
     base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
-    return UNITS.get(name, UNITS.get(base, COLUMN_UNITS.get(base)))
+    return UNITS.get(name, UNITS.get(base, SCALAR_OBSERVABLES.get(base, COLUMN_UNITS.get(base))))
+
+
+def _error_of(row, name):
+    """A member's own standard error of ``name``: ``NAME_error``, or ``BASE_error_K`` for
+    ``BASE_K`` (a per-filament list flattened by the table); None if it reports none."""
+    if f"{name}_error" in row:
+        return row[f"{name}_error"]
+    base, _, index = name.rpartition("_")
+    return row.get(f"{base}_error_{index}") if index.isdigit() else None
 
 
 def group_key(row):
@@ -167,7 +176,8 @@ def _is_observable(key):
         return False
     key = key[len("final_"):] if key.startswith("final_") else key
     base, _, index = key.rpartition("_")
-    return ((base in FILAMENT_OBSERVABLES or base in UNITS) and index.isdigit()) \
+    return ((base in FILAMENT_OBSERVABLES or base in UNITS or base in SCALAR_OBSERVABLES)
+            and index.isdigit()) \
         or key in PAIR_OBSERVABLES or key in UNITS or key in SCALAR_OBSERVABLES
 
 
@@ -232,7 +242,7 @@ def summarise(key, members, classify=None, deterministic=None):
         mean, std, lo, hi = mean_interval([_number(r.get(name)) for r in usable])
         out.append(dict(base, quantity=name, unit=quantity_unit(name), mean=mean, std=std,
                         ci95_lo=lo, ci95_hi=hi, count=len(usable),
-                        in_run_error=in_run_error([r.get(f"{name}_error") for r in usable]),
+                        in_run_error=in_run_error([_error_of(r, name) for r in usable]),
                         deterministic=deterministic.get(name, math.nan),
                         note="Student t over seeds"))
     shapes = [final_shapes(r) for r in usable]
@@ -631,17 +641,18 @@ def together_figures(erows, points=()):
     out = []
     for d in ds:
         fig, ax = plots.new_figure(3.6, 2.7)
-        for key in keys:
+        for j, key in enumerate(keys):
             pts = sorted(q for q in panels[key] if math.isclose(q[1], d))
             if not pts:
                 continue
             B, _, p, lo, hi = (np.array([q[i] for q in pts], dtype=float) for i in range(5))
-            ax.errorbar(B, p, yerr=[p - lo, hi - p], fmt="o-", ms=3, capsize=2,
+            dodge = 10 ** (0.012 * (j - (len(keys) - 1) / 2))  # error bars side by side
+            ax.errorbar(B * dodge, p, yerr=[p - lo, hi - p], fmt="o-", ms=3, capsize=2,
                         color=colours[key], label=_panel_title(*key))
         det = sorted((p["B"], 1.0 if p["outcome"] in TOGETHER else 0.0) for p in points
                      if math.isclose(p["d"], d) and p["outcome"] in TOGETHER + ("separate",))
         if det:
-            ax.plot(*zip(*det), "s--", ms=3.5, color="k", lw=0.8, mfc="none",
+            ax.plot(*zip(*det), "s--", ms=5, color="k", lw=0.8, mfc="none", zorder=5,
                     label=r"deterministic (Pe = $\infty$)")
         ax.set_xscale("log")
         ax.set_ylim(-0.05, 1.05)

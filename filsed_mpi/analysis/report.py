@@ -546,5 +546,9 @@ def print_summary(report, directory):
               + f" (paper {r['law'].expected:g}) {r['verdict']}")
     for d, b in sorted(report["brackets"].items()):
         print(f"B*(d={d:g}) in [{b.lo}, {b.hi}]")
+    for r in ensembles.phase_rows(report.get("ensembles") or []):
+        print(f"III B={r['B']:g} d={r['d']:g} Pe={r['Pe']:g}: P(approach or collide) = "
+              f"{r['p_together']:.2f} [{r['p_together_lo']:.2f}, {r['p_together_hi']:.2f}] "
+              f"over {r['usable']} seeds")
     print(f"report -> {SweepDirectory(directory).file('report.md')}, exponents.csv, "
           f"phase_diagram.csv, {len(report['figures'])} figures")
