@@ -287,3 +287,19 @@ def test_gather_prints_the_outcome_probabilities(gathered, tree, capsys):
     report.print_summary(gathered, str(tree))
     out = capsys.readouterr().out
     assert "III B=10 d=0.5 Pe=100: P(approach or collide) = 0.75 [0.30, 0.95] over 4 seeds" in out
+
+
+def test_a_twin_from_before_the_thermal_fields_is_the_deterministic_value():
+    """Rows written before ``kT`` and ``no_field`` existed lack them: they hold the defaults
+    (``fields.IDENTITY_OPTIONAL``), so an old deterministic run pairs with new noisy ones."""
+    from filsed_mpi.simulation.config import SimulationConfig
+
+    new = dict(SimulationConfig(B=100.0, kT=0.01, seed=3).as_dict(), _path="x", A_1=0.2,
+               outcome="completed")
+    old = {k: v for k, v in SimulationConfig(B=100.0).as_dict().items()
+           if k not in ("kT", "no_field")}
+    old.update(_path="y", A_1=0.1, outcome="completed")
+    other = dict(old, B=10.0, A_1=0.05)
+    key = ensembles.group_key(new)
+    assert list(ensembles.groups([new, old, other])) == [key]
+    assert ensembles.deterministic_values(key, [new, old, other]) == {"A_1": 0.1}

@@ -51,6 +51,7 @@ import numpy as np
 from scipy import stats
 
 from ..simulation.config import SimulationConfig
+from ..simulation.fields import IDENTITY_OPTIONAL
 from ..simulation.observables import UNITS
 from ..store.runfile import read_final_positions
 from . import phases
@@ -115,9 +116,11 @@ def _error_of(row, name):
 
 
 def group_key(row):
-    """Every config field but ``seed``: the identity of an ensemble."""
-    return tuple((name, row.get(name)) for name in SimulationConfig.field_names()
-                 if name != "seed")
+    """Every config field but ``seed``: the identity of an ensemble (a field added later and
+    missing from an older row holds its default, ``fields.IDENTITY_OPTIONAL``)."""
+    return tuple((name, IDENTITY_OPTIONAL[name] if row.get(name) is None
+                  and name in IDENTITY_OPTIONAL else row.get(name))
+                 for name in SimulationConfig.field_names() if name != "seed")
 
 
 def groups(rows):
@@ -216,7 +219,7 @@ def deterministic_values(key, rows):
         return {}
     twins = [r for r in rows if r.get("_path") is not None
              and r.get("outcome") not in UNUSABLE and not r.get("kT")
-             and tuple((n, 0.0 if n == "kT" else v) for n, v in group_key(r)) == target]
+             and group_key(r) == target]
     out = {}
     for name in _observable_names(twins):
         values = [_number(r.get(name)) for r in twins]
