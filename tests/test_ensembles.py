@@ -303,3 +303,20 @@ def test_a_twin_from_before_the_thermal_fields_is_the_deterministic_value():
     key = ensembles.group_key(new)
     assert list(ensembles.groups([new, old, other])) == [key]
     assert ensembles.deterministic_values(key, [new, old, other]) == {"A_1": 0.1}
+
+
+def test_timestep_bias_from_two_step_sizes():
+    """Means that follow m(dt) = 1 + dt (weak order 1) at dt = 0.01 and 0.02: the bias of each
+    is its own dt, and its error combines the two intervals over seeds."""
+    t = stats.t.ppf(0.975, 3)
+    rows = []
+    for dt, se in ((0.01, 0.001), (0.02, 0.002)):
+        key = (("scene", "single"), ("B", 100.0), ("dt", dt), ("output_interval", dt * 5))
+        rows.append(dict(_key=key, dt=dt, quantity="A_1", mean=1.0 + dt, count=4,
+                         ci95_hi=1.0 + dt + t * se, note="Student t over seeds"))
+    rows.append(dict(rows[0], _key=(("scene", "single"), ("B", 10.0), ("dt", 0.01))))
+    fine, coarse, alone = ensembles.timestep_bias(rows)
+    assert fine["dt_bias"] == pytest.approx(0.01) and coarse["dt_bias"] == pytest.approx(0.02)
+    assert fine["dt_bias_error"] == pytest.approx(math.hypot(0.001, 0.002))
+    assert coarse["dt_bias_error"] == pytest.approx(math.hypot(0.001, 0.002) / 0.5)
+    assert math.isnan(alone["dt_bias"])  # no twin at another step

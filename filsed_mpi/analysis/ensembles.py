@@ -71,10 +71,13 @@ SHAPES = ("U", "W", "other")
 #: the low side of the threshold (the pair comes together).
 PHASES = ("approach", "separate", "collide", "unsteady", "undecided")
 TOGETHER = phases.LOW_SIDE
-COLUMNS = ("scene", "B", "d", "pin_separation", "mobility", "contact", "integrator", "N",
+COLUMNS = ("scene", "B", "d", "pin_separation", "mobility", "contact", "integrator", "dt", "N",
            "perturbation", "kT", "Pe", "t_end", "members", "usable", "failed", "quantity",
            "unit", "mean", "std", "ci95_lo", "ci95_hi", "count", "in_run_error",
-           "deterministic", "note")
+           "deterministic", "dt_bias", "dt_bias_error", "note")
+#: Weak order of the noisy scheme assumed by the time-step bias (``timestep_bias``): first
+#: order, as Euler-Maruyama-type schemes (midpoint or random finite difference drifts) have.
+WEAK_ORDER = 1.0
 PHASE_COLUMNS = ("d", "B", "kT", "Pe", "perturbation", "mobility", "N", "t_end", "members",
                  "usable", "failed") + tuple(f"n_{p}" for p in PHASES) + (
                  "p_together", "p_together_lo", "p_together_hi") + tuple(
@@ -83,6 +86,7 @@ PHASE_COLUMNS = ("d", "B", "kT", "Pe", "perturbation", "mobility", "N", "t_end",
 #: ``*.units.csv``); ``mean``, ``std``, ``ci95_*``, ``in_run_error``, ``deterministic`` are in
 #: the row's ``unit``.
 TABLE_UNITS = dict({"B": "1", "d": "L", "perturbation": "L", "kT": "F_e L", "Pe": "1",
+                    "dt": "tau_c",
                     "t_end": "tau_c", "N": "1", "members": "1", "usable": "1", "failed": "1",
                     "count": "1", "p_together": "1", "p_together_lo": "1",
                     "p_together_hi": "1"},
@@ -238,7 +242,7 @@ def summarise(key, members, classify=None, deterministic=None):
     deterministic = deterministic or {}
     usable = [r for r in members if r.get("outcome") not in UNUSABLE]
     base = {name: config.get(name) for name in COLUMNS if name in config}
-    base.update(kT=float(config.get("kT") or 0.0), Pe=peclet(config.get("kT")),
+    base.update(_key=key, kT=float(config.get("kT") or 0.0), Pe=peclet(config.get("kT")),
                 members=len(members), usable=len(usable), failed=len(members) - len(usable))
     out = []
     for name in _observable_names(usable):
@@ -301,7 +305,41 @@ def ensemble_rows(rows, classify=None):
     out = []
     for key, members in groups(rows).items():
         out += summarise(key, members, classify, deterministic_values(key, rows))
-    return out
+    return timestep_bias(out)
+
+
+def timestep_bias(erows, order=WEAK_ORDER):
+    """Fill ``dt_bias`` (and ``dt_bias_error``) of every observable row whose ensemble the
+    tree also holds at another fixed ``dt``, all else equal (else NaN): the weak error of the
+    mean from two step sizes, ``bias(dt) = (mean(dt_2) - mean(dt)) / ((dt_2 / dt)^p - 1)``
+    for the nearest other step ``dt_2``, ``p = order``; its standard error from the two
+    intervals over independent seeds, ``sqrt(se^2 + se_2^2) / |(dt_2 / dt)^p - 1|``. Beside
+    ``ci95_*`` it tells whether the step or the seeds limit a mean."""
+    by = {}
+    for r in erows:
+        r.setdefault("dt_bias", math.nan)
+        r.setdefault("dt_bias_error", math.nan)
+        if r.get("dt") and r.get("note") == "Student t over seeds" and "_key" in r:
+            rest = tuple(item for item in r["_key"] if item[0] not in ("dt", "output_interval"))
+            by.setdefault((rest, r["quantity"]), []).append(r)
+    for rows in by.values():
+        for r in rows:
+            others = [o for o in rows if o["dt"] != r["dt"]]
+            if not others:
+                continue
+            o = min(others, key=lambda o: abs(math.log(o["dt"] / r["dt"])))
+            factor = (o["dt"] / r["dt"]) ** order - 1.0
+            r["dt_bias"] = (o["mean"] - r["mean"]) / factor
+            r["dt_bias_error"] = math.hypot(_standard_error(r), _standard_error(o)) / abs(factor)
+    return erows
+
+
+def _standard_error(row):
+    """Standard error of an ensemble mean from its Student-t interval (NaN without one)."""
+    n = row.get("count") or 0
+    if n < 2 or not math.isfinite(row.get("ci95_hi", math.nan)):
+        return math.nan
+    return (row["ci95_hi"] - row["mean"]) / float(stats.t.ppf(0.5 + CONFIDENCE / 2, n - 1))
 
 
 def phase_rows(erows):
@@ -448,7 +486,7 @@ def shape_examples_figure(rows):
 # distributions, the phase diagram with a Peclet axis, P(together) against B
 
 #: Parameters that tell ensembles apart on a figure's axis (those that vary are shown).
-AXIS_PARAMETERS = ("d", "B", "perturbation", "Pe", "mobility", "N", "contact", "t_end")
+AXIS_PARAMETERS = ("d", "B", "perturbation", "Pe", "dt", "mobility", "N", "contact", "t_end")
 #: Fewest usable members for a violin (fewer: dots, mean and interval only).
 MIN_VIOLIN = 5
 
@@ -467,6 +505,8 @@ def _parameter_text(name, value):
         return f"{name}={value:g} L"
     if name == "t_end":
         return f"t={value:g}"
+    if name == "dt":
+        return "dt adaptive" if value is None else f"dt={value:g}"
     return f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}"
 
 
