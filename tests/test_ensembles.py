@@ -320,3 +320,20 @@ def test_timestep_bias_from_two_step_sizes():
     assert fine["dt_bias_error"] == pytest.approx(math.hypot(0.001, 0.002))
     assert coarse["dt_bias_error"] == pytest.approx(math.hypot(0.001, 0.002) / 0.5)
     assert math.isnan(alone["dt_bias"])  # no twin at another step
+
+
+def test_distributions_take_one_panel_per_B_when_Pe_varies_with_it(tmp_path, gathered):
+    fig, _ = gathered["figures"]["ensemble_III_A_1"]  # only B varies: one panel, ticks B
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["B=10", "B=1000"]
+    tree = Tree(tmp_path / "grid")
+    for B in (10, 100):
+        for kT in (0.1, 0.01):
+            for seed in range(2):
+                tree.add("single", B, seed, kT=kT, A=0.001 * B * (1 + seed))
+    rows = measure.collect(str(tmp_path / "grid"), write_table=False)
+    figures = {stem: fig for stem, fig, _ in ensembles.distribution_figures(rows)}
+    axes = figures["ensemble_single_A_1"].axes
+    assert [ax.get_title() for ax in axes] == ["B=10", "B=100"]
+    assert [t.get_text() for t in axes[1].get_xticklabels()] == ["Pe=100", "Pe=10"]
+    means = [line.get_ydata()[0] for line in axes[1].get_lines() if line.get_marker() == "s"]
+    assert means == pytest.approx([0.15, 0.15])  # mean of 0.1 and 0.2 at each Pe

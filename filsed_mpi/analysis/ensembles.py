@@ -510,13 +510,30 @@ def _parameter_text(name, value):
     return f"{name}={value:g}" if isinstance(value, float) else f"{name}={value}"
 
 
-def _axis_labels(keys):
-    """One tick label per ensemble from the parameters that vary among ``keys``."""
+def _axis_labels(keys, exclude=()):
+    """One tick label per ensemble from the parameters that vary among ``keys`` (less
+    ``exclude``), and those parameters."""
     values = [dict(dict(k), Pe=peclet(dict(k).get("kT"))) for k in keys]
-    varying = [p for p in AXIS_PARAMETERS if len({repr(v.get(p)) for v in values}) > 1]
-    varying = varying or ["B"]
-    return ["\n".join(_parameter_text(p, v.get(p)) for p in varying if v.get(p) is not None)
+    varying = [p for p in AXIS_PARAMETERS if p not in exclude
+               and len({repr(v.get(p)) for v in values}) > 1]
+    shown = varying or ["B"]
+    return ["\n".join(_parameter_text(p, v.get(p)) for p in shown if v.get(p) is not None)
             for v in values], varying
+
+
+def _panels(items):
+    """Ensembles ``[(key, usable)]`` split into panels: where Pe varies together with other
+    parameters, one panel per value of the others (ticks: Pe), else one panel."""
+    _, varying = _axis_labels([k for k, _ in items])
+    if "Pe" not in varying or len(varying) < 2:
+        return [("", items)]
+    outer = [p for p in varying if p != "Pe"]
+    panels = {}
+    for key, usable in items:
+        c = dict(key)
+        title = ", ".join(_parameter_text(p, c.get(p)) for p in outer if c.get(p) is not None)
+        panels.setdefault(title, []).append((key, usable))
+    return list(panels.items())
 
 
 def quantity_label(name):
@@ -539,12 +556,12 @@ def quantity_label(name):
 def distribution_figures(rows):
     """``[(stem, Figure, caption)]``: per scene and observable, the members' values of every
     ensemble of that scene (module docstring), ensembles side by side ordered by ``d``,
-    ``B``, perturbation, Pe."""
+    ``B``, perturbation, Pe; where Pe varies with other parameters, one panel (own y axis)
+    per value of the others, the Pe values side by side in each."""
     from . import plots
 
-    ensembles = groups(rows)
     by_scene = {}
-    for key, members in ensembles.items():
+    for key, members in groups(rows).items():
         usable = [r for r in members if r.get("outcome") not in UNUSABLE]
         if usable:
             by_scene.setdefault(dict(key)["scene"], []).append((key, usable))
@@ -552,53 +569,71 @@ def distribution_figures(rows):
     for scene, items in by_scene.items():
         items.sort(key=lambda item: _ordered(item[0]))
         keys = [k for k, _ in items]
-        labels, varying = _axis_labels(keys)
+        _, varying = _axis_labels(keys)
+        panels = _panels(items)
         reference = {k: deterministic_values(k, rows) for k in keys}
         pes = sorted({peclet(dict(k).get("kT")) for k in keys}, reverse=True)
         colours = dict(zip(pes, plots._sequential(len(pes))))
         names = _observable_names([r for _, usable in items for r in usable])
         for name in names:
-            fig, ax = plots.new_figure(max(3.4, 0.55 * len(items) + 1.4), 2.8)
+            fig, _ = plots.new_figure(max(3.4, 0.5 * len(items) + 0.9 * len(panels) + 0.6),
+                                      2.8)
+            fig.clear()
+            axes = fig.subplots(1, len(panels), squeeze=False)[0]
             legend = set()
-            for i, (key, usable) in enumerate(items):
-                values = np.array([_number(r.get(name)) for r in usable], dtype=float)
-                values = values[np.isfinite(values)]
-                if values.size == 0:
-                    continue
-                colour = colours[peclet(dict(key).get("kT"))]
-                if values.size >= MIN_VIOLIN and np.ptp(values) > 0:
-                    parts = ax.violinplot(values, positions=[i], widths=0.75,
-                                          showextrema=False)
-                    for body in parts["bodies"]:
-                        body.set_facecolor(colour)
-                        body.set_edgecolor("none")
-                        body.set_alpha(0.35)
-                offsets = np.linspace(-0.18, 0.18, values.size) if values.size > 1 else [0.0]
-                ax.plot(i + np.asarray(offsets), values, "o", ms=2.2, color=colour,
-                        alpha=0.8, label=None if "m" in legend else "members")
-                legend.add("m")
-                mean, _, lo, hi = mean_interval(values)
-                yerr = None if not math.isfinite(lo) else [[mean - lo], [hi - mean]]
-                ax.errorbar([i + 0.3], [mean], yerr=yerr, fmt="s", ms=3.5, color="k",
-                            capsize=2, label=None if "c" in legend else "mean, 95% CI")
-                legend.add("c")
-                det = reference[key].get(name)
-                if det is not None and math.isfinite(det):
-                    ax.hlines(det, i - 0.38, i + 0.38, color="tab:red", lw=1.4,
-                              label=None if "d" in legend else r"deterministic (Pe = $\infty$)")
-                    legend.add("d")
-            ax.set_xticks(range(len(items)), labels, fontsize="x-small")
-            ax.set_xlim(-0.6, len(items) - 0.4)
-            ax.set_ylabel(quantity_label(name))
-            ax.tick_params(axis="x", top=False)
-            ax.set_title(f"scene {scene}: {name} over seeds", fontsize="small")
-            ax.legend(frameon=False, fontsize="x-small")
+            for ax, (title, panel) in zip(axes, panels):
+                ax.tick_params(direction="in", which="both", right=True)
+                labels, _ = _axis_labels([k for k, _ in panel],
+                                         exclude=("Pe",) if title else ())
+                if title:
+                    labels = [_parameter_text("Pe", peclet(dict(k).get("kT"))) for k, _ in panel]
+                for i, (key, usable) in enumerate(panel):
+                    self_legend = _draw_members(ax, i, name, usable, reference[key].get(name),
+                                                colours[peclet(dict(key).get("kT"))], legend)
+                    legend |= self_legend
+                ax.set_xticks(range(len(panel)), labels, fontsize="x-small")
+                ax.set_xlim(-0.6, len(panel) - 0.4)
+                if title:
+                    ax.set_title(title, fontsize="small")
+            axes[0].set_ylabel(quantity_label(name))
+            axes[0].legend(frameon=False, fontsize="x-small")
+            fig.suptitle(f"scene {scene}: {name} over seeds", fontsize="small")
             stem = f"ensemble_{scene}_{name}".replace(".", "_")
             out.append((stem, fig, f"scene {scene}: distribution of the final {name} over the "
-                                   f"seeds of each ensemble (by {', '.join(varying)}); mean "
-                                   f"with its 95% Student-t interval, deterministic value in "
-                                   f"red"))
+                                   f"seeds of each ensemble (by {', '.join(varying or ['B'])});"
+                                   f" mean with its 95% Student-t interval, deterministic "
+                                   f"value in red"))
     return out
+
+
+def _draw_members(ax, i, name, usable, deterministic, colour, legend):
+    """One ensemble at ``x = i``: violin (>= ``MIN_VIOLIN`` members), dots, mean with its 95%
+    interval, the deterministic value; returns the legend entries it added."""
+    added = set()
+    values = np.array([_number(r.get(name)) for r in usable], dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return added
+    if values.size >= MIN_VIOLIN and np.ptp(values) > 0:
+        parts = ax.violinplot(values, positions=[i], widths=0.75, showextrema=False)
+        for body in parts["bodies"]:
+            body.set_facecolor(colour)
+            body.set_edgecolor("none")
+            body.set_alpha(0.35)
+    offsets = np.linspace(-0.18, 0.18, values.size) if values.size > 1 else np.zeros(1)
+    ax.plot(i + offsets, values, "o", ms=2.2, color=colour, alpha=0.8,
+            label=None if "m" in legend else "members")
+    added.add("m")
+    mean, _, lo, hi = mean_interval(values)
+    yerr = None if not math.isfinite(lo) else [[mean - lo], [hi - mean]]
+    ax.errorbar([i + 0.3], [mean], yerr=yerr, fmt="s", ms=3.5, color="k", capsize=2,
+                label=None if "c" in legend else "mean, 95% CI")
+    added.add("c")
+    if deterministic is not None and math.isfinite(deterministic):
+        ax.hlines(deterministic, i - 0.38, i + 0.38, color="tab:red", lw=1.4,
+                  label=None if "d" in legend else r"deterministic (Pe = $\infty$)")
+        added.add("d")
+    return added
 
 
 def _together_points(erows):
