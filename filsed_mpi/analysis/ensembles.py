@@ -637,14 +637,14 @@ def _draw_members(ax, i, name, usable, deterministic, colour, legend):
 
 
 def _together_points(erows):
-    """``{(Pe, perturbation): [(B, d, p, lo, hi, k, n)]}`` of the scene-III ensembles."""
+    """``{(Pe, perturbation): [(B, d, p, lo, hi, k, n, decided)]}`` of the scene-III
+    ensembles (``decided``: members classified approach, collide or separate)."""
     panels = {}
-    for r in erows:
-        if r["quantity"] != "phase_together":
-            continue
+    for r in phase_rows(erows):
+        decided = r["n_approach"] + r["n_collide"] + r["n_separate"]
         panels.setdefault((r["Pe"], float(r.get("perturbation") or 0.0)), []).append(
-            (float(r["B"]), float(r["d"]), r["mean"], r["ci95_lo"], r["ci95_hi"], r["count"],
-             r["usable"]))
+            (float(r["B"]), float(r["d"]), r["p_together"], r["p_together_lo"],
+             r["p_together_hi"], r["n_approach"] + r["n_collide"], r["usable"], decided))
     return panels
 
 
@@ -657,7 +657,8 @@ def phase_diagram_figure(erows, points=()):
     """The scene-III B-d phase diagram with a Peclet axis: one panel per Pe (and perturbation),
     the deterministic runs (``points``: ``measure.phase_points``) as the Pe = infinity panel,
     each point coloured by the probability that the pair comes together (approach or collide),
-    ``k/n`` beside it; None without scene-III ensembles."""
+    ``k/n`` beside it and the number of members neither side decided (``u.``: unsteady or
+    undecided; grey and hollow when none is decided); None without scene-III ensembles."""
     from . import plots
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
@@ -688,11 +689,18 @@ def phase_diagram_figure(erows, points=()):
             ax.legend(frameon=False, fontsize="xx-small", loc="lower left")
         ax.set_title(r"Pe = $\infty$ (deterministic)", fontsize="small")
     for ax, key in zip(panel_axes, keys):
-        pts = panels[key]
-        B, d, p = (np.array([q[i] for q in pts], dtype=float) for i in range(3))
-        ax.scatter(B, d, c=p, cmap=cmap, norm=norm, s=28, edgecolors="k", linewidths=0.4)
-        for Bq, dq, _, _, _, k, n in pts:
-            ax.annotate(f"{k}/{n}", (Bq, dq), textcoords="offset points", xytext=(0, 5),
+        pts = [q for q in panels[key] if q[7] > 0]
+        if pts:
+            B, d, p = (np.array([q[i] for q in pts], dtype=float) for i in range(3))
+            ax.scatter(B, d, c=p, cmap=cmap, norm=norm, s=28, edgecolors="k", linewidths=0.4)
+        none = [q for q in panels[key] if q[7] == 0]
+        if none:  # no member decided: no colour
+            ax.scatter([q[0] for q in none], [q[1] for q in none], s=28, facecolors="none",
+                       edgecolors="0.5", linewidths=0.8, label="no member decided")
+            ax.legend(frameon=False, fontsize="xx-small", loc="lower left")
+        for Bq, dq, _, _, _, k, n, decided in panels[key]:
+            text = f"{k}/{n}" + (f" ({n - decided} u.)" if decided < n else "")
+            ax.annotate(text, (Bq, dq), textcoords="offset points", xytext=(0, 5),
                         ha="center", fontsize="xx-small")
         ax.set_title(_panel_title(*key), fontsize="small")
     for ax in axes:
@@ -724,6 +732,7 @@ def together_figures(erows, points=()):
             if not pts:
                 continue
             B, _, p, lo, hi = (np.array([q[i] for q in pts], dtype=float) for i in range(5))
+            # (undecided members stay in the denominator: p is a lower bound of P(together))
             dodge = 10 ** (0.012 * (j - (len(keys) - 1) / 2))  # error bars side by side
             ax.errorbar(B * dodge, p, yerr=[p - lo, hi - p], fmt="o-", ms=3, capsize=2,
                         color=colours[key], label=_panel_title(*key))

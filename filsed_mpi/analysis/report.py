@@ -547,7 +547,8 @@ def print_summary(report, directory):
     for d, b in sorted(report["brackets"].items()):
         print(f"B*(d={d:g}) in [{b.lo}, {b.hi}]")
     for r in ensembles.phase_rows(report.get("ensembles") or []):
-        print(f"III B={r['B']:g} d={r['d']:g} Pe={r['Pe']:g}: P(approach or collide) = "
+        perturbed = f" perturbation={r['perturbation']:g}" if r.get("perturbation") else ""
+        print(f"III B={r['B']:g} d={r['d']:g} Pe={r['Pe']:g}{perturbed}: P(approach or collide) = "
               f"{r['p_together']:.2f} [{r['p_together_lo']:.2f}, {r['p_together_hi']:.2f}] "
               f"over {r['usable']} seeds")
     print(f"report -> {SweepDirectory(directory).file('report.md')}, exponents.csv, "
