@@ -121,6 +121,10 @@ def _simulate_options(p):
                         "explicit (forward Euler baseline)")
     n.add_argument("--order", type=int, default=2, choices=(1, 2),
                    help="order of the implicit scheme: 1 backward Euler, 2 BDF2")
+    n.add_argument("--solver", default="auto", choices=("dense", "krylov", "auto"),
+                   help="saddle-point solve of the implicit step: dense LU, krylov (matrix-free "
+                        "GMRES, tolerance rtol/100 of |M f|), or auto (default: dense below "
+                        "the measured crossover bead count, docs/numerics.md)")
     n.add_argument("--dt", type=float, default=None,
                    help=f"fixed time step in tau_c, > 0 (unset: adaptive for implicit, "
                         f"{DEFAULT_DT['inertial']:g} for inertial, {DEFAULT_DT['explicit']:g} "

@@ -19,6 +19,8 @@ INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
 CONTACT_MODES = ("stop", "repel")
 #: Which samples' bead positions a run keeps (``SimulationConfig.trajectory``).
 TRAJECTORY_MODES = ("every", "final", "none")
+#: How the implicit step solves its saddle point (``SimulationConfig.solver``).
+SOLVERS = ("dense", "krylov", "auto")
 MAX_BEADS_PER_FILAMENT = 1000
 #: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
 #: filament (and pairs at d = 0.2 start in contact).
@@ -116,6 +118,11 @@ class SimulationConfig:
     seed : int
         Non-negative integer seed of the run's random numbers (``randomness.generator``: the
         seed and the other physical parameters together).
+    solver : {"dense", "krylov", "auto"}
+        How the implicit scheme solves each step's saddle point: ``dense`` LU, ``krylov``
+        (matrix-free GMRES, ``model.krylov``, to a tolerance tied to ``rtol``), or ``auto``
+        (default): dense below ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads, Krylov
+        from there (docs/numerics.md, "Many filaments: the Krylov step"). Implicit only.
     """
 
     scene: str = "single"
@@ -141,6 +148,7 @@ class SimulationConfig:
     trajectory: str = "every"
     perturbation: float = 0.0
     seed: int = 0
+    solver: str = "auto"
 
     @property
     def adaptive(self) -> bool:
@@ -198,6 +206,10 @@ class SimulationConfig:
         _choice("integrator", self.integrator, INTEGRATOR_NAMES)
         _choice("contact", self.contact, CONTACT_MODES)
         _choice("trajectory", self.trajectory, TRAJECTORY_MODES)
+        _choice("solver", self.solver, SOLVERS)
+        if self.solver == "krylov" and self.integrator != "implicit":
+            raise ConfigError("solver", f"krylov is for the implicit scheme only (got "
+                                        f"integrator {self.integrator!r})")
         if not isinstance(self.N, int) or isinstance(self.N, bool):
             raise ConfigError("N", f"must be an integer in [3, {MAX_BEADS_PER_FILAMENT}] "
                                    f"(got {self.N!r})")

@@ -6,7 +6,7 @@
 """
 from .base import Integrator, IntegrationFailure, largest_bead_norm
 from .explicit import ExplicitIntegrator
-from .implicit import ImplicitIntegrator
+from .implicit import ImplicitIntegrator, choose_solver, krylov_tolerance
 from .inertial import InertialIntegrator
 
 INTEGRATORS = {"implicit": ImplicitIntegrator, "inertial": InertialIntegrator,
@@ -17,7 +17,9 @@ def build_integrator(config, system, positions) -> Integrator:
     """The integrator ``config.integrator`` of ``system`` at ``positions`` (a validated
     ``SimulationConfig``; the implicit scheme of its ``order``)."""
     if config.integrator == "implicit":
-        return ImplicitIntegrator(system, positions, order=config.order)
+        solver = choose_solver(getattr(config, "solver", "auto"), system.n_beads)
+        return ImplicitIntegrator(system, positions, order=config.order, solver=solver,
+                                  krylov_tol=krylov_tolerance(config.tolerance))
     return INTEGRATORS[config.integrator](system, positions)
 
 

@@ -16,9 +16,33 @@ from scipy.linalg import solveh_banded
 
 from ...model.bending import bending_stiffness
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
+from ...model.krylov import (direct_mobility, krylov_constrained_velocity,
+                             krylov_instantaneous_velocity)
 from ...model.mobility import mobility
 from ...model.velocity import constrained_velocity
 from .base import IntegrationFailure, Integrator, largest_bead_norm, overdamped_velocity
+
+
+#: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of
+#: the dense and Krylov step times, docs/numerics.md "Many filaments: the Krylov step"); the
+#: pair scenes (60 beads) stay dense, bit for bit.
+KRYLOV_CROSSOVER_BEADS = 240
+#: The Krylov residual, relative to ``|M f|``, is this fraction of the step tolerance ``rtol``
+#: (floored at ``KRYLOV_TOLERANCE_FLOOR``): docs/numerics.md states the error budget.
+KRYLOV_TOLERANCE_FACTOR = 0.01
+KRYLOV_TOLERANCE_FLOOR = 1e-12
+
+
+def choose_solver(solver: str, n_beads: int) -> str:
+    """``"dense"`` or ``"krylov"`` for a config's ``solver`` and the bead count."""
+    if solver == "auto":
+        return "krylov" if n_beads >= KRYLOV_CROSSOVER_BEADS else "dense"
+    return solver
+
+
+def krylov_tolerance(rtol: float) -> float:
+    """The GMRES tolerance (relative residual) that goes with the step tolerance ``rtol``."""
+    return max(KRYLOV_TOLERANCE_FACTOR * rtol, KRYLOV_TOLERANCE_FLOOR)
 
 
 def milne_error_factor(h0, h1, h2):
@@ -61,11 +85,24 @@ class ImplicitIntegrator(Integrator):
 
     name = "implicit"
 
-    def __init__(self, system, positions, order: int = 2):
+    def __init__(self, system, positions, order: int = 2, solver: str = "dense",
+                 krylov_tol: float = 1e-8, mobility_product=None):
         super().__init__(system, positions)
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")
+        if solver not in ("dense", "krylov"):
+            raise ValueError("solver must be 'dense' or 'krylov'")
         self.order = order
+        #: "dense": LU of the whole saddle point; "krylov": ``model.krylov`` (GMRES to
+        #: ``krylov_tol`` relative to ``|M f|``, docs/numerics.md "Many filaments").
+        self.solver = solver
+        self.krylov_tol = float(krylov_tol)
+        #: ``mobility_product(positions) -> apply_mobility``: how the Krylov path sums
+        #: ``M F`` (the serial direct sum unless a fast summation is injected).
+        self.mobility_product = mobility_product or (
+            lambda r: direct_mobility(r, system.gamma0, system.a, system.mobility_kind))
+        #: GMRES iterations and mobility products of the last Krylov solve (benchmarks)
+        self.krylov_info = None
         # r_{n-1}, r_{n-2} and the steps that led from them: BDF2 needs one, Milne two
         self.previous_positions = None
         self.previous_dt = 0.0
@@ -77,6 +114,15 @@ class ImplicitIntegrator(Integrator):
 
     def _solve(self, r_star, psi, h):
         m = self.system
+        if self.solver == "krylov":
+            try:
+                u, tensions, self.krylov_info = krylov_constrained_velocity(
+                    r_star, psi, h, m.kappa / m.b**3, m.forces_without_bending(r_star),
+                    m.n_fil, m.N, m.gamma0, m.a, m.mobility_kind, m.pin_separation,
+                    self.mobility_product(r_star), self.krylov_tol)
+            except np.linalg.LinAlgError as error:
+                raise IntegrationFailure(f"Krylov solve failed: {error}") from error
+            return u, tensions
         try:
             return constrained_velocity(r_star, psi, h, m.kappa / m.b**3,
                                         m.forces_without_bending(r_star),
@@ -176,6 +222,15 @@ class ImplicitIntegrator(Integrator):
             self.older_positions = self.older_positions - shift
 
     def velocities(self) -> np.ndarray:
+        if self._velocity_cache is None and self.solver == "krylov":
+            m, r = self.system, self.positions
+            try:
+                self._velocity_cache = krylov_instantaneous_velocity(
+                    r, m.kappa / m.b**3, m.forces_without_bending(r), m.n_fil, m.N, m.gamma0,
+                    m.a, m.mobility_kind, m.pin_separation, self.mobility_product(r),
+                    self.krylov_tol)[0]
+            except np.linalg.LinAlgError as error:
+                raise IntegrationFailure(f"Krylov velocity solve failed: {error}") from error
         if self._velocity_cache is None:
             self._velocity_cache = overdamped_velocity(self.system, self.positions)
         return self._velocity_cache

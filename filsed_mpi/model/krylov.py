@@ -1,0 +1,297 @@
+"""The constrained velocity of ``model.velocity`` without forming any ``n x n`` matrix.
+
+The same saddle point as ``constrained_velocity`` (docs/model.md §4.2),
+
+    [ u + h M K u - M G^T lambda ]   [ M f ]
+    [ G u                        ] = [ 0   ],     f = F_e - K psi,
+
+is solved by restarted GMRES (``gmres``: modified Gram-Schmidt, Givens rotations, right
+preconditioning, so the residual it monitors is the true one). Each iteration applies the
+operator once: the banded bending stencil ``h K u`` and the sparse ``G^T lambda`` (per filament,
+``O(n)``), then ONE mobility product of the force ``h K u - G^T lambda``, then ``G u``. The
+mobility product is injected (``apply_mobility(forces (n, 3)) -> velocities (n, 3)``): the
+serial direct sum ``mobility.mobility_times`` by default, a fast summation where one exists.
+
+The preconditioner is the block diagonal of the saddle point per filament: for every filament
+the dense single-filament system with its self-mobility ``M_ff`` (``3N x 3N``) and its own bonds
+(``3N + N - 1`` square), inverted once per solve (``filament_blocks``); the pinned-separation
+multipliers, which couple two filaments, get the identity. Only the hydrodynamic coupling
+between different filaments is left to the Krylov iteration, so the iteration count depends on
+how strongly the filaments interact, not on their number or on the bending stiffness.
+
+``h = 0`` gives the exact instantaneous velocity of a state (``instantaneous_velocity``'s
+problem). Arrays and callables in, arrays out; numpy and numba only.
+"""
+import numpy as np
+from numba import njit
+
+from .constraints import constraint_count, constraint_jacobian, times_constraint_transpose, \
+    unit_bond_vectors
+from .mobility import mobility_matrix, mobility_times
+from .velocity import _apply_stiffness, _force_on_manifold
+
+
+@njit(cache=True)
+def stiffness_times(u, scale, n_fil, N):
+    """``scale * K~ u`` for ``u`` flattened ``(3n,)``, ``K~ = D^T D`` per filament and
+    coordinate (``scale = h kappa / b^3`` gives ``h K u``)."""
+    out = np.zeros(3 * n_fil * N)
+    coordinate = np.empty(N)
+    second_difference = np.empty(N - 2)
+    for f in range(n_fil):
+        for c in range(3):
+            for k in range(N):
+                coordinate[k] = u[3 * (f * N + k) + c]
+            _apply_stiffness(coordinate, second_difference, scale, out, 3 * f * N + c)
+    return out
+
+
+@njit(cache=True)
+def constraint_transpose_times(t, lam, n_fil, N, pin_separation):
+    """``G^T lambda`` flattened ``(3n,)`` from the unit bond vectors ``t`` (sparse)."""
+    out = np.zeros(3 * n_fil * N)
+    nb = n_fil * (N - 1)
+    for f in range(n_fil):
+        for j in range(N - 1):
+            p = f * N + j
+            k = f * (N - 1) + j
+            for c in range(3):
+                out[3 * (p + 1) + c] += t[k, c] * lam[k]
+                out[3 * p + c] -= t[k, c] * lam[k]
+    if pin_separation:
+        for i in range(N):
+            for c in range(3):
+                out[3 * (N + i) + c] += lam[nb + c] / N
+                out[3 * i + c] -= lam[nb + c] / N
+    return out
+
+
+@njit(cache=True)
+def constraint_times(t, u, n_fil, N, pin_separation):
+    """``G u`` for ``u`` flattened ``(3n,)`` (sparse)."""
+    nb = n_fil * (N - 1)
+    out = np.zeros(constraint_count(n_fil, N, pin_separation))
+    for f in range(n_fil):
+        for j in range(N - 1):
+            p = f * N + j
+            k = f * (N - 1) + j
+            out[k] = (t[k, 0] * (u[3 * (p + 1)] - u[3 * p])
+                      + t[k, 1] * (u[3 * (p + 1) + 1] - u[3 * p + 1])
+                      + t[k, 2] * (u[3 * (p + 1) + 2] - u[3 * p + 2]))
+    if pin_separation:
+        for c in range(3):
+            s = 0.0
+            for i in range(N):
+                s += u[3 * (N + i) + c] - u[3 * i + c]
+            out[nb + c] = s / N
+    return out
+
+
+@njit(cache=True)
+def filament_blocks(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind):
+    """The single-filament saddle-point matrices, shape ``(n_fil, 3N + N - 1, 3N + N - 1)``.
+
+    Block ``f`` is ``constrained_velocity``'s matrix for filament ``f`` alone: ``[I + h M_ff K,
+    -M_ff G_f^T; G_f, 0]`` with ``M_ff`` its self-mobility; unknowns ordered ``(u_f, lambda_f)``.
+    """
+    n3 = 3 * N
+    size = n3 + N - 1
+    blocks = np.zeros((n_fil, size, size))
+    M = np.empty((n3, n3))
+    column = np.empty(N)
+    second_difference = np.empty(N - 2)
+    for f in range(n_fil):
+        r = np.ascontiguousarray(positions[f * N:(f + 1) * N])
+        mobility_matrix(r, gamma0, a, mobility_kind, M)
+        W = times_constraint_transpose(M, r, 1, N, False)
+        G = constraint_jacobian(r, 1, N, False)
+        S = blocks[f]
+        for row in range(n3):
+            S[row, row] = 1.0
+        if h != 0.0:
+            for row in range(n3):
+                for c in range(3):
+                    for k in range(N):
+                        column[k] = M[row, 3 * k + c]
+                    _apply_stiffness(column, second_difference, h * bending_scale, S[row], c)
+        S[:n3, n3:] = -W
+        S[n3:, :n3] = G
+    return blocks
+
+
+class FilamentPreconditioner:
+    """``P^-1`` of the per-filament blocks (``filament_blocks``), inverted once.
+
+    ``apply(x)`` costs ``n_fil (4N - 1)^2`` multiply-adds; the pinned multipliers (if any) pass
+    through unchanged.
+    """
+
+    def __init__(self, positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind,
+                 pin_separation):
+        blocks = filament_blocks(positions, h, bending_scale, n_fil, N, gamma0, a,
+                                 mobility_kind)
+        self.inverse = np.linalg.inv(blocks)
+        self.n_fil, self.N = n_fil, N
+        self.n3 = 3 * n_fil * N
+        self.nb = n_fil * (N - 1)
+
+    def apply(self, x):
+        n_fil, N, n3, nb = self.n_fil, self.N, self.n3, self.nb
+        z = np.concatenate((x[:n3].reshape(n_fil, 3 * N), x[n3:n3 + nb].reshape(n_fil, N - 1)),
+                           axis=1)
+        y = np.matmul(self.inverse, z[:, :, None])[:, :, 0]
+        out = np.empty_like(x)
+        out[:n3] = y[:, :3 * N].reshape(-1)
+        out[n3:n3 + nb] = y[:, 3 * N:].reshape(-1)
+        out[n3 + nb:] = x[n3 + nb:]
+        return out
+
+
+def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iterations=2000,
+          x0=None):
+    """Solve ``A x = b`` by restarted, right-preconditioned GMRES(``restart``).
+
+    Stops when the residual ``|b - A x|`` (2-norm; right preconditioning makes the monitored
+    residual the true one, checked at every restart) is at most ``tol |b|``. Returns
+    ``(x, iterations, relative_residual)``; ``iterations`` counts operator applications
+    besides the one per restart that recomputes the residual. Raises ``np.linalg.LinAlgError``
+    when ``max_iterations`` pass without convergence or the iteration breaks down.
+    """
+    size = b.shape[0]
+    b_norm = float(np.linalg.norm(b))
+    x = np.zeros(size) if x0 is None else np.array(x0, dtype=float)
+    if b_norm == 0.0:
+        return x, 0, 0.0
+    target = tol * b_norm
+    iterations = 0
+    residual = b - apply_operator(x) if x0 is not None else b.copy()
+    beta = float(np.linalg.norm(residual))
+    while True:
+        if beta <= target:
+            return x, iterations, beta / b_norm
+        if iterations >= max_iterations:
+            raise np.linalg.LinAlgError(
+                f"GMRES did not converge in {iterations} iterations (relative residual "
+                f"{beta / b_norm:.3g}, tolerance {tol:.3g})")
+        m = restart
+        V = np.empty((m + 1, size))
+        H = np.zeros((m + 1, m))
+        cs = np.zeros(m)
+        sn = np.zeros(m)
+        g = np.zeros(m + 1)
+        g[0] = beta
+        V[0] = residual / beta
+        k = 0
+        for j in range(m):
+            w = apply_operator(apply_preconditioner(V[j]))
+            iterations += 1
+            for i in range(j + 1):  # modified Gram-Schmidt
+                H[i, j] = np.dot(w, V[i])
+                w -= H[i, j] * V[i]
+            H[j + 1, j] = np.linalg.norm(w)
+            if not np.isfinite(H[j + 1, j]):
+                raise np.linalg.LinAlgError("GMRES breakdown: non-finite Krylov vector")
+            if H[j + 1, j] > 0.0:
+                V[j + 1] = w / H[j + 1, j]
+            for i in range(j):  # the earlier rotations on the new column
+                hi = cs[i] * H[i, j] + sn[i] * H[i + 1, j]
+                H[i + 1, j] = -sn[i] * H[i, j] + cs[i] * H[i + 1, j]
+                H[i, j] = hi
+            denominator = np.hypot(H[j, j], H[j + 1, j])
+            if denominator == 0.0:
+                raise np.linalg.LinAlgError("GMRES breakdown: singular Hessenberg matrix")
+            cs[j] = H[j, j] / denominator
+            sn[j] = H[j + 1, j] / denominator
+            H[j, j] = denominator
+            H[j + 1, j] = 0.0
+            g[j + 1] = -sn[j] * g[j]
+            g[j] = cs[j] * g[j]
+            k = j + 1
+            if abs(g[k]) <= target:  # (a lucky breakdown, H[j+1, j] = 0, lands here too)
+                break
+            if iterations >= max_iterations:
+                break
+        y = np.zeros(k)
+        for i in range(k - 1, -1, -1):  # back substitution on the rotated Hessenberg matrix
+            y[i] = (g[i] - np.dot(H[i, i + 1:k], y[i + 1:])) / H[i, i]
+        x = x + apply_preconditioner(y @ V[:k])
+        residual = b - apply_operator(x)
+        beta = float(np.linalg.norm(residual))
+        if not np.isfinite(beta):
+            raise np.linalg.LinAlgError("GMRES breakdown: non-finite residual")
+
+
+class SaddlePointOperator:
+    """``x = (u, lambda) -> (u + M (h K u - G^T lambda), G u)`` at ``positions`` (flattened)."""
+
+    def __init__(self, positions, h, bending_scale, n_fil, N, pin_separation, apply_mobility):
+        self.t = unit_bond_vectors(positions, n_fil, N)
+        self.scale = h * bending_scale
+        self.n_fil, self.N, self.pin = n_fil, N, pin_separation
+        self.n3 = 3 * n_fil * N
+        self.apply_mobility = apply_mobility
+        self.products = 0
+
+    def mobility(self, force):
+        self.products += 1
+        return np.asarray(self.apply_mobility(force.reshape(-1, 3)), dtype=float).reshape(-1)
+
+    def __call__(self, x):
+        n3 = self.n3
+        u, lam = x[:n3], x[n3:]
+        force = -constraint_transpose_times(self.t, lam, self.n_fil, self.N, self.pin)
+        if self.scale != 0.0:
+            force += stiffness_times(u, self.scale, self.n_fil, self.N)
+        out = np.empty_like(x)
+        out[:n3] = u + self.mobility(force)
+        out[n3:] = constraint_times(self.t, u, self.n_fil, self.N, self.pin)
+        return out
+
+
+def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
+                                mobility_kind, pin_separation, apply_mobility, tol,
+                                restart=40, max_iterations=2000, x0=None):
+    """``constrained_velocity`` (same arguments, same results to ``tol``) matrix-free.
+
+    ``apply_mobility(forces (n, 3)) -> velocities (n, 3)`` is ``M(r_star)`` applied to a force;
+    ``tol`` bounds the residual relative to ``|M f|``. ``x0`` is an optional starting guess
+    ``(u flattened, tensions)``. Returns ``(u (n, 3), tensions, info)``, ``info`` a dict with
+    ``iterations``, ``products`` (mobility products, the right-hand side's included) and
+    ``residual`` (relative).
+    """
+    n = n_fil * N
+    n3 = 3 * n
+    r_star = np.ascontiguousarray(r_star, dtype=float)
+    operator = SaddlePointOperator(r_star, h, bending_scale, n_fil, N, pin_separation,
+                                   apply_mobility)
+    force = _force_on_manifold(np.ascontiguousarray(psi, dtype=float), bending_scale,
+                               np.ascontiguousarray(external, dtype=float), n_fil, N)
+    b = np.zeros(n3 + constraint_count(n_fil, N, pin_separation))
+    b[:n3] = operator.mobility(force)
+    preconditioner = FilamentPreconditioner(r_star, h, bending_scale, n_fil, N, gamma0, a,
+                                            mobility_kind, pin_separation)
+    x, iterations, residual = gmres(operator, b, preconditioner.apply, tol, restart,
+                                    max_iterations, x0)
+    info = {"iterations": iterations, "products": operator.products, "residual": residual}
+    return x[:n3].reshape((n, 3)), x[n3:], info
+
+
+def krylov_instantaneous_velocity(positions, bending_scale, external, n_fil, N, gamma0, a,
+                                  mobility_kind, pin_separation, apply_mobility, tol, **options):
+    """The ``h = 0`` case: the exact instantaneous velocity of a state, matrix-free."""
+    return krylov_constrained_velocity(positions, positions, 0.0, bending_scale, external,
+                                       n_fil, N, gamma0, a, mobility_kind, pin_separation,
+                                       apply_mobility, tol, **options)
+
+
+def direct_mobility(positions, gamma0, a, mobility_kind):
+    """``apply_mobility`` of ``positions`` by the serial direct sum ``mobility_times``."""
+    positions = np.ascontiguousarray(positions, dtype=float)
+
+    def apply(forces):
+        out = np.empty((positions.shape[0], 3))
+        mobility_times(positions, np.ascontiguousarray(forces, dtype=float), gamma0, a,
+                       mobility_kind, out)
+        return out
+
+    return apply
