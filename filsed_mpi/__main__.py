@@ -161,6 +161,15 @@ def _stability_options(p):
 
 def _bench_options(p):
     p.add_argument("--out", default="bench/bench.json", help="JSON file of the results")
+    p.add_argument("--mode", default="all", choices=("all", "krylov"),
+                   help="all: the benchmarks of docs/numerics.md 'Performance'; krylov: dense "
+                        "vs Krylov implicit step against the bead count (docs/numerics.md "
+                        "'Many filaments: the Krylov step')")
+    p.add_argument("--sizes", type=int, nargs="+", default=None,
+                   help="bead counts of --mode krylov, multiples of 30 (default: 60 ... 30000)")
+    p.add_argument("--rtol", type=float, default=1e-3,
+                   help="step tolerance of --mode krylov (sets the GMRES tolerance, rtol/100); "
+                        "default 1e-3")
 
 
 def _run_options(p):
@@ -305,8 +314,20 @@ def stability(args) -> int:
 
 
 def bench(args) -> int:
-    from .tools.bench import run_all
+    from .tools.bench import KRYLOV_SIZES, krylov_scaling, run_all
 
+    if getattr(args, "mode", "all") == "krylov":
+        sizes = args.sizes or KRYLOV_SIZES
+        if any(n < 60 or n % 30 for n in sizes):
+            return _error("bench", "--sizes: bead counts must be multiples of 30, >= 60")
+        if not 1e-10 <= args.rtol <= 0.1:
+            return _error("bench", f"--rtol: must be in [1e-10, 0.1] (got {args.rtol:g})")
+        results = krylov_scaling(sizes, rtol=args.rtol)
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as handle:
+            json.dump(results, handle, indent=1)
+        print(f"wrote {args.out}")
+        return 0
     run_all(out_path=args.out)
     print(f"wrote {args.out}")
     return 0

@@ -118,9 +118,9 @@ def test_krylov_step_matches_dense_step(name, system, r_star, psi, h):
     inverse_norm = 1.0 / np.linalg.svd(S, compute_uv=False)[-1]
     bound = inverse_norm * residual * np.linalg.norm(rhs)
     assert np.linalg.norm(x_k - x_d) <= bound * (1 + 1e-6) + 1e-12 * np.linalg.norm(x_d)
-    # each iteration is one mobility product: the right-hand side and the final true
-    # residual are the only two more
-    assert info["products"] == info["iterations"] + 2
+    # each iteration is one mobility product; the right-hand side is the only other one
+    # (no restart at these sizes)
+    assert info["products"] == info["iterations"] + 1
 
 
 @pytest.mark.parametrize("name,system,r_star,psi,h",
@@ -202,7 +202,9 @@ def test_solver_selection_keeps_todays_scenes_dense():
         system, r = _scene(scene)
         config = SimulationConfig(scene=scene, d=None if scene == "single" else 0.5)
         assert build_integrator(config, system, r).solver == "dense"
-    assert choose_solver("auto", KRYLOV_CROSSOVER_BEADS) == "krylov"
+    assert choose_solver("auto", KRYLOV_CROSSOVER_BEADS, 8) == "krylov"
+    assert choose_solver("auto", KRYLOV_CROSSOVER_BEADS - 1, 8) == "dense"
+    assert choose_solver("auto", 1000, 1) == "dense"
     assert choose_solver("krylov", 30) == "krylov"
     assert choose_solver("dense", 10**5) == "dense"
     assert krylov_tolerance(1e-4) == pytest.approx(1e-6)

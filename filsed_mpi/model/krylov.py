@@ -151,11 +151,13 @@ def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iteratio
           x0=None):
     """Solve ``A x = b`` by restarted, right-preconditioned GMRES(``restart``).
 
-    Stops when the residual ``|b - A x|`` (2-norm; right preconditioning makes the monitored
-    residual the true one, checked at every restart) is at most ``tol |b|``. Returns
-    ``(x, iterations, relative_residual)``; ``iterations`` counts operator applications
-    besides the one per restart that recomputes the residual. Raises ``np.linalg.LinAlgError``
-    when ``max_iterations`` pass without convergence or the iteration breaks down.
+    Stops when the residual ``|b - A x|`` (2-norm) is at most ``tol |b|``: right
+    preconditioning makes the residual GMRES minimises (its Givens estimate) the true one, so
+    a cycle that converges costs no further operator application; a cycle that does not
+    recomputes the true residual before it restarts. Returns ``(x, iterations,
+    relative_residual)``; ``iterations`` counts the Krylov vectors, the operator applications
+    besides the one per restart. Raises ``np.linalg.LinAlgError`` when ``max_iterations`` pass
+    without convergence or the iteration breaks down.
     """
     size = b.shape[0]
     b_norm = float(np.linalg.norm(b))
@@ -215,6 +217,8 @@ def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iteratio
         for i in range(k - 1, -1, -1):  # back substitution on the rotated Hessenberg matrix
             y[i] = (g[i] - np.dot(H[i, i + 1:k], y[i + 1:])) / H[i, i]
         x = x + apply_preconditioner(y @ V[:k])
+        if abs(g[k]) <= target:
+            return x, iterations, abs(g[k]) / b_norm
         residual = b - apply_operator(x)
         beta = float(np.linalg.norm(residual))
         if not np.isfinite(beta):
@@ -256,8 +260,8 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
     ``apply_mobility(forces (n, 3)) -> velocities (n, 3)`` is ``M(r_star)`` applied to a force;
     ``tol`` bounds the residual relative to ``|M f|``. ``x0`` is an optional starting guess
     ``(u flattened, tensions)``. Returns ``(u (n, 3), tensions, info)``, ``info`` a dict with
-    ``iterations``, ``products`` (mobility products, the right-hand side's included) and
-    ``residual`` (relative).
+    ``iterations``, ``products`` (mobility products: one per iteration, one for the
+    right-hand side, one per restart) and ``residual`` (relative).
     """
     n = n_fil * N
     n3 = 3 * n

@@ -189,3 +189,130 @@ def run_all(out_path=None, echo=print) -> dict:
         with open(out_path, "w") as handle:
             json.dump(results, handle, indent=1)
     return results
+
+
+# ---------------------------------------------------------------------------------------------
+# Many filaments: the Krylov step (docs/numerics.md, "Many filaments: the Krylov step")
+
+#: Bead counts of the Krylov benchmark (N = 30 beads per filament).
+KRYLOV_SIZES = (60, 120, 240, 480, 960, 1920, 3840, 7680, 15360, 30000)
+#: The dense step is skipped where its matrices would pass this many bytes, or where its
+#: step, extrapolated as n^3 from the last size measured, would pass ``DENSE_MAX_SECONDS``.
+DENSE_MAX_BYTES = 4e9
+DENSE_MAX_SECONDS = 120.0
+
+
+def lattice_filaments(M: int, N: int = 30, L: float = 1.0, spacing: float = 2.0,
+                      seed: int = 0) -> np.ndarray:
+    """``M`` straight filaments perpendicular to the field (random azimuth) at the sites of a
+    cubic lattice of ``spacing`` (in L; > L: no contacts), nearest the origin first: a dilute
+    cloud, ``(M N, 3)`` in L. At spacing 2 L the number density is 0.125 / L^3 (the issue's
+    clouds: 300 in R = 10 L and 1000 in R = 15 L, 0.07 / L^3)."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(M ** (1.0 / 3.0))) + 2
+    grid = np.arange(side) - 0.5 * (side - 1)
+    sites = np.array(np.meshgrid(grid, grid, grid, indexing="ij")).reshape(3, -1).T * spacing
+    sites = sites[np.argsort(np.linalg.norm(sites, axis=1), kind="stable")[:M]]
+    s = (np.arange(N) - 0.5 * (N - 1)) * L / (N - 1)
+    phi = rng.uniform(0.0, 2.0 * np.pi, M)
+    direction = np.stack((np.cos(phi), np.sin(phi), np.zeros(M)), axis=1)
+    return (sites[:, None, :] + s[None, :, None] * direction[:, None, :]).reshape(-1, 3)
+
+
+def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int = 3, B: float = 100.0,
+                 dt: float = 0.01, mobility_product=None) -> dict:
+    """One size, one solver, in this process: seconds per implicit step (BDF1 then BDF2 steps
+    at ``dt`` tau_c; the mean over the BDF2 steps), one Oseen mobility product, the GMRES
+    iterations, the preconditioner's share, and the peak resident memory of the process."""
+    import resource
+
+    from ..model.krylov import FilamentPreconditioner
+    from ..simulation.integrators import ImplicitIntegrator
+    from ..simulation.integrators.implicit import krylov_tolerance
+    from ..simulation.system import FilamentSystem
+
+    N = 30
+    system = FilamentSystem(n_fil=n // N, N=N, B=B)
+    positions = lattice_filaments(n // N, N)
+    forces = np.array(system.external_forces)
+    out = np.empty_like(forces)
+    mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
+    loops = max(1, int(2e6 / n**2))
+
+    def products():
+        for _ in range(loops):
+            mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
+
+    product = _best(products, 3 if n <= 7680 else 1) / loops
+    integrator = ImplicitIntegrator(system, positions, order=2, solver=solver,
+                                    krylov_tol=krylov_tolerance(rtol),
+                                    mobility_product=mobility_product)
+    times, iterations = [], []
+    for _ in range(steps):
+        start = wallclock.perf_counter()
+        integrator.step(dt)
+        times.append(wallclock.perf_counter() - start)
+        if integrator.krylov_info is not None:
+            iterations.append(integrator.krylov_info["iterations"])
+    row = {"beads": n, "filaments": n // N, "solver": solver, "rtol": rtol,
+           "krylov_tol": krylov_tolerance(rtol), "product_s": product,
+           "step_s": float(np.mean(times[1:])), "first_step_s": times[0],
+           "step_over_product": float(np.mean(times[1:])) / product,
+           "gmres_iterations": iterations}
+    if solver == "krylov":
+        start = wallclock.perf_counter()
+        FilamentPreconditioner(integrator.positions, dt, system.kappa / system.b**3,
+                               system.n_fil, N, system.gamma0, system.a, OSEEN, False)
+        row["preconditioner_s"] = wallclock.perf_counter() - start
+    row["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return row
+
+
+def _krylov_point_subprocess(n, solver, rtol, timeout=1800):
+    """``krylov_point`` in a fresh process, so its peak memory is its own."""
+    code = ("import json, sys; from filsed_mpi.tools.bench import krylov_point; "
+            f"print(json.dumps(krylov_point({n}, {solver!r}, {rtol!r})))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=timeout, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def krylov_scaling(sizes=KRYLOV_SIZES, rtol: float = 1e-3, echo=print,
+                   solvers=("dense", "krylov")) -> dict:
+    """Dense and Krylov-direct implicit steps against the bead count (``krylov_point`` each in
+    its own process), with fitted exponents. Krylov-FMM: the summation branch's
+    ``mobility_product`` goes in through ``ImplicitIntegrator(mobility_product=...)``."""
+    rows, dense_skipped_from = [], None
+    for n in sizes:
+        for solver in solvers:
+            if solver == "dense":
+                size = 3 * n + n // 30 * 29
+                last = [r for r in rows if r["solver"] == "dense"]
+                projected = last[-1]["step_s"] * (n / last[-1]["beads"]) ** 3 if last else 0.0
+                if 3 * size**2 * 8 > DENSE_MAX_BYTES or projected > DENSE_MAX_SECONDS:
+                    dense_skipped_from = dense_skipped_from or n
+                    echo(f"n={n:<6} dense  skipped (matrices {3 * size**2 * 8 / 1e9:.1f} GB, "
+                         f"step ~{projected:.0f} s projected)")
+                    continue
+            row = _krylov_point_subprocess(n, solver, rtol)
+            rows.append(row)
+            echo(f"n={n:<6} {solver:<6} step {row['step_s']:10.4g} s  product "
+                 f"{row['product_s']:10.4g} s  ratio {row['step_over_product']:8.1f}  GMRES "
+                 f"{row['gmres_iterations']}  precond {row.get('preconditioner_s', 0):.3g} s  "
+                 f"peak {row['peak_rss_MB']:.0f} MB")
+    exponents = {}
+    for solver in solvers:
+        own = [r for r in rows if r["solver"] == solver and r["beads"] >= 480]
+        if len(own) >= 2:
+            beads = np.log([r["beads"] for r in own])
+            exponents[f"{solver}_step"] = float(np.polyfit(beads, np.log([r["step_s"]
+                                                                        for r in own]), 1)[0])
+    products = [r for r in rows if r["solver"] == solvers[-1] and r["beads"] >= 480]
+    if len(products) >= 2:
+        exponents["product"] = float(np.polyfit(np.log([r["beads"] for r in products]),
+                                                np.log([r["product_s"] for r in products]),
+                                                1)[0])
+    echo("scaling exponents from 480 beads on (cost ~ beads^p): "
+         + ", ".join(f"{k} p = {v:.2f}" for k, v in exponents.items()))
+    return {"rows": rows, "exponents": exponents, "rtol": rtol,
+            "dense_skipped_from": dense_skipped_from}
