@@ -254,12 +254,14 @@ class SaddlePointOperator:
 
 def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
                                 mobility_kind, pin_separation, apply_mobility, tol,
-                                restart=40, max_iterations=2000, x0=None):
+                                restart=40, max_iterations=2000, x0=None, preconditioner=None):
     """``constrained_velocity`` (same arguments, same results to ``tol``) matrix-free.
 
     ``apply_mobility(forces (n, 3)) -> velocities (n, 3)`` is ``M(r_star)`` applied to a force;
     ``tol`` bounds the residual relative to ``|M f|``. ``x0`` is an optional starting guess
-    ``(u flattened, tensions)``. Returns ``(u (n, 3), tensions, info)``, ``info`` a dict with
+    ``(u flattened, tensions)``; ``preconditioner`` a ``FilamentPreconditioner`` to use instead
+    of building one at ``(r_star, h)`` (one built at a nearby state and step still converges to
+    ``tol``, in more iterations). Returns ``(u (n, 3), tensions, info)``, ``info`` a dict with
     ``iterations``, ``products`` (mobility products: one per iteration, one for the
     right-hand side, one per restart) and ``residual`` (relative).
     """
@@ -272,8 +274,9 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
                                np.ascontiguousarray(external, dtype=float), n_fil, N)
     b = np.zeros(n3 + constraint_count(n_fil, N, pin_separation))
     b[:n3] = operator.mobility(force)
-    preconditioner = FilamentPreconditioner(r_star, h, bending_scale, n_fil, N, gamma0, a,
-                                            mobility_kind, pin_separation)
+    if preconditioner is None:
+        preconditioner = FilamentPreconditioner(r_star, h, bending_scale, n_fil, N, gamma0, a,
+                                                mobility_kind, pin_separation)
     x, iterations, residual = gmres(operator, b, preconditioner.apply, tol, restart,
                                     max_iterations, x0)
     info = {"iterations": iterations, "products": operator.products, "residual": residual}

@@ -220,10 +220,15 @@ def lattice_filaments(M: int, N: int = 30, L: float = 1.0, spacing: float = 2.0,
 
 
 def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int = 3, B: float = 100.0,
-                 dt: float = 0.01, mobility_product=None) -> dict:
+                 dt: float = 0.01) -> dict:
     """One size, one solver, in this process: seconds per implicit step (BDF1 then BDF2 steps
-    at ``dt`` tau_c; the mean over the BDF2 steps), one Oseen mobility product, the GMRES
-    iterations, the preconditioner's share, and the peak resident memory of the process."""
+    at ``dt`` tau_c; the mean over the BDF2 steps), one Oseen mobility product (the serial
+    direct sum, best of before and after the steps), the GMRES iterations, the
+    preconditioner's cost, and the peak resident memory of the process.
+
+    ``solver``: ``dense``, ``krylov`` (direct sums) or ``krylov-METHOD``, the Krylov step with
+    ``model.summation.mobility_product(..., method=METHOD)`` (the summation branch's hook).
+    """
     import resource
 
     from ..model.krylov import FilamentPreconditioner
@@ -244,7 +249,17 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int = 3, B: flo
             mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
 
     product = _best(products, 3 if n <= 7680 else 1) / loops
-    integrator = ImplicitIntegrator(system, positions, order=2, solver=solver,
+    mobility_product = None
+    if solver.startswith("krylov-"):
+        from ..model.summation import mobility_product as fast_product  # summation branch
+
+        method, eps = solver.split("-", 1)[1], krylov_tolerance(rtol)
+
+        def mobility_product(r):
+            return lambda f: fast_product(r, f, system.gamma0, system.a, OSEEN, method=method,
+                                          eps=eps)
+    integrator = ImplicitIntegrator(system, positions, order=2,
+                                    solver="dense" if solver == "dense" else "krylov",
                                     krylov_tol=krylov_tolerance(rtol),
                                     mobility_product=mobility_product)
     times, iterations = [], []
@@ -254,12 +269,13 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int = 3, B: flo
         times.append(wallclock.perf_counter() - start)
         if integrator.krylov_info is not None:
             iterations.append(integrator.krylov_info["iterations"])
+    product = min(product, _best(products, 1) / loops)
     row = {"beads": n, "filaments": n // N, "solver": solver, "rtol": rtol,
            "krylov_tol": krylov_tolerance(rtol), "product_s": product,
            "step_s": float(np.mean(times[1:])), "first_step_s": times[0],
            "step_over_product": float(np.mean(times[1:])) / product,
            "gmres_iterations": iterations}
-    if solver == "krylov":
+    if solver != "dense":
         start = wallclock.perf_counter()
         FilamentPreconditioner(integrator.positions, dt, system.kappa / system.b**3,
                                system.n_fil, N, system.gamma0, system.a, OSEEN, False)
