@@ -219,8 +219,8 @@ def lattice_filaments(M: int, N: int = 30, L: float = 1.0, spacing: float = 2.0,
     return (sites[:, None, :] + s[None, :, None] * direction[:, None, :]).reshape(-1, 3)
 
 
-def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int = 3, B: float = 100.0,
-                 dt: float = 0.01) -> dict:
+def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int | None = None,
+                 B: float = 100.0, dt: float = 0.01) -> dict:
     """One size, one solver, in this process: seconds per implicit step (BDF1 then BDF2 steps
     at ``dt`` tau_c; the mean over the BDF2 steps), one Oseen mobility product (the serial
     direct sum, best of before and after the steps), the GMRES iterations, the
@@ -237,6 +237,8 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int = 3, B: flo
     from ..simulation.system import FilamentSystem
 
     N = 30
+    if steps is None:  # 3 steps from 960 beads, up to 21 at the small sizes
+        steps = max(3, min(21, int(2e6 / n**2)))
     system = FilamentSystem(n_fil=n // N, N=N, B=B)
     positions = lattice_filaments(n // N, N)
     forces = np.array(system.external_forces)

@@ -199,9 +199,17 @@ class ImplicitIntegrator(Integrator):
 
         With an indefinite mobility (Oseen, docs/model.md §2) the tension matrix ``G M G^T`` is
         indefinite too; where an eigenvalue crosses zero the tensions, and with them the bead
-        speeds, diverge in finite time, and no step size follows the motion.
+        speeds, diverge in finite time, and no step size follows the motion. The Krylov path
+        forms no ``n x n`` matrix, so it reports the bead speeds and the mobility only.
         """
         m = self.system
+        if self.solver == "krylov":
+            try:
+                speed = float(np.abs(self.velocities()).max()) / m.velocity_unit
+            except IntegrationFailure:
+                speed = float("inf")
+            return (f"largest bead speed {speed:.3g} L/tau_c (Krylov solver: the tension "
+                    f"matrix is not formed; mobility {m.mobility})")
         M = mobility(self.positions, m.gamma0, m.a, m.mobility_kind)
         W = times_constraint_transpose(M, self.positions, m.n_fil, m.N, m.pin_separation)
         GW = constraint_jacobian_times(self.positions, W, m.n_fil, m.N, m.pin_separation)
