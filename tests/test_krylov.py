@@ -239,3 +239,17 @@ def test_pair_runs_through_krylov_match_dense(scene, d, B, changes):
         print(scene, changes, name, difference, errors[f"{name}_error"])
         assert np.all(difference <= np.maximum(np.asarray(errors[f"{name}_error"]), share)), \
             (name, difference)
+
+
+@pytest.mark.parametrize("arguments,option", [
+    (["simulate", "--solver", "lu"], "--solver"),
+    (["simulate", "--solver", "krylov", "--integrator", "explicit"], "--solver"),
+    (["bench", "--mode", "krylov", "--sizes", "61"], "--sizes"),
+    (["bench", "--mode", "krylov", "--rtol", "1"], "--rtol")])
+def test_bad_solver_options_are_one_line(arguments, option, capsys, tmp_path):
+    from filsed_mpi.__main__ import main
+
+    status = main([*arguments, "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(lines) == 1 and option in lines[0]
+    assert not (tmp_path / "out").exists()
