@@ -253,3 +253,25 @@ def test_bad_solver_options_are_one_line(arguments, option, capsys, tmp_path):
     lines = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(lines) == 1 and option in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("h", [0.0, 0.02])
+def test_preconditioner_inverts_the_filament_blocks(h):
+    """The Schur-complement factorisation applies exactly the inverse of each block."""
+    system, r = _many(M=3)
+    m = system
+    blocks = filament_blocks(r, h, m.kappa / m.b**3, m.n_fil, m.N, m.gamma0, m.a,
+                             m.mobility_kind)
+    preconditioner = FilamentPreconditioner(r, h, m.kappa / m.b**3, m.n_fil, m.N, m.gamma0,
+                                            m.a, m.mobility_kind, False)
+    x = np.random.default_rng(1).standard_normal(3 * m.n_beads + m.n_fil * (m.N - 1))
+    y = preconditioner.apply(x)
+    n3, N = 3 * m.n_beads, m.N
+
+    def block(v, f):
+        return np.concatenate((v[3 * N * f:3 * N * (f + 1)],
+                               v[n3 + (N - 1) * f:n3 + (N - 1) * (f + 1)]))
+
+    for f in range(m.n_fil):
+        z, rhs = block(y, f), block(x, f)
+        assert np.allclose(blocks[f] @ z, rhs, rtol=0, atol=1e-9 * np.abs(rhs).max())
