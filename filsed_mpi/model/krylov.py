@@ -14,8 +14,9 @@ serial direct sum ``mobility.mobility_times`` by default, a fast summation where
 
 The preconditioner is the block diagonal of the saddle point per filament: for every filament
 the dense single-filament system with its self-mobility ``M_ff`` (``3N x 3N``) and its own bonds
-(``3N + N - 1`` square), inverted once per solve (``filament_blocks``); the pinned-separation
-multipliers, which couple two filaments, get the identity. Only the hydrodynamic coupling
+(``3N + N - 1`` square, ``filament_blocks``), factorised once per solve through the Schur
+complement of its tensions (``FilamentPreconditioner``); the pinned-separation multipliers,
+which couple two filaments, get the identity. Only the hydrodynamic coupling
 between different filaments is left to the Krylov iteration, so the iteration count depends on
 how strongly the filaments interact, not on their number or on the bending stiffness.
 

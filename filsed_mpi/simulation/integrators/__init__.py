@@ -17,8 +17,7 @@ def build_integrator(config, system, positions) -> Integrator:
     """The integrator ``config.integrator`` of ``system`` at ``positions`` (a validated
     ``SimulationConfig``; the implicit scheme of its ``order``)."""
     if config.integrator == "implicit":
-        solver = choose_solver(getattr(config, "solver", "auto"), system.n_beads,
-                               system.n_fil)
+        solver = choose_solver(config.solver, system.n_beads, system.n_fil)
         return ImplicitIntegrator(system, positions, order=config.order, solver=solver,
                                   krylov_tol=krylov_tolerance(config.tolerance))
     return INTEGRATORS[config.integrator](system, positions)
