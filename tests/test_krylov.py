@@ -194,6 +194,21 @@ def test_integrator_steps_agree(order):
     assert np.abs(krylov.positions - dense.positions).max() <= 1e-10 * system.L
     assert np.abs(krylov.velocities() - dense.velocities()).max() \
         <= 1e-9 * np.abs(dense.velocities()).max()
+    assert "Krylov" in krylov.diagnose()  # forms no n x n matrix
+
+
+def test_krylov_integrator_continues_bit_for_bit_from_its_state():
+    """No hidden solver state: a restored integrator takes the same step, to the bit."""
+    system, r = _many()
+    first = ImplicitIntegrator(system, r, solver="krylov", krylov_tol=1e-6)
+    first.step(0.01)
+    first.step(0.012)
+    second = ImplicitIntegrator(system, r, solver="krylov", krylov_tol=1e-6)
+    second.load_state(first.state())
+    first.step(0.009)
+    second.step(0.009)
+    assert np.array_equal(first.positions, second.positions)
+    assert first.local_error == second.local_error
 
 
 def test_solver_selection_keeps_todays_scenes_dense():
