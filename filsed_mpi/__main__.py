@@ -123,8 +123,8 @@ def _simulate_options(p):
                    help="order of the implicit scheme: 1 backward Euler, 2 BDF2")
     n.add_argument("--solver", default="auto", choices=("dense", "krylov", "auto"),
                    help="saddle-point solve of the implicit step: dense LU, krylov (matrix-free "
-                        "GMRES, tolerance rtol/100 of |M f|), or auto (default: dense below "
-                        "the measured crossover bead count, docs/numerics.md)")
+                        "GMRES, tolerance rtol/100 of |M f|), or auto (default: Krylov from "
+                        "240 beads and 3 filaments, dense otherwise; docs/numerics.md)")
     n.add_argument("--dt", type=float, default=None,
                    help=f"fixed time step in tau_c, > 0 (unset: adaptive for implicit, "
                         f"{DEFAULT_DT['inertial']:g} for inertial, {DEFAULT_DT['explicit']:g} "

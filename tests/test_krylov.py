@@ -220,8 +220,9 @@ def test_solver_selection_keeps_todays_scenes_dense():
     assert choose_solver("auto", KRYLOV_CROSSOVER_BEADS, 8) == "krylov"
     assert choose_solver("auto", KRYLOV_CROSSOVER_BEADS - 1, 8) == "dense"
     assert choose_solver("auto", 1000, 1) == "dense"
-    assert choose_solver("krylov", 30) == "krylov"
-    assert choose_solver("dense", 10**5) == "dense"
+    assert choose_solver("auto", 2 * 1000, 2) == "dense"  # pairs of any N: as before
+    assert choose_solver("krylov", 30, 1) == "krylov"
+    assert choose_solver("dense", 10**5, 1000) == "dense"
     assert krylov_tolerance(1e-4) == pytest.approx(1e-6)
     with pytest.raises(ConfigError) as error:
         SimulationConfig(solver="lu").validate()

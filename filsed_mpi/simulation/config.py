@@ -121,8 +121,9 @@ class SimulationConfig:
     solver : {"dense", "krylov", "auto"}
         How the implicit scheme solves each step's saddle point: ``dense`` LU, ``krylov``
         (matrix-free GMRES, ``model.krylov``, to a tolerance tied to ``rtol``), or ``auto``
-        (default): dense below ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads, Krylov
-        from there (docs/numerics.md, "Many filaments: the Krylov step"). Implicit only.
+        (default): Krylov from ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads and
+        ``KRYLOV_MIN_FILAMENTS`` filaments, dense otherwise (docs/numerics.md, "Many
+        filaments: the Krylov step"). ``krylov`` is for the implicit scheme only.
     """
 
     scene: str = "single"

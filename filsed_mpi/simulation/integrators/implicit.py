@@ -23,21 +23,24 @@ from ...model.velocity import constrained_velocity
 from .base import IntegrationFailure, Integrator, largest_bead_norm, overdamped_velocity
 
 
-#: ``solver = "auto"`` takes the Krylov path from this many beads on, with two filaments or
-#: more (measured crossover of the dense and Krylov step times, docs/numerics.md "Many
-#: filaments: the Krylov step"); the pair scenes (60 beads) stay dense, bit for bit. One
-#: filament always stays dense: its preconditioner block is the whole matrix.
+#: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of the
+#: dense and Krylov step times, docs/numerics.md "Many filaments: the Krylov step") and from
+#: ``KRYLOV_MIN_FILAMENTS`` filaments: every system of today's scenes (one or two filaments,
+#: any N) stays dense, so results stored under a task identity (which leaves ``solver`` out
+#: at its default) stay bit for bit. One filament's preconditioner block is the whole matrix.
 KRYLOV_CROSSOVER_BEADS = 240
+KRYLOV_MIN_FILAMENTS = 3
 #: The Krylov residual, relative to ``|M f|``, is this fraction of the step tolerance ``rtol``
 #: (floored at ``KRYLOV_TOLERANCE_FLOOR``): docs/numerics.md states the error budget.
 KRYLOV_TOLERANCE_FACTOR = 0.01
 KRYLOV_TOLERANCE_FLOOR = 1e-12
 
 
-def choose_solver(solver: str, n_beads: int, n_fil: int = 2) -> str:
+def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
     """``"dense"`` or ``"krylov"`` for a config's ``solver``, the bead and filament counts."""
     if solver == "auto":
-        return "krylov" if n_beads >= KRYLOV_CROSSOVER_BEADS and n_fil > 1 else "dense"
+        return ("krylov" if n_beads >= KRYLOV_CROSSOVER_BEADS and n_fil >= KRYLOV_MIN_FILAMENTS
+                else "dense")
     return solver
 
 
