@@ -19,6 +19,8 @@ INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
 CONTACT_MODES = ("stop", "repel")
 #: Which samples' bead positions a run keeps (``SimulationConfig.trajectory``).
 TRAJECTORY_MODES = ("every", "final", "none")
+#: How the implicit step solves its saddle point (``SimulationConfig.solver``).
+SOLVERS = ("dense", "krylov", "auto")
 MAX_BEADS_PER_FILAMENT = 1000
 #: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
 #: filament (and pairs at d = 0.2 start in contact).
@@ -116,6 +118,12 @@ class SimulationConfig:
     seed : int
         Non-negative integer seed of the run's random numbers (``randomness.generator``: the
         seed and the other physical parameters together).
+    solver : {"dense", "krylov", "auto"}
+        How the implicit scheme solves each step's saddle point: ``dense`` LU, ``krylov``
+        (matrix-free GMRES, ``model.krylov``, to a tolerance tied to ``rtol``), or ``auto``
+        (default): Krylov from ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads and
+        ``KRYLOV_MIN_FILAMENTS`` filaments, dense otherwise (docs/numerics.md, "Many
+        filaments: the Krylov step"). ``krylov`` is for the implicit scheme only.
     """
 
     scene: str = "single"
@@ -143,6 +151,7 @@ class SimulationConfig:
     seed: int = 0
     kT: float = 0.0
     no_field: bool = False
+    solver: str = "auto"
 
     @property
     def adaptive(self) -> bool:
@@ -200,6 +209,10 @@ class SimulationConfig:
         _choice("integrator", self.integrator, INTEGRATOR_NAMES)
         _choice("contact", self.contact, CONTACT_MODES)
         _choice("trajectory", self.trajectory, TRAJECTORY_MODES)
+        _choice("solver", self.solver, SOLVERS)
+        if self.solver == "krylov" and self.integrator != "implicit":
+            raise ConfigError("solver", f"krylov is for the implicit scheme only (got "
+                                        f"integrator {self.integrator!r})")
         if not isinstance(self.N, int) or isinstance(self.N, bool):
             raise ConfigError("N", f"must be an integer in [3, {MAX_BEADS_PER_FILAMENT}] "
                                    f"(got {self.N!r})")

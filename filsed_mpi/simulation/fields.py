@@ -5,4 +5,4 @@ which they are left out of a task's identity (``sweep.spec.task_identity``) and 
 generator's key (``randomness.parameter_key``), so adding a field changes neither.
 """
 IDENTITY_OPTIONAL = {"order": 2, "trajectory": "every", "perturbation": 0.0, "seed": 0,
-                     "kT": 0.0, "no_field": False}
+                     "kT": 0.0, "no_field": False, "solver": "auto"}
