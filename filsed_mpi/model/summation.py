@@ -1,0 +1,297 @@
+"""Fast mobility products ``v = M F`` without forming ``M`` (docs/numerics.md, "Fast mobility
+products"): direct summation, numba-parallel over target beads, or a fast multipole method.
+
+``mobility_product(positions, forces, gamma0, a, kind, method, eps)`` returns the velocities
+``(n, 3)`` of beads at ``positions`` ``(n, 3)`` under ``forces`` ``(n, 3)`` for the mobility
+``kind`` of ``model/mobility.py`` (``FREE_DRAINING``, ``OSEEN``, ``RPY``), equal to
+``mobility.mobility_times`` (the serial reference) to round-off (direct) or to the FMM precision.
+
+- ``"direct"``: every target bead ``i`` sums over all ``j != i`` (``prange`` over ``i``, no
+  ``i < j`` symmetry, so no two threads write one bead). ``O(n^2)``, threads set by
+  ``numba.set_num_threads`` (the sweep runner sets cores / ranks, docs/clusters.md).
+- ``"fmm"``: the Flatiron FMM3D library (``fmm3dpy``, an optional dependency, pinned 2.1.0 in the
+  ``fast`` extra; single-threaded in its PyPI wheel). Oseen is the Stokeslet sum
+  ``(1 / (8 pi eta)) (I / r + r r^T / r^3) F`` at ``eta = gamma0 / (6 pi a)`` (``stfmm3d``, whose
+  kernel is that at viscosity 1) plus the self term ``F / gamma0``. RPY for ``r >= 2a`` is the
+  Stokeslet plus ``(a^2 / 3) / (4 pi eta) (I / r^3 - 3 r r^T / r^5) F``, which is the gradient of
+  the Laplace potential of dipoles of moment ``F`` (one ``lfmm3d`` call, kernel ``1 / (4 pi r)``;
+  Liang, Gimbutas, Greengard, Huang & Jiang, J. Comput. Phys. 234 (2013) 133); the pairs closer
+  than ``2a`` are then corrected directly, overlap tensor minus far tensor, found by a cell list.
+  ``eps`` is FMM3D's requested relative precision; measured relative errors are below it
+  (docs/numerics.md). No ``n x n`` array exists on either path.
+- ``"auto"``: direct below ``crossover(kind)`` beads, FMM from there on where ``fmm3dpy``
+  imports, else direct (``choose_method``).
+
+Error budget: a Krylov solve to relative tolerance ``tol`` should use ``eps = fmm_eps(tol)`` =
+``0.1 tol`` (clipped to ``[1e-12, 1e-3]``), so the product's error stays a tenth of the solve's.
+"""
+import numpy as np
+from numba import njit, prange
+
+from .mobility import FREE_DRAINING, OSEEN, RPY
+
+METHODS = ("direct", "fmm", "auto")
+#: FMM precision used when none is given (relative; measured errors in docs/numerics.md).
+DEFAULT_EPS = 1e-6
+#: Bead counts from which FMM beats the direct sum at eps = 1e-6, measured on this 2-core
+#: machine (direct on 2 threads, FMM3D single-threaded): docs/numerics.md, "Fast mobility
+#: products" (``python -m filsed_mpi bench --products``).
+CROSSOVER_BEADS = {OSEEN: 12000, RPY: 12000}
+
+FMM_MISSING = ("summation 'fmm' needs the optional package fmm3dpy (pip install "
+               "'filsed_mpi[fast]', i.e. fmm3dpy==2.1.0)")
+
+
+class SummationUnavailable(RuntimeError):
+    """The FMM was asked for and ``fmm3dpy`` does not import (message: one line)."""
+
+
+def _fmm3dpy():
+    # fmm3dpy is the one optional kernel library of model/ (tests/test_layout.py): imported
+    # lazily, only when an FMM product is asked for, so model/ runs on numpy and numba alone.
+    try:
+        import fmm3dpy
+    except ImportError as error:
+        raise SummationUnavailable(FMM_MISSING) from error
+    return fmm3dpy
+
+
+def fmm_available() -> bool:
+    """Whether ``fmm3dpy`` imports here."""
+    try:
+        _fmm3dpy()
+    except SummationUnavailable:
+        return False
+    return True
+
+
+def crossover(kind) -> int | None:
+    """Bead count from which ``"auto"`` uses the FMM (None: never, free draining)."""
+    return CROSSOVER_BEADS.get(kind)
+
+
+def choose_method(n: int, kind, fmm=None) -> str:
+    """``"direct"`` or ``"fmm"``: what ``method="auto"`` does for ``n`` beads of ``kind``.
+
+    ``fmm``: whether the FMM is available (None: try the import)."""
+    threshold = crossover(kind)
+    if threshold is None or n < threshold:
+        return "direct"
+    if fmm is None:
+        fmm = fmm_available()
+    return "fmm" if fmm else "direct"
+
+
+def fmm_eps(krylov_tolerance: float) -> float:
+    """FMM precision for a Krylov solve to relative ``krylov_tolerance``: a tenth of it."""
+    return float(min(1e-3, max(1e-12, 0.1 * krylov_tolerance)))
+
+
+# ---------------------------------------------------------------------------- direct sums --
+
+@njit(cache=True, inline="always")
+def _pair_scalars(r2, gamma0, a, kind):
+    """``(c_identity, c_dd)`` of the pair block ``c_identity I + c_dd d d^T`` (``d`` the
+    separation vector, not unit: ``c_dd = c_dyad / r^2`` of model/mobility.py)."""
+    if kind == OSEEN:
+        inv_r = 1.0 / np.sqrt(r2)
+        c = 0.75 * a / gamma0 * inv_r
+        return c, c * inv_r * inv_r
+    if r2 >= 4.0 * a * a:
+        inv_r = 1.0 / np.sqrt(r2)
+        inv_r2 = inv_r * inv_r
+        c = 0.75 * a / gamma0 * inv_r
+        a2r2 = a * a * inv_r2
+        return c * (1.0 + 2.0 * a2r2 / 3.0), c * (1.0 - 2.0 * a2r2) * inv_r2
+    r = np.sqrt(r2)
+    return (1.0 - 9.0 * r / (32.0 * a)) / gamma0, (3.0 / (32.0 * a * r)) / gamma0
+
+
+@njit(cache=True, parallel=True)
+def direct_product(positions, forces, gamma0, a, kind, out):
+    """``out = M forces`` by direct summation, parallel over target beads (``(n, 3)`` arrays).
+
+    Bead ``i`` sums over every ``j != i`` itself: ``n (n - 1)`` pair evaluations, twice the
+    serial symmetric reference's, but each thread writes only its own rows. Returns nothing
+    (see ``mobility.mobility_matrix``)."""
+    n = positions.shape[0]
+    inv_gamma0 = 1.0 / gamma0
+    for i in prange(n):
+        xi = positions[i, 0]
+        yi = positions[i, 1]
+        zi = positions[i, 2]
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
+        if kind != FREE_DRAINING:
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = xi - positions[j, 0]
+                dy = yi - positions[j, 1]
+                dz = zi - positions[j, 2]
+                c_identity, c_dd = _pair_scalars(dx * dx + dy * dy + dz * dz, gamma0, a, kind)
+                fx = forces[j, 0]
+                fy = forces[j, 1]
+                fz = forces[j, 2]
+                df = c_dd * (dx * fx + dy * fy + dz * fz)
+                ux += c_identity * fx + df * dx
+                uy += c_identity * fy + df * dy
+                uz += c_identity * fz + df * dz
+        out[i, 0] = forces[i, 0] * inv_gamma0 + ux
+        out[i, 1] = forces[i, 1] * inv_gamma0 + uy
+        out[i, 2] = forces[i, 2] * inv_gamma0 + uz
+
+
+# ------------------------------------------------------------------------------ cell list --
+
+@njit(cache=True)
+def _cell_keys(positions, cutoff):
+    """Integer cell coordinates ``(n, 3)`` of side ``cutoff``, their grid extents (with one
+    spare cell each way) and each bead's linear cell key (int64)."""
+    n = positions.shape[0]
+    low = np.empty(3)
+    for c in range(3):
+        low[c] = positions[0, c]
+        for i in range(n):
+            low[c] = min(low[c], positions[i, c])
+    cells = np.empty((n, 3), dtype=np.int64)
+    extent = np.zeros(3, dtype=np.int64)
+    for i in range(n):
+        for c in range(3):
+            cells[i, c] = np.int64((positions[i, c] - low[c]) / cutoff) + 1
+            extent[c] = max(extent[c], cells[i, c] + 2)
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        keys[i] = (cells[i, 0] * extent[1] + cells[i, 1]) * extent[2] + cells[i, 2]
+    return cells, extent, keys
+
+
+@njit(cache=True)
+def _neighbours(i, positions, cells, extent, order, sorted_keys, cutoff, pairs, row):
+    """Visit the beads ``j > i`` closer than ``cutoff`` in the 27 cells around bead ``i``;
+    write them to ``pairs[row:]`` when ``pairs`` has rows; return how many."""
+    n = positions.shape[0]
+    found = 0
+    write = pairs.shape[0] > 0
+    for ox in range(-1, 2):
+        for oy in range(-1, 2):
+            for oz in range(-1, 2):
+                key = ((cells[i, 0] + ox) * extent[1] + cells[i, 1] + oy) * extent[2] \
+                    + cells[i, 2] + oz
+                k = np.searchsorted(sorted_keys, key)
+                while k < n and sorted_keys[k] == key:
+                    j = order[k]
+                    k += 1
+                    if j <= i:
+                        continue
+                    dx = positions[i, 0] - positions[j, 0]
+                    dy = positions[i, 1] - positions[j, 1]
+                    dz = positions[i, 2] - positions[j, 2]
+                    if np.sqrt(dx * dx + dy * dy + dz * dz) < cutoff:
+                        if write:
+                            pairs[row + found, 0] = i
+                            pairs[row + found, 1] = j
+                        found += 1
+    return found
+
+
+@njit(cache=True)
+def near_pairs(positions, cutoff):
+    """Every pair ``(i, j)``, ``i < j``, of beads closer than ``cutoff`` (``r < cutoff``), as an
+    ``(m, 2)`` int64 array sorted by ``i`` then ``j``: a cell list of side ``cutoff`` whose
+    occupied cells are found by binary search in the sorted cell keys (no grid array, so a
+    sparse cloud costs no memory), then the 27 neighbouring cells of each bead: ``O(n log n)``
+    with a small constant, never all pairs."""
+    n = positions.shape[0]
+    none = np.empty((0, 2), dtype=np.int64)
+    if n < 2:
+        return none
+    cells, extent, keys = _cell_keys(positions, cutoff)
+    order = np.argsort(keys, kind="mergesort")
+    sorted_keys = keys[order]
+    starts = np.empty(n + 1, dtype=np.int64)
+    starts[0] = 0
+    for i in range(n):  # count, then fill
+        starts[i + 1] = starts[i] + _neighbours(i, positions, cells, extent, order,
+                                                sorted_keys, cutoff, none, 0)
+    pairs = np.empty((starts[n], 2), dtype=np.int64)
+    for i in range(n):
+        _neighbours(i, positions, cells, extent, order, sorted_keys, cutoff, pairs, starts[i])
+        pairs[starts[i]:starts[i + 1], 1].sort()  # the j came in cell order
+    return pairs
+
+
+@njit(cache=True)
+def _overlap_correction(positions, forces, gamma0, a, pairs, out):
+    """``out += (M_overlap - M_far) F`` over the ``pairs`` (``i < j``, ``r < 2a``) of RPY: the
+    FMM summed the far form for them. Serial (the pairs are O(n) and few per bead)."""
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        dx = positions[i, 0] - positions[j, 0]
+        dy = positions[i, 1] - positions[j, 1]
+        dz = positions[i, 2] - positions[j, 2]
+        r2 = dx * dx + dy * dy + dz * dz
+        r = np.sqrt(r2)
+        inv_r = 1.0 / r
+        inv_r2 = inv_r * inv_r
+        c = 0.75 * a / gamma0 * inv_r
+        a2r2 = a * a * inv_r2
+        c_identity = (1.0 - 9.0 * r / (32.0 * a)) / gamma0 - c * (1.0 + 2.0 * a2r2 / 3.0)
+        c_dd = (3.0 / (32.0 * a * r)) / gamma0 - c * (1.0 - 2.0 * a2r2) * inv_r2
+        fj = dx * forces[j, 0] + dy * forces[j, 1] + dz * forces[j, 2]
+        fi = dx * forces[i, 0] + dy * forces[i, 1] + dz * forces[i, 2]
+        out[i, 0] += c_identity * forces[j, 0] + c_dd * fj * dx
+        out[i, 1] += c_identity * forces[j, 1] + c_dd * fj * dy
+        out[i, 2] += c_identity * forces[j, 2] + c_dd * fj * dz
+        out[j, 0] += c_identity * forces[i, 0] + c_dd * fi * dx
+        out[j, 1] += c_identity * forces[i, 1] + c_dd * fi * dy
+        out[j, 2] += c_identity * forces[i, 2] + c_dd * fi * dz
+
+
+# -------------------------------------------------------------------------------- the FMM --
+
+def fmm_product(positions, forces, gamma0, a, kind, eps=DEFAULT_EPS):
+    """``M forces`` by FMM3D (``kind`` OSEEN or RPY), see the module docstring. New array."""
+    fmm3dpy = _fmm3dpy()
+    positions = np.ascontiguousarray(positions, dtype=float)
+    forces = np.ascontiguousarray(forces, dtype=float)
+    out = forces / gamma0
+    n = len(positions)
+    if kind == FREE_DRAINING or n < 2:
+        return out
+    eta = gamma0 / (6.0 * np.pi * a)
+    sources = np.asfortranarray(positions.T)
+    strengths = np.asfortranarray(forces.T)
+    # stfmm3d: (1/8 pi)(I/r + r r^T/r^3) f at viscosity 1, .pot shaped (nd, 3, n)
+    stokes = fmm3dpy.stfmm3d(eps=eps, sources=sources, stoklet=strengths, ifppreg=1)
+    out += np.asarray(stokes.pot).reshape(3, n).T / eta
+    if kind == RPY:
+        # lfmm3d's dipole potential is f_j . grad_{x_j} (1 / (4 pi |x - x_j|)), its gradient
+        # in x (1/4 pi)(I/r^3 - 3 r r^T/r^5) f_j (checked against a direct sum in the tests)
+        laplace = fmm3dpy.lfmm3d(eps=eps, sources=sources, dipvec=strengths, pg=2)
+        out += (a * a / (3.0 * eta)) * np.asarray(laplace.grad).reshape(3, n).T
+        _overlap_correction(positions, forces, gamma0, a, near_pairs(positions, 2.0 * a), out)
+    return out
+
+
+def mobility_product(positions, forces, gamma0, a, kind, method="direct", eps=DEFAULT_EPS):
+    """Velocities ``M forces`` ``(n, 3)`` of beads at ``positions`` ``(n, 3)`` (new array).
+
+    ``kind``: ``FREE_DRAINING``, ``OSEEN`` or ``RPY``; ``method``: ``"direct"``, ``"fmm"`` or
+    ``"auto"`` (``choose_method``); ``eps``: the FMM's relative precision (ignored by direct;
+    see ``fmm_eps`` for the rule tying it to a Krylov tolerance). Raises
+    ``SummationUnavailable`` for ``"fmm"`` without ``fmm3dpy`` and ``ValueError`` for an
+    unknown method."""
+    if method not in METHODS:
+        raise ValueError(f"summation method must be one of {', '.join(METHODS)}, not {method!r}")
+    positions = np.ascontiguousarray(positions, dtype=float)
+    forces = np.ascontiguousarray(forces, dtype=float)
+    if method == "auto":
+        method = choose_method(len(positions), kind)
+    if method == "fmm" and kind != FREE_DRAINING:
+        return fmm_product(positions, forces, gamma0, a, kind, eps)
+    out = np.empty_like(forces)
+    direct_product(positions, forces, float(gamma0), float(a), kind, out)
+    return out
