@@ -159,18 +159,31 @@ def _bench_options(p):
     p.add_argument("--out", default="bench/bench.json", help="JSON file of the results")
 
 
+def _threads_option(p):
+    p.add_argument("--threads", type=int, default=None, metavar="T",
+                   help="kernel threads per rank, >= 1 (default: the rank's cores over the "
+                        "ranks sharing them, docs/clusters.md)")
+
+
 def _run_options(p):
     p.add_argument("sweep_file", help="TOML sweep file (docs/clusters.md)")
     p.add_argument("--out", required=True, metavar="DIR", default=argparse.SUPPRESS,
                    help="sweep directory (required)")
+    _threads_option(p)
 
 
 def _default_options(p):
     p.add_argument("--out", default="filsed-default", metavar="DIR", help="sweep directory")
+    _threads_option(p)
 
 
 def _directory_option(p):
     p.add_argument("directory", metavar="DIR", help="sweep directory")
+
+
+def _resume_options(p):
+    _directory_option(p)
+    _threads_option(p)
 
 
 def _gather_options(p):
@@ -324,15 +337,20 @@ def run(args) -> int:
         sweep = load_sweep(args.sweep_file)
     except SweepError as error:
         return _refuse_on_rank0(comm, "run", error)
-    return run_sweep(sweep, args.out, comm=comm, verbose=args.verbose)
+    if args.threads is not None and args.threads < 1:
+        return _refuse_on_rank0(comm, "run", f"--threads must be >= 1, not {args.threads}")
+    return run_sweep(sweep, args.out, comm=comm, verbose=args.verbose, threads=args.threads)
 
 
 def default(args) -> int:
     from .sweep.campaign import run_sweep, world
     from .sweep.spec import default_sweep
 
-    return run_sweep(default_sweep(), args.out, comm=world(), verbose=args.verbose,
-                     command="default")
+    comm = world()
+    if args.threads is not None and args.threads < 1:
+        return _refuse_on_rank0(comm, "default", f"--threads must be >= 1, not {args.threads}")
+    return run_sweep(default_sweep(), args.out, comm=comm, verbose=args.verbose,
+                     command="default", threads=args.threads)
 
 
 def resume(args) -> int:
@@ -343,7 +361,10 @@ def resume(args) -> int:
         sweep = stored_sweep(args.directory)
     except CampaignError as error:
         return _refuse_on_rank0(comm, "resume", error)
-    return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume")
+    if args.threads is not None and args.threads < 1:
+        return _refuse_on_rank0(comm, "resume", f"--threads must be >= 1, not {args.threads}")
+    return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume",
+                     threads=args.threads)
 
 
 def status(args) -> int:
@@ -430,7 +451,7 @@ COMMANDS = {
     "default": (_default_options, default, "run the default sweep (39 tasks; what make run does)",
                 "The default sweep: every scene at B = 10, 100, 1000 and four distances, "
                 "2-4 minutes on 2 cores (mpirun -n 2 python -m filsed_mpi default)."),
-    "resume": (_directory_option, resume, "continue the sweep in DIR",
+    "resume": (_resume_options, resume, "continue the sweep in DIR",
                "Continue the sweep stored in DIR (its sweep.toml): finished tasks are skipped, "
                "unfinished ones continue from their newest valid checkpoint."),
     "status": (_directory_option, status, "tasks done, unfinished, pending in DIR",

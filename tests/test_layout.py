@@ -7,8 +7,9 @@ Folders are layers: a module may import its own folder and the layers before it,
                                    tools (model, simulation, analysis) <-'
 
 Kernels (``model/``) import nothing of the package outside ``model/`` and nothing but numpy
-and numba beside the standard library. There is no cycle. Run this file as a script to print
-the graph: ``python tests/test_layout.py [PACKAGE_DIR]``.
+and numba beside the standard library (and, lazily, the optional FMM library fmm3dpy). There
+is no cycle. Run this file as a script to print the graph:
+``python tests/test_layout.py [PACKAGE_DIR]``.
 """
 import ast
 import os
@@ -24,8 +25,9 @@ FORBIDDEN = {("tools", "sweep"), ("tools", "store")}
 #: Arrows left out of the cycle check: the package's ``__getattr__`` loads ``api`` lazily, on
 #: the first use of ``filsed_mpi.simulate``, when the package itself is long loaded.
 LAZY_EXPORTS = {("filsed_mpi", "filsed_mpi.api")}
-#: Third-party packages a kernel may use.
-KERNEL_LIBRARIES = {"numpy", "numba"}
+#: Third-party packages a kernel may use. fmm3dpy (the optional extra ``fast``) only lazily,
+#: inside model/summation.py's FMM path: model/ still runs on numpy and numba alone.
+KERNEL_LIBRARIES = {"numpy", "numba", "fmm3dpy"}
 
 
 def modules(root=PACKAGE):

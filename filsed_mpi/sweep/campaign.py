@@ -136,11 +136,12 @@ def _quarantine_damaged(folder, sweep):
               file=sys.stderr, flush=True)
 
 
-def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:
+def run_sweep(sweep, directory, comm=None, verbose=False, command="run", threads=None) -> int:
     """Run ``sweep`` into ``directory`` on all ranks of ``comm``; gather at the end (rank 0).
 
     Returns the exit status (module docstring). A directory holding another sweep is refused
-    by every rank with ``EXIT_USAGE``; rank 0 says why on stderr.
+    by every rank with ``EXIT_USAGE``; rank 0 says why on stderr. ``threads``: kernel threads
+    per rank (None: cores / ranks, ``runner.threads_per_rank``).
     """
     comm = comm if comm is not None else world()
     rank = comm.Get_rank()
@@ -153,13 +154,13 @@ def run_sweep(sweep, directory, comm=None, verbose=False, command="run") -> int:
                 print(f"filsed_mpi {command}: error: {problem}", file=sys.stderr)
             return EXIT_USAGE
         try:
-            return _run_in(sweep, folder, comm, verbose)
+            return _run_in(sweep, folder, comm, verbose, threads)
         finally:
             if lock is not None:
                 lock.release()
 
 
-def _run_in(sweep, folder, comm, verbose) -> int:
+def _run_in(sweep, folder, comm, verbose, threads=None) -> int:
     rank, size = comm.Get_rank(), comm.Get_size()
     directory = folder.path
     handler = _log_to_file(folder, rank, verbose)
@@ -171,7 +172,7 @@ def _run_in(sweep, folder, comm, verbose) -> int:
             list(sweep.tasks), make_job=lambda task: SimulationJob(task, folder),
             is_done=lambda task: folder.is_finished(task.name), comm=comm,
             checkpoint_seconds=sweep.checkpoint_seconds or DEFAULT_CHECKPOINT_SECONDS,
-            checkpoint_steps=sweep.checkpoint_steps)
+            checkpoint_steps=sweep.checkpoint_steps, threads=threads)
         logger.info("rank %d computed %d task(s) (%d failed or inaccurate) in %.2f s, %.3f s of it "
                     "checkpointing, %.2f s CPU: %s", rank, len(outcome["computed"]),
                     len(outcome["failed"]), outcome["work_seconds"],

@@ -49,6 +49,37 @@ NEXT, DONE, DONE_COST, STOP = range(4)
 _current = {"task": None, "job": None, "signal": None}
 
 
+def threads_per_rank(comm=None, override=None) -> int:
+    """Threads for this rank's numba-parallel kernels (model/summation.py): its cores over the
+    ranks that share them, so the ranks of a node fill its cores without oversubscribing.
+
+    The cores are ``os.sched_getaffinity(0)``; the ranks sharing them are those of this node
+    (``COMM_TYPE_SHARED`` split) whose affinity sets meet this one: unbound ranks (Open MPI
+    ``--bind-to none``, or one Slurm task with all the job's cores) split the cores, a rank
+    bound to its own cores (``--bind-to core``, ``srun --cpus-per-task=k``) keeps them.
+    ``override`` (``--threads``) wins. Collective over ``comm`` (all ranks call it)."""
+    mine = os.sched_getaffinity(0)
+    sharing = 1
+    if comm is not None and comm.Get_size() > 1:
+        from mpi4py import MPI
+
+        node = comm.Split_type(MPI.COMM_TYPE_SHARED)
+        sharing = sum(1 for cores in node.allgather(mine) if cores & mine)
+        node.Free()
+    if override is not None:
+        return max(1, int(override))
+    return max(1, len(mine) // sharing)
+
+
+def set_kernel_threads(threads: int) -> int:
+    """``numba.set_num_threads`` capped at numba's pool (``NUMBA_NUM_THREADS``); returns it."""
+    import numba
+
+    threads = max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(threads)
+    return threads
+
+
 def current_task_label():
     """The task this rank is working on (for the abort message), or None."""
     task = _current["task"]
@@ -187,7 +218,7 @@ class Progress:
 
 
 def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
-              checkpoint_steps=None, progress_stream=sys.stdout):
+              checkpoint_steps=None, progress_stream=sys.stdout, threads=None):
     """Run every unfinished task of ``tasks`` (ordered) on the ranks of ``comm``.
 
     Parameters
@@ -202,6 +233,8 @@ def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
         ``None`` runs serially.
     checkpoint_seconds, checkpoint_steps : float, int
         Checkpoint interval of a running task, wall clock or steps (one of them).
+    threads : int, optional
+        Kernel threads per rank; None: ``threads_per_rank`` (cores / ranks sharing them).
 
     Returns
     -------
@@ -212,6 +245,7 @@ def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
     """
     rank = comm.Get_rank() if comm is not None else 0
     n_ranks = comm.Get_size() if comm is not None else 1
+    threads = set_kernel_threads(threads_per_rank(comm, threads))
     # Rank 0 alone looks at the files, so every rank works from the same list.
     indices = [i for i, task in enumerate(tasks) if not is_done(task)] if rank == 0 else None
     if comm is not None:
@@ -219,8 +253,8 @@ def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
     pending = [tasks[i] for i in indices]
     total_cost = sum(task.cost for task in pending) or 1.0
     weights = [max(1, round(task.cost / total_cost * COST_UNITS)) for task in pending]
-    logger.info("rank %d of %d: %d tasks, %d of them unfinished", rank, n_ranks, len(tasks),
-                len(pending))
+    logger.info("rank %d of %d: %d tasks, %d of them unfinished, %d kernel thread(s)", rank,
+                n_ranks, len(tasks), len(pending), threads)
     counters = Counters(comm)
     progress = Progress(len(pending), n_ranks, progress_stream) if rank == 0 else None
     signals = StopSignals().__enter__()
