@@ -156,7 +156,12 @@ def _stability_options(p):
 
 
 def _bench_options(p):
-    p.add_argument("--out", default="bench/bench.json", help="JSON file of the results")
+    p.add_argument("--out", default=None,
+                   help="JSON file of the results (default bench/bench.json; with --products "
+                        "bench/products.json)")
+    p.add_argument("--products", action="store_true",
+                   help="only the fast mobility products: direct and FMM against bead count "
+                        "(docs/numerics.md, Fast mobility products)")
 
 
 def _threads_option(p):
@@ -314,10 +319,18 @@ def stability(args) -> int:
 
 
 def bench(args) -> int:
+    if args.products:
+        from .tools.bench import run_products
+
+        out = args.out or "bench/products.json"
+        run_products(out_path=out)
+        print(f"wrote {out}")
+        return 0
     from .tools.bench import run_all
 
-    run_all(out_path=args.out)
-    print(f"wrote {args.out}")
+    out = args.out or "bench/bench.json"
+    run_all(out_path=out)
+    print(f"wrote {out}")
     return 0
 
 

@@ -189,3 +189,139 @@ def run_all(out_path=None, echo=print) -> dict:
         with open(out_path, "w") as handle:
             json.dump(results, handle, indent=1)
     return results
+
+
+# --------------------------------------------------- fast mobility products (bench --products) --
+
+def cloud_beads(M: int, N: int, radius: float, seed: int, L: float = 1.0, jitter: float = 0.0):
+    """``(positions (M N, 3), a)``: ``M`` straight filaments of ``N`` beads (length ``L``, bond
+    ``b = L / (N - 1)``, ``a = b / 2``) perpendicular to ``z`` at random azimuth, centres
+    uniform in a sphere of ``radius`` (in ``L``); overlaps are allowed (a product does not
+    mind). ``jitter``: Gaussian displacement of each bead, in ``b`` (bonds then differ from
+    ``2a`` both ways, so RPY's overlap branch is met within chains too)."""
+    rng = np.random.default_rng(seed)
+    b = L / (N - 1)
+    centres = rng.normal(size=(M, 3))
+    centres *= (radius * rng.uniform(size=M) ** (1.0 / 3.0)
+                / np.linalg.norm(centres, axis=1))[:, None]
+    phi = rng.uniform(0.0, 2.0 * np.pi, size=M)
+    along = np.stack([np.cos(phi), np.sin(phi), np.zeros(M)], axis=1)
+    s = (np.arange(N) - 0.5 * (N - 1)) * b
+    positions = centres[:, None, :] + s[None, :, None] * along[:, None, :]
+    positions = positions.reshape(M * N, 3)
+    if jitter:
+        positions = positions + jitter * b * rng.normal(size=positions.shape)
+    return positions, 0.5 * b
+
+
+def _product_time(positions, forces, a, kind, method, eps, repeat):
+    from ..model.summation import mobility_product
+
+    mobility_product(positions, forces, 5.0, a, kind, method, eps)  # compile, warm up
+    out = {}
+
+    def run():
+        out["v"] = mobility_product(positions, forces, 5.0, a, kind, method, eps)
+
+    return _best(run, repeat), out["v"]
+
+
+def _peak_memory(n: int, kind: int, method: str) -> float:
+    """Peak resident memory (MiB) of a fresh process doing one ``n``-bead product."""
+    code = (
+        "import resource, numpy as np\n"
+        "from filsed_mpi.tools.bench import cloud_beads\n"
+        "from filsed_mpi.model.summation import mobility_product\n"
+        f"p, a = cloud_beads({n // 30}, 30, 10.0 * ({n} / 9000) ** (1 / 3), 0)\n"
+        "f = np.random.default_rng(1).normal(size=p.shape)\n"
+        f"mobility_product(p, f, 5.0, a, {kind}, {method!r})\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+    result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                            text=True, timeout=600)
+    return float(result.stdout.split()[-1])
+
+
+def products(sizes=(300, 1000, 3000, 10000, 20000, 30000), echo=print) -> dict:
+    """Seconds per mobility product ``M F`` (model/summation.py) against the bead count: direct
+    on 1 and on all numba threads, FMM3D at eps 1e-3 and 1e-6 (its error against the direct
+    sum alongside), Oseen and RPY, on clouds of 30-bead filaments at the density of the
+    issue's 300-filament cloud of radius 10 L. Then the crossovers, the scaling exponents from
+    1e4 to 3e4 beads, and the peak memory of one 30 000-bead product of each method."""
+    import numba
+
+    from ..model.mobility import RPY
+    from ..model.summation import fmm_available
+
+    have_fmm = fmm_available()
+    all_threads = numba.config.NUMBA_NUM_THREADS
+    thread_counts = sorted({1, all_threads})
+    before = numba.get_num_threads()
+    rows = []
+    try:
+        for n in sizes:
+            positions, a = cloud_beads(n // 30, 30, 10.0 * (n / 9000) ** (1 / 3), 0)
+            forces = np.random.default_rng(1).normal(size=positions.shape)
+            forces[:, 2] -= 1.0
+            repeat = 3 if n <= 3000 else 1
+            for kind, name in ((OSEEN, "oseen"), (RPY, "rpy")):
+                row = {"beads": len(positions), "kind": name}
+                for threads in thread_counts:
+                    numba.set_num_threads(threads)
+                    row[f"direct_{threads}t_s"], direct = _product_time(
+                        positions, forces, a, kind, "direct", 0.0, repeat)
+                numba.set_num_threads(before)
+                pair_part = np.linalg.norm(direct - forces / 5.0)
+                for eps in ((1e-3, 1e-6) if have_fmm else ()):
+                    row[f"fmm_{eps:g}_s"], fmm = _product_time(positions, forces, a, kind,
+                                                               "fmm", eps, repeat)
+                    row[f"fmm_{eps:g}_error"] = float(np.linalg.norm(fmm - direct) / pair_part)
+                rows.append(row)
+                echo(f"{name:5} n={row['beads']:<6} direct " + " ".join(
+                    f"{t}t {row[f'direct_{t}t_s']:.4g} s" for t in thread_counts)
+                    + "".join(f"   fmm eps={e:g} {row[f'fmm_{e:g}_s']:.4g} s (error "
+                              f"{row[f'fmm_{e:g}_error']:.1e})"
+                              for e in ((1e-3, 1e-6) if have_fmm else ())))
+    finally:
+        numba.set_num_threads(before)
+    result = {"rows": rows, "threads": thread_counts, "fmm": have_fmm, "crossover": {},
+              "exponents": {}, "peak_memory_MiB": {}}
+    methods = [f"direct_{t}t_s" for t in thread_counts] + (
+        ["fmm_0.001_s", "fmm_1e-06_s"] if have_fmm else [])
+    for name in ("oseen", "rpy"):
+        mine = [r for r in rows if r["kind"] == name]
+        n = np.array([r["beads"] for r in mine], dtype=float)
+        big = n >= 1e4
+        for key in methods:
+            if big.sum() >= 2:
+                slope = np.polyfit(np.log(n[big]), np.log([r[key] for r in mine if
+                                                           r["beads"] >= 1e4]), 1)[0]
+                result["exponents"][f"{name}_{key[:-2]}"] = float(slope)
+        for key in methods[2 if len(thread_counts) > 1 else 1:]:
+            direct = np.array([r[methods[len(thread_counts) - 1]] for r in mine])
+            ratio = np.log(np.array([r[key] for r in mine]) / direct)
+            cross = None
+            for k in range(1, len(n)):
+                if ratio[k - 1] > 0 >= ratio[k]:  # log-log interpolation of the sign change
+                    w = ratio[k - 1] / (ratio[k - 1] - ratio[k])
+                    cross = float(np.exp(np.log(n[k - 1]) + w * np.log(n[k] / n[k - 1])))
+            result["crossover"][f"{name}_{key[:-2]}"] = cross
+    echo("scaling exponents 1e4 -> 3e4 beads (time ~ n^p): " + ", ".join(
+        f"{k} {v:.2f}" for k, v in result["exponents"].items()))
+    echo(f"crossover (FMM faster than direct on {thread_counts[-1]} thread(s)) at n = " + ", ".join(
+        f"{k} {v:.3g}" if v else f"{k} none in range" for k, v in result["crossover"].items()))
+    biggest = max(sizes)
+    for method in ("direct",) + (("fmm",) if have_fmm else ()):
+        result["peak_memory_MiB"][method] = _peak_memory(biggest, RPY, method)
+    echo(f"peak resident memory of one {biggest}-bead RPY product (whole process): " + ", ".join(
+        f"{k} {v:.0f} MiB" for k, v in result["peak_memory_MiB"].items()))
+    return result
+
+
+def run_products(out_path=None, echo=print, sizes=None) -> dict:
+    """``bench --products``: the table of ``products`` into ``out_path`` (JSON)."""
+    result = products(echo=echo) if sizes is None else products(sizes, echo=echo)
+    if out_path:
+        os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
+        with open(out_path, "w") as handle:
+            json.dump(result, handle, indent=1)
+    return result
