@@ -107,40 +107,61 @@ def _pair_scalars(r2, gamma0, a, kind):
     return (1.0 - 9.0 * r / (32.0 * a)) / gamma0, (3.0 / (32.0 * a * r)) / gamma0
 
 
-@njit(cache=True, parallel=True)
+#: Floating-point licences of the direct sum: reassociation and contraction let LLVM vectorise
+#: the j loop (SIMD sqrt and division, 3x faster, measured); no approximate functions, NaN and
+#: infinity kept. Results move at round-off (1e-15 relative, tests/test_summation.py).
+_SUM_MATH = {"reassoc", "contract", "nsz", "arcp"}
+
+
+@njit(cache=True, inline="always", fastmath=_SUM_MATH)
+def _sum_over(xi, yi, zi, x, y, z, fx, fy, fz, j0, j1, gamma0, a, kind):
+    """Velocity at ``(xi, yi, zi)`` from the beads ``j0 <= j < j1`` (pair terms only)."""
+    ux = 0.0
+    uy = 0.0
+    uz = 0.0
+    for j in range(j0, j1):
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        c_identity, c_dd = _pair_scalars(dx * dx + dy * dy + dz * dz, gamma0, a, kind)
+        df = c_dd * (dx * fx[j] + dy * fy[j] + dz * fz[j])
+        ux += c_identity * fx[j] + df * dx
+        uy += c_identity * fy[j] + df * dy
+        uz += c_identity * fz[j] + df * dz
+    return ux, uy, uz
+
+
+@njit(cache=True, parallel=True, fastmath=_SUM_MATH)
 def direct_product(positions, forces, gamma0, a, kind, out):
     """``out = M forces`` by direct summation, parallel over target beads (``(n, 3)`` arrays).
 
-    Bead ``i`` sums over every ``j != i`` itself: ``n (n - 1)`` pair evaluations, twice the
-    serial symmetric reference's, but each thread writes only its own rows. Returns nothing
-    (see ``mobility.mobility_matrix``)."""
+    Bead ``i`` sums over every ``j != i`` itself (``j < i``, then ``j > i``): ``n (n - 1)``
+    pair evaluations, twice the serial symmetric reference's, but each thread writes only its
+    own rows, and the coordinates are copied to contiguous columns first so the j loop runs in
+    SIMD lanes. Returns nothing (see ``mobility.mobility_matrix``)."""
     n = positions.shape[0]
+    x = np.ascontiguousarray(positions[:, 0])
+    y = np.ascontiguousarray(positions[:, 1])
+    z = np.ascontiguousarray(positions[:, 2])
+    fx = np.ascontiguousarray(forces[:, 0])
+    fy = np.ascontiguousarray(forces[:, 1])
+    fz = np.ascontiguousarray(forces[:, 2])
     inv_gamma0 = 1.0 / gamma0
+    pairs = kind != FREE_DRAINING
     for i in prange(n):
-        xi = positions[i, 0]
-        yi = positions[i, 1]
-        zi = positions[i, 2]
         ux = 0.0
         uy = 0.0
         uz = 0.0
-        if kind != FREE_DRAINING:
-            for j in range(n):
-                if j == i:
-                    continue
-                dx = xi - positions[j, 0]
-                dy = yi - positions[j, 1]
-                dz = zi - positions[j, 2]
-                c_identity, c_dd = _pair_scalars(dx * dx + dy * dy + dz * dz, gamma0, a, kind)
-                fx = forces[j, 0]
-                fy = forces[j, 1]
-                fz = forces[j, 2]
-                df = c_dd * (dx * fx + dy * fy + dz * fz)
-                ux += c_identity * fx + df * dx
-                uy += c_identity * fy + df * dy
-                uz += c_identity * fz + df * dz
-        out[i, 0] = forces[i, 0] * inv_gamma0 + ux
-        out[i, 1] = forces[i, 1] * inv_gamma0 + uy
-        out[i, 2] = forces[i, 2] * inv_gamma0 + uz
+        if pairs:
+            ax, ay, az = _sum_over(x[i], y[i], z[i], x, y, z, fx, fy, fz, 0, i, gamma0, a, kind)
+            bx, by, bz = _sum_over(x[i], y[i], z[i], x, y, z, fx, fy, fz, i + 1, n, gamma0, a,
+                                   kind)
+            ux = ax + bx
+            uy = ay + by
+            uz = az + bz
+        out[i, 0] = fx[i] * inv_gamma0 + ux
+        out[i, 1] = fy[i] * inv_gamma0 + uy
+        out[i, 2] = fz[i] * inv_gamma0 + uz
 
 
 # ------------------------------------------------------------------------------ cell list --
