@@ -8,6 +8,10 @@ STAMP := $(VENV)/.installed
 # The optional viewers (MDAnalysis, imageio-ffmpeg, pandas, xarray, h5netcdf): the tests prove
 # the files open in them, so `make test` installs them; `make run` stays light without them.
 VIEW_STAMP := $(VENV)/.installed-view
+# The optional FMM (fmm3dpy, extra "fast"; a 5.4 MB binary wheel: 6.6 s download + 1.4 s
+# install, measured here): the tests check it against direct sums, so `make test` installs it;
+# without it every product is summed directly.
+FAST_STAMP := $(VENV)/.installed-fast
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 # Open MPI refuses root without both variables; more ranks than cores need oversubscription.
@@ -45,7 +49,11 @@ $(VIEW_STAMP): $(STAMP)
 	$(PY) -m pip install -q -e '.[test,view]'
 	@touch $(VIEW_STAMP)
 
-test: install $(VIEW_STAMP)
+$(FAST_STAMP): $(STAMP)
+	$(PY) -m pip install -q -e '.[test,fast]'
+	@touch $(FAST_STAMP)
+
+test: install $(VIEW_STAMP) $(FAST_STAMP)
 	$(PY) -m pytest -q -m "not slurm"
 
 # The Slurm job scripts under a real one-node Slurm set up on this machine (as root, Debian:

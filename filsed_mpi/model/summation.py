@@ -25,6 +25,7 @@ products"): direct summation, numba-parallel over target beads, or a fast multip
 Error budget: a Krylov solve to relative tolerance ``tol`` should use ``eps = fmm_eps(tol)`` =
 ``0.1 tol`` (clipped to ``[1e-12, 1e-3]``), so the product's error stays a tenth of the solve's.
 """
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -37,6 +38,11 @@ DEFAULT_EPS = 1e-6
 #: machine (direct on 2 threads, FMM3D single-threaded): docs/numerics.md, "Fast mobility
 #: products" (``python -m filsed_mpi bench --products``).
 CROSSOVER_BEADS = {OSEEN: 12000, RPY: 12000}
+
+#: Below this many beads the direct sum runs on one thread: a product there takes under ~10 ms,
+#: and waking a second thread on a busy core cost 8-30 ms per product here (measured at 300
+#: beads: 0.18 ms on one thread, 7.5 ms best and 32 ms median on two, 2 shared cores, load 7).
+PARALLEL_MIN_BEADS = 2000
 
 FMM_MISSING = ("summation 'fmm' needs the optional package fmm3dpy (pip install "
                "'filsed_mpi[fast]', i.e. fmm3dpy==2.1.0)")
@@ -314,5 +320,13 @@ def mobility_product(positions, forces, gamma0, a, kind, method="direct", eps=DE
     if method == "fmm" and kind != FREE_DRAINING:
         return fmm_product(positions, forces, gamma0, a, kind, eps)
     out = np.empty_like(forces)
-    direct_product(positions, forces, float(gamma0), float(a), kind, out)
+    threads = numba.get_num_threads()
+    if len(positions) < PARALLEL_MIN_BEADS and threads > 1:
+        numba.set_num_threads(1)
+        try:
+            direct_product(positions, forces, float(gamma0), float(a), kind, out)
+        finally:
+            numba.set_num_threads(threads)
+    else:
+        direct_product(positions, forces, float(gamma0), float(a), kind, out)
     return out

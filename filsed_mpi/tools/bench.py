@@ -215,15 +215,16 @@ def cloud_beads(M: int, N: int, radius: float, seed: int, L: float = 1.0, jitter
 
 
 def _product_time(positions, forces, a, kind, method, eps, repeat):
+    """``(best wall s, CPU s of that run, velocities)`` of ``mobility_product``."""
     from ..model.summation import mobility_product
 
-    mobility_product(positions, forces, 5.0, a, kind, method, eps)  # compile, warm up
-    out = {}
-
-    def run():
-        out["v"] = mobility_product(positions, forces, 5.0, a, kind, method, eps)
-
-    return _best(run, repeat), out["v"]
+    v = mobility_product(positions, forces, 5.0, a, kind, method, eps)  # compile, warm up
+    best = (np.inf, np.inf)
+    for _ in range(repeat):
+        start, cpu = wallclock.perf_counter(), wallclock.process_time()
+        v = mobility_product(positions, forces, 5.0, a, kind, method, eps)
+        best = min(best, (wallclock.perf_counter() - start, wallclock.process_time() - cpu))
+    return best[0], best[1], v
 
 
 def _peak_memory(n: int, kind: int, method: str) -> float:
@@ -246,7 +247,10 @@ def products(sizes=(300, 1000, 3000, 10000, 20000, 30000), echo=print) -> dict:
     on 1 and on all numba threads, FMM3D at eps 1e-3 and 1e-6 (its error against the direct
     sum alongside), Oseen and RPY, on clouds of 30-bead filaments at the density of the
     issue's 300-filament cloud of radius 10 L. Then the crossovers, the scaling exponents from
-    1e4 to 3e4 beads, and the peak memory of one 30 000-bead product of each method."""
+    1e4 to 3e4 beads, and the peak memory of one 30 000-bead product of each method. Wall
+    times are best of 3 (1 from 1e4 beads), with the CPU seconds of that run and the machine's
+    1-minute load average beside them (the cores are shared). Below
+    ``summation.PARALLEL_MIN_BEADS`` the direct sum runs on one thread whatever is set."""
     import numba
 
     from ..model.mobility import RPY
@@ -264,23 +268,24 @@ def products(sizes=(300, 1000, 3000, 10000, 20000, 30000), echo=print) -> dict:
             forces[:, 2] -= 1.0
             repeat = 3 if n <= 3000 else 1
             for kind, name in ((OSEEN, "oseen"), (RPY, "rpy")):
-                row = {"beads": len(positions), "kind": name}
+                row = {"beads": len(positions), "kind": name, "load_1min": os.getloadavg()[0]}
                 for threads in thread_counts:
                     numba.set_num_threads(threads)
-                    row[f"direct_{threads}t_s"], direct = _product_time(
-                        positions, forces, a, kind, "direct", 0.0, repeat)
+                    row[f"direct_{threads}t_s"], row[f"direct_{threads}t_cpu_s"], direct = \
+                        _product_time(positions, forces, a, kind, "direct", 0.0, repeat)
                 numba.set_num_threads(before)
                 pair_part = np.linalg.norm(direct - forces / 5.0)
                 for eps in ((1e-3, 1e-6) if have_fmm else ()):
-                    row[f"fmm_{eps:g}_s"], fmm = _product_time(positions, forces, a, kind,
-                                                               "fmm", eps, repeat)
+                    row[f"fmm_{eps:g}_s"], row[f"fmm_{eps:g}_cpu_s"], fmm = _product_time(
+                        positions, forces, a, kind, "fmm", eps, repeat)
                     row[f"fmm_{eps:g}_error"] = float(np.linalg.norm(fmm - direct) / pair_part)
                 rows.append(row)
                 echo(f"{name:5} n={row['beads']:<6} direct " + " ".join(
                     f"{t}t {row[f'direct_{t}t_s']:.4g} s" for t in thread_counts)
                     + "".join(f"   fmm eps={e:g} {row[f'fmm_{e:g}_s']:.4g} s (error "
                               f"{row[f'fmm_{e:g}_error']:.1e})"
-                              for e in ((1e-3, 1e-6) if have_fmm else ())))
+                              for e in ((1e-3, 1e-6) if have_fmm else ()))
+                    + f"   (load {row['load_1min']:.1f})")
     finally:
         numba.set_num_threads(before)
     result = {"rows": rows, "threads": thread_counts, "fmm": have_fmm, "crossover": {},
