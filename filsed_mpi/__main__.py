@@ -162,6 +162,9 @@ def _bench_options(p):
     p.add_argument("--products", action="store_true",
                    help="only the fast mobility products: direct and FMM against bead count "
                         "(docs/numerics.md, Fast mobility products)")
+    p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
+                   help="bead counts of --products, each >= 30 (default 300 1000 3000 10000 "
+                        "20000 30000)")
 
 
 def _threads_option(p):
@@ -322,8 +325,10 @@ def bench(args) -> int:
     if args.products:
         from .tools.bench import run_products
 
+        if args.sizes is not None and min(args.sizes) < 30:
+            return _error("bench", f"--sizes must be >= 30 beads each, not {min(args.sizes)}")
         out = args.out or "bench/products.json"
-        run_products(out_path=out)
+        run_products(out_path=out, sizes=args.sizes)
         print(f"wrote {out}")
         return 0
     from .tools.bench import run_all

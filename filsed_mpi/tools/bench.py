@@ -218,7 +218,7 @@ def _product_time(positions, forces, a, kind, method, eps, repeat):
     """``(best wall s, CPU s of that run, velocities)`` of ``mobility_product``."""
     from ..model.summation import mobility_product
 
-    v = mobility_product(positions, forces, 5.0, a, kind, method, eps)  # compile, warm up
+    mobility_product(positions[:50], forces[:50], 5.0, a, kind, method, eps)  # compile
     best = (np.inf, np.inf)
     for _ in range(repeat):
         start, cpu = wallclock.perf_counter(), wallclock.process_time()
@@ -228,15 +228,16 @@ def _product_time(positions, forces, a, kind, method, eps, repeat):
 
 
 def _peak_memory(n: int, kind: int, method: str) -> float:
-    """Peak resident memory (MiB) of a fresh process doing one ``n``-bead product."""
+    """Peak resident memory (MiB) of a fresh process doing one ``n``-bead product (``method``
+    ``"none"``: the same process without the product, the imports' and the arrays' share)."""
     code = (
         "import resource, numpy as np\n"
         "from filsed_mpi.tools.bench import cloud_beads\n"
         "from filsed_mpi.model.summation import mobility_product\n"
         f"p, a = cloud_beads({n // 30}, 30, 10.0 * ({n} / 9000) ** (1 / 3), 0)\n"
         "f = np.random.default_rng(1).normal(size=p.shape)\n"
-        f"mobility_product(p, f, 5.0, a, {kind}, {method!r})\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+        + ("" if method == "none" else f"mobility_product(p, f, 5.0, a, {kind}, {method!r})\n")
+        + "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
     result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                             text=True, timeout=600)
     return float(result.stdout.split()[-1])
@@ -301,23 +302,30 @@ def products(sizes=(300, 1000, 3000, 10000, 20000, 30000), echo=print) -> dict:
                 slope = np.polyfit(np.log(n[big]), np.log([r[key] for r in mine if
                                                            r["beads"] >= 1e4]), 1)[0]
                 result["exponents"][f"{name}_{key[:-2]}"] = float(slope)
-        for key in methods[2 if len(thread_counts) > 1 else 1:]:
-            direct = np.array([r[methods[len(thread_counts) - 1]] for r in mine])
-            ratio = np.log(np.array([r[key] for r in mine]) / direct)
-            cross = None
-            for k in range(1, len(n)):
-                if ratio[k - 1] > 0 >= ratio[k]:  # log-log interpolation of the sign change
-                    w = ratio[k - 1] / (ratio[k - 1] - ratio[k])
-                    cross = float(np.exp(np.log(n[k - 1]) + w * np.log(n[k] / n[k - 1])))
-            result["crossover"][f"{name}_{key[:-2]}"] = cross
+        fmm_keys = [k for k in methods if k.startswith("fmm")]
+        # wall: against the direct sum on all threads; cpu: CPU seconds, direct on one thread
+        # (the measure of work the shared cores' load disturbs least)
+        for basis, direct_key, suffix in (("wall", methods[len(thread_counts) - 1], "_s"),
+                                          ("cpu", "direct_1t_s", "_cpu_s")):
+            direct = np.array([r[direct_key[:-2] + suffix] for r in mine])
+            for key in fmm_keys:
+                ratio = np.log(np.array([r[key[:-2] + suffix] for r in mine]) / direct)
+                cross = None
+                for k in range(1, len(n)):
+                    if ratio[k - 1] > 0 >= ratio[k]:  # log-log interpolation of the sign change
+                        w = ratio[k - 1] / (ratio[k - 1] - ratio[k])
+                        cross = float(np.exp(np.log(n[k - 1]) + w * np.log(n[k] / n[k - 1])))
+                result["crossover"][f"{name}_{key[:-2]}_{basis}"] = cross
     echo("scaling exponents 1e4 -> 3e4 beads (time ~ n^p): " + ", ".join(
         f"{k} {v:.2f}" for k, v in result["exponents"].items()))
-    echo(f"crossover (FMM faster than direct on {thread_counts[-1]} thread(s)) at n = " + ", ".join(
+    echo(f"crossover (FMM faster than direct; wall: on {thread_counts[-1]} thread(s), cpu: CPU "
+         f"seconds on 1) at n = " + ", ".join(
         f"{k} {v:.3g}" if v else f"{k} none in range" for k, v in result["crossover"].items()))
     biggest = max(sizes)
-    for method in ("direct",) + (("fmm",) if have_fmm else ()):
+    for method in ("none", "direct") + (("fmm",) if have_fmm else ()):
         result["peak_memory_MiB"][method] = _peak_memory(biggest, RPY, method)
-    echo(f"peak resident memory of one {biggest}-bead RPY product (whole process): " + ", ".join(
+    echo(f"peak resident memory of one {biggest}-bead RPY product (whole process; none: "
+         f"without the product): " + ", ".join(
         f"{k} {v:.0f} MiB" for k, v in result["peak_memory_MiB"].items()))
     return result
 
