@@ -136,7 +136,7 @@ def test_fmm_without_fmm3dpy_is_a_one_line_error_and_auto_falls_back(monkeypatch
         mobility_product(positions, forces, GAMMA0, a, OSEEN, "fmm")
     assert "\n" not in str(error.value) and "fmm3dpy" in str(error.value)
     assert not summation.fmm_available()
-    monkeypatch.setitem(summation.CROSSOVER_BEADS, OSEEN, 10)  # "auto" would pick the FMM
+    monkeypatch.setitem(summation.CROSSOVER_BEADS, OSEEN, {1e-3: 10, 1e-6: 10})  # "auto": FMM
     assert choose_method(len(positions), OSEEN) == "direct"
     auto = mobility_product(positions, forces, GAMMA0, a, OSEEN, "auto")
     assert np.array_equal(auto, mobility_product(positions, forces, GAMMA0, a, OSEEN))
@@ -145,9 +145,16 @@ def test_fmm_without_fmm3dpy_is_a_one_line_error_and_auto_falls_back(monkeypatch
 
 
 def test_auto_switches_at_the_crossover_and_eps_follows_the_krylov_tolerance():
+    for kind in (OSEEN, RPY):
+        table = summation.CROSSOVER_BEADS[kind]
+        assert summation.crossover(kind, 1e-3) == table[1e-3] == summation.crossover(kind, 0.1)
+        assert summation.crossover(kind, 1e-6) == table[1e-6]
+        assert table[1e-3] < summation.crossover(kind, 1e-4) < table[1e-6]  # log interpolation
+        assert summation.crossover(kind, 1e-9) > table[1e-6]  # a tighter FMM costs more
     threshold = summation.crossover(OSEEN)
     assert choose_method(threshold - 1, OSEEN, fmm=True) == "direct"
     assert choose_method(threshold, OSEEN, fmm=True) == "fmm"
+    assert choose_method(threshold, OSEEN, 1e-3, fmm=True) == "fmm"
     assert choose_method(threshold, OSEEN, fmm=False) == "direct"
     assert choose_method(10**7, FREE_DRAINING, fmm=True) == "direct"
     assert fmm_eps(1e-5) == pytest.approx(1e-6)

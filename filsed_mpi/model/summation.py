@@ -19,8 +19,9 @@ products"): direct summation, numba-parallel over target beads, or a fast multip
   than ``2a`` are then corrected directly, overlap tensor minus far tensor, found by a cell list.
   ``eps`` is FMM3D's requested relative precision; measured relative errors are below it
   (docs/numerics.md). No ``n x n`` array exists on either path.
-- ``"auto"``: direct below ``crossover(kind)`` beads, FMM from there on where ``fmm3dpy``
-  imports, else direct (``choose_method``).
+- ``"auto"``: direct below ``crossover(kind, eps)`` beads (measured: 26 000 Oseen, 30 000 RPY
+  at eps 1e-3; 60 000 and 80 000 at 1e-6), FMM from there on where ``fmm3dpy`` imports, else
+  direct (``choose_method``).
 
 Error budget: a Krylov solve to relative tolerance ``tol`` should use ``eps = fmm_eps(tol)`` =
 ``0.1 tol`` (clipped to ``[1e-12, 1e-3]``), so the product's error stays a tenth of the solve's.
@@ -34,10 +35,13 @@ from .mobility import FREE_DRAINING, OSEEN, RPY
 METHODS = ("direct", "fmm", "auto")
 #: FMM precision used when none is given (relative; measured errors in docs/numerics.md).
 DEFAULT_EPS = 1e-6
-#: Bead counts from which FMM beats the direct sum at eps = 1e-6, measured on this 2-core
-#: machine (direct on 2 threads, FMM3D single-threaded): docs/numerics.md, "Fast mobility
-#: products" (``python -m filsed_mpi bench --products``).
-CROSSOVER_BEADS = {OSEEN: 12000, RPY: 12000}
+#: Bead counts from which FMM3D beats the direct sum, by kind and FMM precision, measured on
+#: the 2-core project machine under load (direct with 2 threads set, which bought nothing there;
+#: FMM3D's wheel is serial): docs/numerics.md, "Fast mobility products",
+#: ``python -m filsed_mpi bench --products``. Between and beyond the two precisions the
+#: crossover is interpolated linearly in log(eps) (clipped at eps = 1e-3). On T free cores the
+#: direct sum is up to T x faster and the crossover correspondingly later: measure there.
+CROSSOVER_BEADS = {OSEEN: {1e-3: 26000, 1e-6: 60000}, RPY: {1e-3: 30000, 1e-6: 80000}}
 
 #: Below this many beads the direct sum runs on one thread: a product there takes under ~10 ms,
 #: and waking a second thread on a busy core cost 8-30 ms per product here (measured at 300
@@ -71,16 +75,21 @@ def fmm_available() -> bool:
     return True
 
 
-def crossover(kind) -> int | None:
-    """Bead count from which ``"auto"`` uses the FMM (None: never, free draining)."""
-    return CROSSOVER_BEADS.get(kind)
+def crossover(kind, eps=DEFAULT_EPS) -> int | None:
+    """Bead count from which ``"auto"`` uses the FMM at precision ``eps`` (None: never, free
+    draining)."""
+    table = CROSSOVER_BEADS.get(kind)
+    if table is None:
+        return None
+    (loose, n_loose), (tight, n_tight) = sorted(table.items(), reverse=True)
+    w = (np.log(max(min(eps, loose), 1e-15)) - np.log(loose)) / (np.log(tight) - np.log(loose))
+    return int(round(n_loose + w * (n_tight - n_loose)))
 
 
-def choose_method(n: int, kind, fmm=None) -> str:
-    """``"direct"`` or ``"fmm"``: what ``method="auto"`` does for ``n`` beads of ``kind``.
-
-    ``fmm``: whether the FMM is available (None: try the import)."""
-    threshold = crossover(kind)
+def choose_method(n: int, kind, eps=DEFAULT_EPS, fmm=None) -> str:
+    """``"direct"`` or ``"fmm"``: what ``method="auto"`` does for ``n`` beads of ``kind`` at
+    FMM precision ``eps``. ``fmm``: whether the FMM is available (None: try the import)."""
+    threshold = crossover(kind, eps)
     if threshold is None or n < threshold:
         return "direct"
     if fmm is None:
@@ -316,7 +325,7 @@ def mobility_product(positions, forces, gamma0, a, kind, method="direct", eps=DE
     positions = np.ascontiguousarray(positions, dtype=float)
     forces = np.ascontiguousarray(forces, dtype=float)
     if method == "auto":
-        method = choose_method(len(positions), kind)
+        method = choose_method(len(positions), kind, eps)
     if method == "fmm" and kind != FREE_DRAINING:
         return fmm_product(positions, forces, gamma0, a, kind, eps)
     out = np.empty_like(forces)

@@ -231,13 +231,15 @@ def _peak_memory(n: int, kind: int, method: str) -> float:
     """Peak resident memory (MiB) of a fresh process doing one ``n``-bead product (``method``
     ``"none"``: the same process without the product, the imports' and the arrays' share)."""
     code = (
-        "import resource, numpy as np\n"
+        "import numpy as np\n"
         "from filsed_mpi.tools.bench import cloud_beads\n"
         "from filsed_mpi.model.summation import mobility_product\n"
         f"p, a = cloud_beads({n // 30}, 30, 10.0 * ({n} / 9000) ** (1 / 3), 0)\n"
         "f = np.random.default_rng(1).normal(size=p.shape)\n"
         + ("" if method == "none" else f"mobility_product(p, f, 5.0, a, {kind}, {method!r})\n")
-        + "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+        # VmHWM, not ru_maxrss: Linux keeps ru_maxrss across exec (the bench's own peak)
+        + "print([int(l.split()[1]) for l in open('/proc/self/status')"
+          " if l.startswith('VmHWM')][0] / 1024)\n")
     result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                             text=True, timeout=600)
     return float(result.stdout.split()[-1])
@@ -321,12 +323,19 @@ def products(sizes=(300, 1000, 3000, 10000, 20000, 30000), echo=print) -> dict:
     echo(f"crossover (FMM faster than direct; wall: on {thread_counts[-1]} thread(s), cpu: CPU "
          f"seconds on 1) at n = " + ", ".join(
         f"{k} {v:.3g}" if v else f"{k} none in range" for k, v in result["crossover"].items()))
-    biggest = max(sizes)
-    for method in ("none", "direct") + (("fmm",) if have_fmm else ()):
-        result["peak_memory_MiB"][method] = _peak_memory(biggest, RPY, method)
-    echo(f"peak resident memory of one {biggest}-bead RPY product (whole process; none: "
-         f"without the product): " + ", ".join(
-        f"{k} {v:.0f} MiB" for k, v in result["peak_memory_MiB"].items()))
+    result["peak_memory_MiB"] = {n: peak_memory(n, echo) for n in sorted({30000, max(sizes)})}
+    return result
+
+
+def peak_memory(n: int = 30000, echo=print) -> dict:
+    """``_peak_memory`` of each method for ``n`` beads (RPY)."""
+    from ..model.mobility import RPY
+    from ..model.summation import fmm_available
+
+    methods = ("none", "direct") + (("fmm",) if fmm_available() else ())
+    result = {method: _peak_memory(n, RPY, method) for method in methods}
+    echo(f"peak resident memory of one {n}-bead RPY product (whole process; none: without "
+         f"the product): " + ", ".join(f"{k} {v:.0f} MiB" for k, v in result.items()))
     return result
 
 
