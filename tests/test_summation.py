@@ -174,3 +174,30 @@ def test_runner_threads_per_rank_serial_and_override():
         assert set_kernel_threads(1) == 1 == numba.get_num_threads()
     finally:
         numba.set_num_threads(before)
+
+
+@pytest.mark.mpi
+def test_runner_threads_split_the_cores_that_unbound_ranks_share(tmp_path):
+    """Two unbound ranks (``--bind-to none``) see the same cores and split them; bound to
+    their own cores (Open MPI's default for 2 ranks) each keeps its own."""
+    import os
+    import subprocess
+
+    script = tmp_path / "threads.py"
+    script.write_text(
+        "import os\n"
+        "from mpi4py import MPI\n"
+        "from filsed_mpi.sweep.runner import threads_per_rank\n"
+        "print('RESULT', len(os.sched_getaffinity(0)), threads_per_rank(MPI.COMM_WORLD))\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for binding in ("none", "core") if len(os.sched_getaffinity(0)) >= 2 else ("none",):
+        result = subprocess.run(["mpirun", "--bind-to", binding, "-n", "2", sys.executable,
+                                 str(script)], capture_output=True, text=True, timeout=120,
+                                env=dict(os.environ, PYTHONPATH=root))
+        assert result.returncode == 0, result.stderr
+        rows = [line.split()[1:] for line in result.stdout.splitlines()
+                if line.startswith("RESULT")]
+        assert len(rows) == 2
+        for cores, threads in rows:
+            expected = max(1, int(cores) // 2) if binding == "none" else int(cores)
+            assert int(threads) == expected, (binding, rows)
