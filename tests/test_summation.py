@@ -188,7 +188,11 @@ def test_runner_threads_split_the_cores_that_unbound_ranks_share(tmp_path):
         "import os\n"
         "from mpi4py import MPI\n"
         "from filsed_mpi.sweep.runner import threads_per_rank\n"
-        "print('RESULT', len(os.sched_getaffinity(0)), threads_per_rank(MPI.COMM_WORLD))\n")
+        "comm = MPI.COMM_WORLD\n"
+        "mine = (len(os.sched_getaffinity(0)), threads_per_rank(comm))\n"
+        "rows = comm.gather(mine)\n"
+        "if comm.Get_rank() == 0:\n"
+        "    print('\\n'.join(f'RESULT {c} {t}' for c, t in rows), flush=True)\n")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     for binding in ("none", "core") if len(os.sched_getaffinity(0)) >= 2 else ("none",):
         result = subprocess.run(["mpirun", "--bind-to", binding, "-n", "2", sys.executable,
