@@ -24,7 +24,8 @@ products"): direct summation, numba-parallel over target beads, or a fast multip
   direct (``choose_method``).
 
 Error budget: a Krylov solve to relative tolerance ``tol`` should use ``eps = fmm_eps(tol)`` =
-``0.1 tol`` (clipped to ``[1e-12, 1e-3]``), so the product's error stays a tenth of the solve's.
+``0.1 tol`` (clipped to ``[1e-12, 1e-3]``): the product's error, measured at 0.01-0.03 eps, is
+then a few thousandths of the solve's.
 """
 import numba
 import numpy as np

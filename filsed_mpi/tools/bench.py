@@ -8,6 +8,9 @@
    are their per-step cost (measured here, in the same run) times the steps they need.
 3. A single filament from straight to its steady shape at ``1e-4`` (``B = 1, 200, 1000``).
 4. Numba compile time of a first ``simulate`` call, cold (empty cache) and cached.
+5. ``bench --products`` only (``run_products``): seconds per mobility product of
+   model/summation.py, direct (1 and all threads) and FMM (eps 1e-3, 1e-6) against the bead
+   count, the FMM's error against the direct sum, crossovers, exponents, peak memory.
 
 Timings are best-of-``repeat`` wall times on one core (``OPENBLAS_NUM_THREADS=1``).
 """
