@@ -84,6 +84,11 @@ def test_cell_list_finds_exactly_the_pairs_closer_than_the_cutoff():
     assert len(expected) > 1000
     assert np.array_equal(found, expected)
     assert near_pairs(positions[:1], cutoff).shape == (0, 2)
+    # beads spread over 1e9 cutoffs (wider cells then, no key overflow): the same pairs
+    far = positions.copy()
+    far[0] = (1e8, -1e8, 1e8)  # bead 0 far away: it had pairs, now none
+    expected_far = expected[(expected[:, 0] != 0)]
+    assert np.array_equal(near_pairs(far, cutoff), expected_far)
 
 
 @needs_fmm

@@ -184,19 +184,26 @@ def direct_product(positions, forces, gamma0, a, kind, out):
 
 @njit(cache=True)
 def _cell_keys(positions, cutoff):
-    """Integer cell coordinates ``(n, 3)`` of side ``cutoff``, their grid extents (with one
-    spare cell each way) and each bead's linear cell key (int64)."""
+    """Integer cell coordinates ``(n, 3)``, their grid extents (with one spare cell each way)
+    and each bead's linear cell key (int64). The cell side is ``cutoff``, or wider where the
+    beads spread over more than 2e5 cutoffs (so the keys cannot overflow; wider cells still
+    hold every pair closer than ``cutoff`` in neighbouring cells)."""
     n = positions.shape[0]
     low = np.empty(3)
+    span = 0.0
     for c in range(3):
         low[c] = positions[0, c]
+        high = positions[0, c]
         for i in range(n):
             low[c] = min(low[c], positions[i, c])
+            high = max(high, positions[i, c])
+        span = max(span, high - low[c])
+    side = max(cutoff, span / 2e5)
     cells = np.empty((n, 3), dtype=np.int64)
     extent = np.zeros(3, dtype=np.int64)
     for i in range(n):
         for c in range(3):
-            cells[i, c] = np.int64((positions[i, c] - low[c]) / cutoff) + 1
+            cells[i, c] = np.int64((positions[i, c] - low[c]) / side) + 1
             extent[c] = max(extent[c], cells[i, c] + 2)
     keys = np.empty(n, dtype=np.int64)
     for i in range(n):
