@@ -50,8 +50,8 @@ $(VIEW_STAMP): $(STAMP)
 	@touch $(VIEW_STAMP)
 
 $(FAST_STAMP): $(STAMP)
-	$(PY) -m pip install -q -e '.[test,fast]'
-	@touch $(FAST_STAMP)
+	@$(PY) -m pip install -q -e '.[test,fast]' && touch $(FAST_STAMP) || \
+	  echo "make: the optional fmm3dpy did not install; the FMM tests are skipped"
 
 test: install $(VIEW_STAMP) $(FAST_STAMP)
 	$(PY) -m pytest -q -m "not slurm"
