@@ -125,6 +125,10 @@ def _simulate_options(p):
                    help="saddle-point solve of the implicit step: dense LU, krylov (matrix-free "
                         "GMRES, tolerance rtol/100 of |M f|), or auto (default: Krylov from "
                         "240 beads and 3 filaments, dense otherwise; docs/numerics.md)")
+    n.add_argument("--summation", default="auto", choices=("direct", "fmm", "auto"),
+                   help="mobility products of the Krylov solver: direct (numba-parallel), fmm "
+                        "(FMM3D, optional package fmm3dpy) or auto (default: FMM from the "
+                        "measured crossover, about 3e4 beads, where fmm3dpy imports)")
     n.add_argument("--dt", type=float, default=None,
                    help=f"fixed time step in tau_c, > 0 (unset: adaptive for implicit, "
                         f"{DEFAULT_DT['inertial']:g} for inertial, {DEFAULT_DT['explicit']:g} "
@@ -160,30 +164,51 @@ def _stability_options(p):
 
 
 def _bench_options(p):
-    p.add_argument("--out", default="bench/bench.json", help="JSON file of the results")
-    p.add_argument("--mode", default="all", choices=("all", "krylov"),
+    p.add_argument("--out", default=None,
+                   help="JSON file of the results (default bench/bench.json; --mode krylov "
+                        "bench/krylov.json; --mode products bench/products.json)")
+    p.add_argument("--mode", default="all", choices=("all", "krylov", "products"),
                    help="all: the benchmarks of docs/numerics.md 'Performance'; krylov: dense "
                         "vs Krylov implicit step against the bead count (docs/numerics.md "
-                        "'Many filaments: the Krylov step')")
-    p.add_argument("--sizes", type=int, nargs="+", default=None,
-                   help="bead counts of --mode krylov, multiples of 30 (default: 60 ... 30000)")
+                        "'Many filaments: the Krylov step'); products: the mobility products, "
+                        "direct and FMM, against the bead count (docs/numerics.md 'Fast mobility "
+                        "products')")
+    p.add_argument("--products", action="store_true",
+                   help="the same as --mode products")
+    p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
+                   help="bead counts: --mode krylov multiples of 30, >= 60 (default 60 ... "
+                        "30000); --mode products each >= 30 (default 300 1000 3000 10000 20000 "
+                        "30000)")
     p.add_argument("--rtol", type=float, default=1e-3,
                    help="step tolerance of --mode krylov (sets the GMRES tolerance, rtol/100); "
                         "default 1e-3")
+
+
+def _threads_option(p):
+    p.add_argument("--threads", type=int, default=None, metavar="T",
+                   help="kernel threads per rank, >= 1 (default: the rank's cores over the "
+                        "ranks sharing them, docs/clusters.md)")
 
 
 def _run_options(p):
     p.add_argument("sweep_file", help="TOML sweep file (docs/clusters.md)")
     p.add_argument("--out", required=True, metavar="DIR", default=argparse.SUPPRESS,
                    help="sweep directory (required)")
+    _threads_option(p)
 
 
 def _default_options(p):
     p.add_argument("--out", default="filsed-default", metavar="DIR", help="sweep directory")
+    _threads_option(p)
 
 
 def _directory_option(p):
     p.add_argument("directory", metavar="DIR", help="sweep directory")
+
+
+def _resume_options(p):
+    _directory_option(p)
+    _threads_option(p)
 
 
 def _gather_options(p):
@@ -314,22 +339,34 @@ def stability(args) -> int:
 
 
 def bench(args) -> int:
+    mode = "products" if args.products else args.mode
+    if mode == "products":
+        from .tools.bench import run_products
+
+        if args.sizes is not None and min(args.sizes) < 30:
+            return _error("bench", f"--sizes must be >= 30 beads each, not {min(args.sizes)}")
+        out = args.out or "bench/products.json"
+        run_products(out_path=out, sizes=args.sizes)
+        print(f"wrote {out}")
+        return 0
     from .tools.bench import KRYLOV_SIZES, krylov_scaling, run_all
 
-    if getattr(args, "mode", "all") == "krylov":
+    if mode == "krylov":
         sizes = args.sizes or KRYLOV_SIZES
         if any(n < 60 or n % 30 for n in sizes):
             return _error("bench", "--sizes: bead counts must be multiples of 30, >= 60")
         if not 1e-10 <= args.rtol <= 0.1:
             return _error("bench", f"--rtol: must be in [1e-10, 0.1] (got {args.rtol:g})")
         results = krylov_scaling(sizes, rtol=args.rtol)
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as handle:
+        out = args.out or "bench/krylov.json"
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        with open(out, "w") as handle:
             json.dump(results, handle, indent=1)
-        print(f"wrote {args.out}")
+        print(f"wrote {out}")
         return 0
-    run_all(out_path=args.out)
-    print(f"wrote {args.out}")
+    out = args.out or "bench/bench.json"
+    run_all(out_path=out)
+    print(f"wrote {out}")
     return 0
 
 
@@ -349,15 +386,20 @@ def run(args) -> int:
         sweep = load_sweep(args.sweep_file)
     except SweepError as error:
         return _refuse_on_rank0(comm, "run", error)
-    return run_sweep(sweep, args.out, comm=comm, verbose=args.verbose)
+    if args.threads is not None and args.threads < 1:
+        return _refuse_on_rank0(comm, "run", f"--threads must be >= 1, not {args.threads}")
+    return run_sweep(sweep, args.out, comm=comm, verbose=args.verbose, threads=args.threads)
 
 
 def default(args) -> int:
     from .sweep.campaign import run_sweep, world
     from .sweep.spec import default_sweep
 
-    return run_sweep(default_sweep(), args.out, comm=world(), verbose=args.verbose,
-                     command="default")
+    comm = world()
+    if args.threads is not None and args.threads < 1:
+        return _refuse_on_rank0(comm, "default", f"--threads must be >= 1, not {args.threads}")
+    return run_sweep(default_sweep(), args.out, comm=comm, verbose=args.verbose,
+                     command="default", threads=args.threads)
 
 
 def resume(args) -> int:
@@ -368,7 +410,10 @@ def resume(args) -> int:
         sweep = stored_sweep(args.directory)
     except CampaignError as error:
         return _refuse_on_rank0(comm, "resume", error)
-    return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume")
+    if args.threads is not None and args.threads < 1:
+        return _refuse_on_rank0(comm, "resume", f"--threads must be >= 1, not {args.threads}")
+    return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume",
+                     threads=args.threads)
 
 
 def status(args) -> int:
@@ -455,7 +500,7 @@ COMMANDS = {
     "default": (_default_options, default, "run the default sweep (39 tasks; what make run does)",
                 "The default sweep: every scene at B = 10, 100, 1000 and four distances, "
                 "2-4 minutes on 2 cores (mpirun -n 2 python -m filsed_mpi default)."),
-    "resume": (_directory_option, resume, "continue the sweep in DIR",
+    "resume": (_resume_options, resume, "continue the sweep in DIR",
                "Continue the sweep stored in DIR (its sweep.toml): finished tasks are skipped, "
                "unfinished ones continue from their newest valid checkpoint."),
     "status": (_directory_option, status, "tasks done, unfinished, pending in DIR",

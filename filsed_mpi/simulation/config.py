@@ -21,6 +21,8 @@ CONTACT_MODES = ("stop", "repel")
 TRAJECTORY_MODES = ("every", "final", "none")
 #: How the implicit step solves its saddle point (``SimulationConfig.solver``).
 SOLVERS = ("dense", "krylov", "auto")
+#: How the Krylov step sums its mobility products (``SimulationConfig.summation``).
+SUMMATIONS = ("direct", "fmm", "auto")
 MAX_BEADS_PER_FILAMENT = 1000
 #: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
 #: filament (and pairs at d = 0.2 start in contact).
@@ -124,6 +126,13 @@ class SimulationConfig:
         (default): Krylov from ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads and
         ``KRYLOV_MIN_FILAMENTS`` filaments, dense otherwise (docs/numerics.md, "Many
         filaments: the Krylov step"). ``krylov`` is for the implicit scheme only.
+    summation : {"direct", "fmm", "auto"}
+        How the Krylov step sums its mobility products (``model.summation``): ``direct``
+        (numba-parallel over beads), ``fmm`` (FMM3D, the optional ``fmm3dpy``; precision a
+        tenth of the Krylov tolerance, ``summation.fmm_eps``) or ``auto`` (default: the FMM
+        from the measured crossover bead count where ``fmm3dpy`` imports, direct otherwise;
+        docs/numerics.md, "Fast mobility products"). The dense solver forms ``M`` itself and
+        ignores it.
     """
 
     scene: str = "single"
@@ -152,6 +161,7 @@ class SimulationConfig:
     kT: float = 0.0
     no_field: bool = False
     solver: str = "auto"
+    summation: str = "auto"
 
     @property
     def adaptive(self) -> bool:
@@ -210,6 +220,14 @@ class SimulationConfig:
         _choice("contact", self.contact, CONTACT_MODES)
         _choice("trajectory", self.trajectory, TRAJECTORY_MODES)
         _choice("solver", self.solver, SOLVERS)
+        _choice("summation", self.summation, SUMMATIONS)
+        if self.summation == "fmm":
+            from ..model.summation import FMM_MISSING, fmm_available
+            if self.solver == "dense":
+                raise ConfigError("summation", "fmm sums the products of the Krylov solver: "
+                                               "not with --solver dense")
+            if not fmm_available():
+                raise ConfigError("summation", FMM_MISSING)
         if self.solver == "krylov" and self.integrator != "implicit":
             raise ConfigError("solver", f"krylov is for the implicit scheme only (got "
                                         f"integrator {self.integrator!r})")

@@ -8,6 +8,9 @@
    are their per-step cost (measured here, in the same run) times the steps they need.
 3. A single filament from straight to its steady shape at ``1e-4`` (``B = 1, 200, 1000``).
 4. Numba compile time of a first ``simulate`` call, cold (empty cache) and cached.
+5. ``bench --products`` only (``run_products``): seconds per mobility product of
+   model/summation.py, direct (1 and all threads) and FMM (eps 1e-3, 1e-6) against the bead
+   count, the FMM's error against the direct sum, crossovers, exponents, peak memory.
 
 Timings are best-of-``repeat`` wall times on one core (``OPENBLAS_NUM_THREADS=1``).
 """
@@ -334,3 +337,161 @@ def krylov_scaling(sizes=KRYLOV_SIZES, rtol: float = 1e-3, echo=print,
          + ", ".join(f"{k} p = {v:.2f}" for k, v in exponents.items()))
     return {"rows": rows, "exponents": exponents, "rtol": rtol,
             "dense_skipped_from": dense_skipped_from}
+
+
+# --------------------------------------------------- fast mobility products (bench --products) --
+
+def cloud_beads(M: int, N: int, radius: float, seed: int, L: float = 1.0, jitter: float = 0.0):
+    """``(positions (M N, 3), a)``: ``M`` straight filaments of ``N`` beads (length ``L``, bond
+    ``b = L / (N - 1)``, ``a = b / 2``) perpendicular to ``z`` at random azimuth, centres
+    uniform in a sphere of ``radius`` (in ``L``); overlaps are allowed (a product does not
+    mind). ``jitter``: Gaussian displacement of each bead, in ``b`` (bonds then differ from
+    ``2a`` both ways, so RPY's overlap branch is met within chains too)."""
+    rng = np.random.default_rng(seed)
+    b = L / (N - 1)
+    centres = rng.normal(size=(M, 3))
+    centres *= (radius * rng.uniform(size=M) ** (1.0 / 3.0)
+                / np.linalg.norm(centres, axis=1))[:, None]
+    phi = rng.uniform(0.0, 2.0 * np.pi, size=M)
+    along = np.stack([np.cos(phi), np.sin(phi), np.zeros(M)], axis=1)
+    s = (np.arange(N) - 0.5 * (N - 1)) * b
+    positions = centres[:, None, :] + s[None, :, None] * along[:, None, :]
+    positions = positions.reshape(M * N, 3)
+    if jitter:
+        positions = positions + jitter * b * rng.normal(size=positions.shape)
+    return positions, 0.5 * b
+
+
+def _product_time(positions, forces, a, kind, method, eps, repeat):
+    """``(best wall s, CPU s of that run, velocities)`` of ``mobility_product``."""
+    from ..model.summation import mobility_product
+
+    mobility_product(positions[:50], forces[:50], 5.0, a, kind, method, eps)  # compile
+    best = (np.inf, np.inf)
+    for _ in range(repeat):
+        start, cpu = wallclock.perf_counter(), wallclock.process_time()
+        v = mobility_product(positions, forces, 5.0, a, kind, method, eps)
+        best = min(best, (wallclock.perf_counter() - start, wallclock.process_time() - cpu))
+    return best[0], best[1], v
+
+
+def _peak_memory(n: int, kind: int, method: str) -> float:
+    """Peak resident memory (MiB) of a fresh process doing one ``n``-bead product (``method``
+    ``"none"``: the same process without the product, the imports' and the arrays' share)."""
+    code = (
+        "import numpy as np\n"
+        "from filsed_mpi.tools.bench import cloud_beads\n"
+        "from filsed_mpi.model.summation import mobility_product\n"
+        f"p, a = cloud_beads({n // 30}, 30, 10.0 * ({n} / 9000) ** (1 / 3), 0)\n"
+        "f = np.random.default_rng(1).normal(size=p.shape)\n"
+        + ("" if method == "none" else f"mobility_product(p, f, 5.0, a, {kind}, {method!r})\n")
+        # VmHWM, not ru_maxrss: Linux keeps ru_maxrss across exec (the bench's own peak)
+        + "print([int(l.split()[1]) for l in open('/proc/self/status')"
+          " if l.startswith('VmHWM')][0] / 1024)\n")
+    result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                            text=True, timeout=600)
+    return float(result.stdout.split()[-1])
+
+
+def products(sizes=(300, 1000, 3000, 10000, 20000, 30000), echo=print) -> dict:
+    """Seconds per mobility product ``M F`` (model/summation.py) against the bead count: direct
+    on 1 and on all numba threads, FMM3D at eps 1e-3 and 1e-6 (its error against the direct
+    sum alongside), Oseen and RPY, on clouds of 30-bead filaments at the density of the
+    issue's 300-filament cloud of radius 10 L. Then the crossovers, the scaling exponents from
+    1e4 to 3e4 beads, and the peak memory of one 30 000-bead product of each method. Wall
+    times are best of 3 (1 from 1e4 beads), with the CPU seconds of that run and the machine's
+    1-minute load average beside them (the cores are shared). Below
+    ``summation.PARALLEL_MIN_BEADS`` the direct sum runs on one thread whatever is set."""
+    import numba
+
+    from ..model.mobility import RPY
+    from ..model.summation import fmm_available
+
+    have_fmm = fmm_available()
+    all_threads = numba.config.NUMBA_NUM_THREADS
+    thread_counts = sorted({1, all_threads})
+    before = numba.get_num_threads()
+    rows = []
+    try:
+        for n in sizes:
+            positions, a = cloud_beads(n // 30, 30, 10.0 * (n / 9000) ** (1 / 3), 0)
+            forces = np.random.default_rng(1).normal(size=positions.shape)
+            forces[:, 2] -= 1.0
+            repeat = 3 if n <= 3000 else 1
+            for kind, name in ((OSEEN, "oseen"), (RPY, "rpy")):
+                row = {"beads": len(positions), "kind": name, "load_1min": os.getloadavg()[0]}
+                for threads in thread_counts:
+                    numba.set_num_threads(threads)
+                    row[f"direct_{threads}t_s"], row[f"direct_{threads}t_cpu_s"], direct = \
+                        _product_time(positions, forces, a, kind, "direct", 0.0, repeat)
+                numba.set_num_threads(before)
+                pair_part = np.linalg.norm(direct - forces / 5.0)
+                for eps in ((1e-3, 1e-6) if have_fmm else ()):
+                    row[f"fmm_{eps:g}_s"], row[f"fmm_{eps:g}_cpu_s"], fmm = _product_time(
+                        positions, forces, a, kind, "fmm", eps, repeat)
+                    row[f"fmm_{eps:g}_error"] = float(np.linalg.norm(fmm - direct) / pair_part)
+                rows.append(row)
+                echo(f"{name:5} n={row['beads']:<6} direct " + " ".join(
+                    f"{t}t {row[f'direct_{t}t_s']:.4g} s" for t in thread_counts)
+                    + "".join(f"   fmm eps={e:g} {row[f'fmm_{e:g}_s']:.4g} s (error "
+                              f"{row[f'fmm_{e:g}_error']:.1e})"
+                              for e in ((1e-3, 1e-6) if have_fmm else ()))
+                    + f"   (load {row['load_1min']:.1f})")
+    finally:
+        numba.set_num_threads(before)
+    result = {"rows": rows, "threads": thread_counts, "fmm": have_fmm, "crossover": {},
+              "exponents": {}, "peak_memory_MiB": {}}
+    methods = [f"direct_{t}t_s" for t in thread_counts] + (
+        ["fmm_0.001_s", "fmm_1e-06_s"] if have_fmm else [])
+    for name in ("oseen", "rpy"):
+        mine = [r for r in rows if r["kind"] == name]
+        n = np.array([r["beads"] for r in mine], dtype=float)
+        big = n >= 1e4
+        for key in methods:
+            if big.sum() >= 2:
+                slope = np.polyfit(np.log(n[big]), np.log([r[key] for r in mine if
+                                                           r["beads"] >= 1e4]), 1)[0]
+                result["exponents"][f"{name}_{key[:-2]}"] = float(slope)
+        fmm_keys = [k for k in methods if k.startswith("fmm")]
+        # wall: against the direct sum on all threads; cpu: CPU seconds, direct on one thread
+        # (the measure of work the shared cores' load disturbs least)
+        for basis, direct_key, suffix in (("wall", methods[len(thread_counts) - 1], "_s"),
+                                          ("cpu", "direct_1t_s", "_cpu_s")):
+            direct = np.array([r[direct_key[:-2] + suffix] for r in mine])
+            for key in fmm_keys:
+                ratio = np.log(np.array([r[key[:-2] + suffix] for r in mine]) / direct)
+                cross = None
+                for k in range(1, len(n)):
+                    if ratio[k - 1] > 0 >= ratio[k]:  # log-log interpolation of the sign change
+                        w = ratio[k - 1] / (ratio[k - 1] - ratio[k])
+                        cross = float(np.exp(np.log(n[k - 1]) + w * np.log(n[k] / n[k - 1])))
+                result["crossover"][f"{name}_{key[:-2]}_{basis}"] = cross
+    echo("scaling exponents 1e4 -> 3e4 beads (time ~ n^p): " + ", ".join(
+        f"{k} {v:.2f}" for k, v in result["exponents"].items()))
+    echo(f"crossover (FMM faster than direct; wall: on {thread_counts[-1]} thread(s), cpu: CPU "
+         f"seconds on 1) at n = " + ", ".join(
+        f"{k} {v:.3g}" if v else f"{k} none in range" for k, v in result["crossover"].items()))
+    result["peak_memory_MiB"] = {n: peak_memory(n, echo) for n in sorted({30000, max(sizes)})}
+    return result
+
+
+def peak_memory(n: int = 30000, echo=print) -> dict:
+    """``_peak_memory`` of each method for ``n`` beads (RPY)."""
+    from ..model.mobility import RPY
+    from ..model.summation import fmm_available
+
+    methods = ("none", "direct") + (("fmm",) if fmm_available() else ())
+    result = {method: _peak_memory(n, RPY, method) for method in methods}
+    echo(f"peak resident memory of one {n}-bead RPY product (whole process; none: without "
+         f"the product): " + ", ".join(f"{k} {v:.0f} MiB" for k, v in result.items()))
+    return result
+
+
+def run_products(out_path=None, echo=print, sizes=None) -> dict:
+    """``bench --products``: the table of ``products`` into ``out_path`` (JSON)."""
+    result = products(echo=echo) if sizes is None else products(sizes, echo=echo)
+    if out_path:
+        os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
+        with open(out_path, "w") as handle:
+            json.dump(result, handle, indent=1)
+    return result
