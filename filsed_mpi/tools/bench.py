@@ -226,15 +226,17 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int | None = No
                  B: float = 100.0, dt: float = 0.01) -> dict:
     """One size, one solver, in this process: seconds per implicit step (BDF1 then BDF2 steps
     at ``dt`` tau_c; the mean over the BDF2 steps), one Oseen mobility product (the serial
-    direct sum, best of before and after the steps), the GMRES iterations, the
+    direct sum for dense, the step's own for Krylov; best of before and after the steps), the GMRES iterations, the
     preconditioner's cost, and the peak resident memory of the process.
 
-    ``solver``: ``dense``, ``krylov`` (direct sums) or ``krylov-METHOD``, the Krylov step with
-    ``model.summation.mobility_product(..., method=METHOD)`` (the summation branch's hook).
+    ``solver``: ``dense``, ``krylov`` (= ``krylov-direct``) or ``krylov-METHOD``, the Krylov step
+    with ``model.summation.mobility_product(..., method=METHOD)``, the product timed being the
+    one the step uses (dense: the serial direct sum ``mobility_times``, as a yardstick).
     """
     import resource
 
     from ..model.krylov import FilamentPreconditioner
+    from ..model.summation import fmm_eps, mobility_product as fast_product
     from ..simulation.integrators import ImplicitIntegrator
     from ..simulation.integrators.implicit import krylov_tolerance
     from ..simulation.system import FilamentSystem
@@ -245,24 +247,32 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int | None = No
     system = FilamentSystem(n_fil=n // N, N=N, B=B)
     positions = lattice_filaments(n // N, N)
     forces = np.array(system.external_forces)
-    out = np.empty_like(forces)
-    mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
+    # the product the step uses: the serial direct sum for dense (it forms M itself, the
+    # product is only the yardstick), model.summation's METHOD for krylov-METHOD (krylov:
+    # direct), at the FMM precision build_integrator gives it (a tenth of the Krylov tolerance)
+    method = solver.split("-", 1)[1] if solver.startswith("krylov-") else "direct"
+    eps = fmm_eps(krylov_tolerance(rtol))
+
+    def product_of(r, f):
+        if solver == "dense":
+            out = np.empty_like(f)
+            mobility_times(r, f, system.gamma0, system.a, OSEEN, out)
+            return out
+        return fast_product(r, f, system.gamma0, system.a, OSEEN, method=method, eps=eps)
+
+    product_of(positions, forces)
     loops = max(1, int(2e6 / n**2))
 
     def products():
         for _ in range(loops):
-            mobility_times(positions, forces, system.gamma0, system.a, OSEEN, out)
+            product_of(positions, forces)
 
     product = _best(products, 3 if n <= 7680 else 1) / loops
     mobility_product = None
-    if solver.startswith("krylov-"):
-        from ..model.summation import mobility_product as fast_product  # summation branch
-
-        method, eps = solver.split("-", 1)[1], krylov_tolerance(rtol)
-
+    if solver != "dense":
         def mobility_product(r):
-            return lambda f: fast_product(r, f, system.gamma0, system.a, OSEEN, method=method,
-                                          eps=eps)
+            r = np.ascontiguousarray(r)
+            return lambda f: product_of(r, f)
     integrator = ImplicitIntegrator(system, positions, order=2,
                                     solver="dense" if solver == "dense" else "krylov",
                                     krylov_tol=krylov_tolerance(rtol),
