@@ -16,7 +16,7 @@ from .scenes import SCENES
 from .fields import IDENTITY_OPTIONAL  # noqa: F401  (re-exported for sweep.spec)
 
 INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
-CONTACT_MODES = ("stop", "repel")
+CONTACT_MODES = ("stop", "repel", "ignore")
 #: Which samples' bead positions a run keeps (``SimulationConfig.trajectory``).
 TRAJECTORY_MODES = ("every", "final", "none")
 MAX_BEADS_PER_FILAMENT = 1000
@@ -24,6 +24,8 @@ MAX_BEADS_PER_FILAMENT = 1000
 #: filament (and pairs at d = 0.2 start in contact).
 MAX_PERTURBATION = 0.1
 MAX_SEED = 2**63 - 1
+#: Largest thermal energy, in F_e L (Peclet number 1/kT down to 1e-3).
+MAX_KT = 1e3
 
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
@@ -96,7 +98,9 @@ class SimulationConfig:
         interval shorter than ``2 dt`` makes the steps shorter than ``dt``.
     contact : {"stop", "repel"}
         What a contact of beads does (docs/model.md §2): ``stop`` ends the run as ``collide``;
-        ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on.
+        ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on;
+        ``ignore``: phantom beads, contacts are not checked (ideal chains in thermal
+        equilibrium, docs/thermal.md).
     steric_strength : float
         Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
         the external force pushes two beads into each other by ``a / steric_strength``
@@ -116,6 +120,14 @@ class SimulationConfig:
     seed : int
         Non-negative integer seed of the run's random numbers (``randomness.generator``: the
         seed and the other physical parameters together).
+    kT : float
+        Thermal energy in units of ``F_e L`` (Peclet number ``F_e L / kT = 1 / kT``), in
+        ``[0, MAX_KT]``. ``0`` (default): deterministic, no random number drawn. ``> 0``:
+        Brownian dynamics (``integrators.brownian``, docs/thermal.md): fixed ``dt``, ``order``
+        1, mobility ``rpy`` or ``none``, the implicit integrator, no pinned separation.
+    no_field : bool
+        No external force (equilibrium runs); ``F_e`` still sets the units (``tau_c``,
+        ``kappa = F_e L^2 / B``, ``kT``).
     """
 
     scene: str = "single"
@@ -141,6 +153,8 @@ class SimulationConfig:
     trajectory: str = "every"
     perturbation: float = 0.0
     seed: int = 0
+    kT: float = 0.0
+    no_field: bool = False
 
     @property
     def adaptive(self) -> bool:
@@ -181,7 +195,31 @@ class SimulationConfig:
         self._validate_sampling()
         self._validate_scene()
         self._validate_randomness()
+        self._validate_thermal()
         return self
+
+    def _validate_thermal(self) -> None:
+        if not isinstance(self.no_field, bool):
+            raise ConfigError("no_field", f"must be true or false (got {self.no_field!r})")
+        if isinstance(self.kT, bool) or not isinstance(self.kT, (int, float)) \
+                or not math.isfinite(self.kT) or not 0.0 <= self.kT <= MAX_KT:
+            raise ConfigError("kT", f"must be a number in [0, {MAX_KT:g}] F_e L (got {self.kT!r})")
+        if self.kT == 0.0:
+            return
+        if self.mobility == "oseen":
+            raise ConfigError("kT", "thermal noise needs a positive-definite mobility and Oseen "
+                                    "is indefinite below about 1.4 b: use --mobility rpy or none")
+        if self.integrator != "implicit":
+            raise ConfigError("kT", f"Brownian dynamics is overdamped: use the implicit "
+                                    f"integrator (got {self.integrator!r})")
+        if self.pin_separation:
+            raise ConfigError("kT", "the pinned separation is not implemented with noise")
+        if self.order != 1:
+            raise ConfigError("order", "kT > 0 takes first-order steps (BDF2 with noise is not a "
+                                       "standard scheme): give --order 1")
+        if self.dt is None:
+            raise ConfigError("dt", "kT > 0 takes fixed steps (the adaptive controller assumes a "
+                                    "smooth path): give --dt")
 
     def _validate_randomness(self) -> None:
         if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
@@ -300,7 +338,7 @@ class SimulationConfig:
             n_fil=scene.n_fil, N=self.N, B=float(self.B), L=float(self.L),
             gamma0=float(self.gamma0), force=self.force, mobility=self.mobility,
             pin_separation=bool(self.pin_separation), separation_target=separation,
-            bead_mass=self.bead_mass)
+            bead_mass=self.bead_mass, kT=float(self.kT), no_field=bool(self.no_field))
         if self.contact == "repel":
             stiffness = self.steric_strength * system.total_force / self.N / system.a
             system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})

@@ -15,15 +15,31 @@ Units on output: lengths in ``L``, velocities in ``L / tau_c``, angles in radian
 - ``v_x`` (scene III): ``v_1x - v_2x``, positive when the filaments approach.
 - ``separation``: closest centre-to-centre distance of beads of different filaments;
   ``com_separation``: distance of the centres of mass.
+
+Thermal runs (``kT > 0`` or ``no_field``; docs/thermal.md) add, per sample:
+
+- ``tangent_correlation``: mean cosine between consecutive bonds, over all filaments;
+- ``tangent_correlation_k``: mean ``t_i . t_{i+k}`` for ``k = 1 .. N-2`` (an array);
+- ``R_ee``: end-to-end distance of each filament;
+- ``com``: centre of mass of each filament in the laboratory frame, ``(n_fil, 3)``;
+- ``D_kirkwood``: ``(kT / N^2) sum_ij tr(M_ij) / 3`` at this configuration, and
+  ``D_constrained``: ``(kT / (3 N^2)) sum_c 1_c . M~ 1_c``, the same with the projected mobility
+  (the short-time centre-of-mass diffusion of the rigid-bond chain), per filament.
+
+``thermal_summary`` turns the series into the run's equilibrium results with their errors.
 """
 import numpy as np
 
+from ..model.brownian import projected_mobility_times
 from ..model.contacts import closest_interfilament_distance
+from ..model.mobility import mobility
 
 #: Units of every observable, for result files.
 UNITS = {
     "A": "L", "v": "L/tau_c", "D": "1", "tilt": "rad", "omega": "1/tau_c",
     "v_r": "L/tau_c", "v_x": "L/tau_c", "separation": "L", "com_separation": "L",
+    "tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee": "L", "com": "L",
+    "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
 }
 
 
@@ -68,10 +84,40 @@ def deformation_asymmetry(filament: np.ndarray, L: float) -> float:
     return float((delta_first - delta_last) / (delta_first + delta_last))
 
 
-def measure(scene, system, positions: np.ndarray, velocities: np.ndarray) -> dict:
+def thermal_observables(system, positions: np.ndarray, origin) -> dict:
+    """The per-sample thermal observables of the module docstring (``positions`` relative to
+    the frame at ``origin``, simulation units)."""
+    N, L = system.N, system.L
+    filaments = positions.reshape(system.n_fil, N, 3)
+    bonds = np.diff(filaments, axis=1)
+    t = bonds / np.linalg.norm(bonds, axis=2, keepdims=True)
+    by_k = np.array([np.mean(np.sum(t[:, :-k] * t[:, k:], axis=2)) for k in range(1, N - 1)])
+    unit_D = L**2 / system.tau_c
+    kirkwood, constrained = [], []
+    kT = system.thermal_energy
+    for f in filaments:
+        M = mobility(f, system.gamma0, system.a, system.mobility_kind)
+        kirkwood.append(kT * np.trace(M.reshape(N, 3, N, 3).sum(axis=(0, 2))) / (3 * N**2))
+        total = 0.0
+        for c in range(3):
+            ones = np.zeros(3 * N)
+            ones[c::3] = 1.0
+            total += ones @ projected_mobility_times(np.ascontiguousarray(f), ones, 1, N,
+                                                     system.gamma0, system.a,
+                                                     system.mobility_kind)
+        constrained.append(kT * total / (3 * N**2))
+    return {"tangent_correlation": float(by_k[0]), "tangent_correlation_k": by_k,
+            "R_ee": np.linalg.norm(filaments[:, -1] - filaments[:, 0], axis=1) / L,
+            "com": (filaments.mean(axis=1) + np.asarray(origin)) / L,
+            "D_kirkwood": np.array(kirkwood) / unit_D,
+            "D_constrained": np.array(constrained) / unit_D}
+
+
+def measure(scene, system, positions: np.ndarray, velocities: np.ndarray, origin=None) -> dict:
     """Every observable ``scene`` defines, at one state. Per-filament ones are arrays.
 
-    ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units.
+    ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units; ``origin`` is the
+    frame's position (thermal runs measure the centre of mass in the laboratory frame).
     """
     N, unit_v, tau_c = system.N, system.velocity_unit, system.tau_c
     filaments = positions.reshape(scene.n_fil, N, 3)
@@ -99,6 +145,9 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray) -> dic
     if "com_separation" in wanted:
         centres = filaments.mean(axis=1)
         values["com_separation"] = float(np.linalg.norm(centres[1] - centres[0])) / system.L
+    if getattr(system, "kT", 0.0) > 0.0 or getattr(system, "no_field", False):
+        values.update(thermal_observables(system, positions,
+                                          np.zeros(3) if origin is None else origin))
     return values
 
 
@@ -111,8 +160,8 @@ class ObservableSeries:
         self.times = []
         self.samples = []
 
-    def sample(self, time_tau_c: float, positions, velocities) -> dict:
-        values = measure(self.scene, self.system, positions, velocities)
+    def sample(self, time_tau_c: float, positions, velocities, origin=None) -> dict:
+        values = measure(self.scene, self.system, positions, velocities, origin)
         self.times.append(time_tau_c)
         self.samples.append(values)
         return values
@@ -131,3 +180,85 @@ class ObservableSeries:
         self.times = list(times)
         self.samples = [{name: np.asarray(arrays[name])[i] for name in names}
                         for i in range(len(times))]
+
+
+#: Fewest blocks a blocking level may have to count in ``blocked_mean``.
+MIN_BLOCKS = 16
+#: Units of the entries of ``thermal_summary`` (scalars and arrays).
+THERMAL_UNITS = {"tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee2": "L^2",
+                 "R_ee": "L", "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
+                 "D_short": "L^2/tau_c", "D_long": "L^2/tau_c", "msd_lag": "tau_c",
+                 "msd": "L^2", "samples": "1", "t_start": "tau_c", "bond_separation": "1"}
+
+
+def blocked_mean(x) -> tuple:
+    """``(mean, standard error)`` of a correlated series ``x`` (first axis: time) by blocking
+    (Flyvbjerg and Petersen 1989): neighbours are averaged pairwise until blocks are longer
+    than the correlation time; the error is the largest naive one over the levels that keep
+    at least ``MIN_BLOCKS`` blocks (the plateau, or an upper bound while it is not reached)."""
+    x = np.asarray(x, dtype=float)
+    mean = x.mean(axis=0)
+    if len(x) < 2:
+        return mean, np.full_like(mean, np.nan)
+    error = x.std(axis=0, ddof=1) / np.sqrt(len(x))
+    while len(x) >= 2 * MIN_BLOCKS:
+        half = len(x) // 2
+        x = 0.5 * (x[0:2 * half:2] + x[1:2 * half:2])
+        error = np.maximum(error, x.std(axis=0, ddof=1) / np.sqrt(len(x)))
+    return mean, error
+
+
+def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -> dict:
+    """Equilibrium results of a thermal run from its series (``ObservableSeries.arrays()`` of
+    the main run and of the Richardson shadow, or ``None``).
+
+    Time averages over the second half of the run (``t >= t_final / 2``), each with
+    ``NAME_error`` (blocking, ``blocked_mean``) and ``NAME_bias`` = main minus shadow average:
+    the shadow takes steps of ``2 dt`` on the same Brownian path, so for the first-order scheme
+    this is the leading weak (time-step) error of the main run. ``D_short`` and ``D_long``:
+    centre-of-mass diffusion ``<|dR|^2> / (6 tau)`` at the shortest lag (one sampling interval)
+    and at the longest (an eighth of the averaging window), from non-overlapping increments.
+    ``msd_lag``, ``msd``, ``msd_error``: the mean-square displacement against the lag.
+    """
+    t = np.asarray(main["t"])
+    keep = t >= 0.5 * t[-1]
+    out = {"samples": int(keep.sum()), "t_start": float(t[keep][0]) if keep.any() else 0.0}
+
+    def average(name, transform=lambda x: x):
+        values = transform(np.asarray(main[name])[keep])
+        mean, error = blocked_mean(values)
+        bias = np.full_like(mean, np.nan)
+        if shadow is not None and name in shadow and len(shadow[name]) == len(main[name]):
+            bias = mean - transform(np.asarray(shadow[name])[keep]).mean(axis=0)
+        return mean, error, bias
+
+    for name, key, transform in (("tangent_correlation", "tangent_correlation", None),
+                                 ("tangent_correlation_k", "tangent_correlation_k", None),
+                                 ("R_ee", "R_ee", lambda x: x.mean(axis=1)),
+                                 ("R_ee2", "R_ee", lambda x: (x**2).mean(axis=1)),
+                                 ("D_kirkwood", "D_kirkwood", lambda x: x.mean(axis=1)),
+                                 ("D_constrained", "D_constrained", lambda x: x.mean(axis=1))):
+        mean, error, bias = average(key, transform or (lambda x: x))
+        out[name], out[f"{name}_error"], out[f"{name}_bias"] = mean, error, bias
+    out["bond_separation"] = np.arange(1, len(np.atleast_1d(out["tangent_correlation_k"])) + 1)
+
+    com = np.asarray(main["com"])[keep]  # (samples, n_fil, 3)
+    lags, msd, msd_error = [], [], []
+    lag = 1
+    while len(com) // lag >= 8:
+        increments = com[lag::lag] - com[:-lag:lag]
+        squared = np.sum(increments**2, axis=2).mean(axis=1)
+        mean, error = blocked_mean(squared)
+        lags.append(lag * sampling_interval)
+        msd.append(float(mean))
+        msd_error.append(float(error))
+        lag *= 2
+    out["msd_lag"], out["msd"], out["msd_error"] = (np.array(lags), np.array(msd),
+                                                    np.array(msd_error))
+    for name, index in (("D_short", 0), ("D_long", -1)):
+        if lags:
+            out[name] = msd[index] / (6.0 * lags[index])
+            out[f"{name}_error"] = msd_error[index] / (6.0 * lags[index])
+        else:
+            out[name] = out[f"{name}_error"] = float("nan")
+    return out

@@ -109,7 +109,8 @@ class Simulation:
         self.system, self.scene, initial = config.build()
         self.integrator = build_integrator(config, self.system, initial)
         self.order = self.integrator.order
-        self.shadow = RichardsonShadow(build_integrator(config, self.system, initial),
+        self.shadow = RichardsonShadow(build_integrator(config, self.system, initial,
+                                                        partner=self.integrator),
                                        self.scene, self.system, self.order,
                                        config.error_estimate)
         self.control = StepController(config, self.system, self.order)
@@ -166,7 +167,7 @@ class Simulation:
     # ------------------------------------------------------------------ one macro step
     def _sample(self) -> None:
         main, time = self.integrator, self.time
-        values = self.series.sample(time, main.positions, main.velocities())
+        values = self.series.sample(time, main.positions, main.velocities(), main.origin)
         self.shadow.sample(time, main)
         self.sample_steps.append(main.iteration)
         positions = main.absolute_positions / self.system.L
@@ -188,7 +189,7 @@ class Simulation:
                 beads = first_contact(main, self.system)
                 if beads is not None:
                     return local_errors, beads
-            else:
+            elif self.config.contact == "repel":
                 check_repulsion(main, self.system)
         if self.shadow.step(H):
             self.report.solves += 1

@@ -236,7 +236,7 @@ class RichardsonShadow:
             self.position_errors.append(float("nan"))
             return
         shadow = self.integrator
-        self.series.sample(time, shadow.positions, shadow.velocities())
+        self.series.sample(time, shadow.positions, shadow.velocities(), shadow.origin)
         difference = main.absolute_positions - shadow.absolute_positions
         self.position_errors.append(
             largest_bead_norm(difference) / self.error_denominator / self.system.L)

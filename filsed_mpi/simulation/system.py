@@ -46,6 +46,11 @@ class FilamentSystem:
     steric_stiffness : float
         Stiffness of the steric repulsion between non-bonded beads (``model.contacts``), force
         per length; 0 switches it off (the default: the paper's model has no excluded volume).
+    kT : float
+        Thermal energy in units of ``F_e L`` (0: deterministic); ``thermal_energy`` is it in
+        simulation units.
+    no_field : bool
+        No external force; ``F_e`` still sets the units.
     """
 
     n_fil: int
@@ -59,6 +64,8 @@ class FilamentSystem:
     separation_target: tuple = (0.0, 0.0, 0.0)
     bead_mass: float | None = None
     steric_stiffness: float = 0.0
+    kT: float = 0.0
+    no_field: bool = False
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -123,7 +130,8 @@ class FilamentSystem:
         """Per-bead external force ``(0, 0, -F_e / N)``, shape ``(n, 3)``."""
         if "external" not in self._cache:
             forces = np.zeros((self.n_beads, 3))
-            forces[:, 2] = -self.total_force / self.N
+            if not self.no_field:
+                forces[:, 2] = -self.total_force / self.N
             forces.setflags(write=False)
             self._cache["external"] = forces
         return self._cache["external"]
@@ -144,6 +152,11 @@ class FilamentSystem:
         forces = self.external_forces.copy()
         steric_force(positions, self.n_fil, self.N, self.a, self.steric_stiffness, forces)
         return forces
+
+    @property
+    def thermal_energy(self) -> float:
+        """``kT`` in simulation units (force times length)."""
+        return self.kT * self.total_force * self.L
 
     def to_tau_c(self, t_sim: float) -> float:
         return t_sim / self.tau_c

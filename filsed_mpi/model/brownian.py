@@ -1,0 +1,205 @@
+"""Kernels of Brownian dynamics with rigid bonds (docs/thermal.md): noise, drift, metric force.
+
+The overdamped Langevin equation on the constraint manifold, in Ito form,
+
+    dr = [M~ (F + F_met) + kT div_s(M~)] dt + sqrt(2 kT) M~^(1/2) dW,
+
+with ``M~ = P M P^T = M - M G^T (G M G^T)^-1 G M`` the projected mobility, ``div_s`` the surface
+divergence (``(div_s M~)_i = Pi_jk d_k M~_ij``, ``Pi = I - G^T H^-1 G`` the Euclidean tangent
+projector and ``H = G G^T``) and ``F_met = -(kT/2) grad ln det H`` the metric pseudo-force
+(Fixman 1974), samples ``exp(-U/kT)`` with respect to *independent bond orientations* (the
+stiff-spring / free-bond measure). This module holds:
+
+- ``brownian_force``: the force ``f_B = sqrt(2 kT / dt) L^-T xi`` with ``M = L L^T``
+  (Cholesky), so that ``M f_B = sqrt(2 kT / dt) M^(1/2) xi`` has covariance ``2 kT M / dt``; the
+  saddle-point solve then projects it onto ``P M^(1/2) xi`` (covariance ``2 kT M~ / dt``);
+- ``metric_force``: ``kT sum_k (H^-1)_{k,k+1} grad(t_k . t_{k+1})``, O(N) per filament through
+  the two pivot sequences of the tridiagonal ``H`` (Pasquali and Morse 2002);
+- ``tangent_projection``, ``projected_mobility_times``, ``rfd_drift``: the random finite
+  difference ``(1/delta) [M~(r + delta/2 W_T) - M~(r - delta/2 W_T)] W_T``, ``W_T = Pi W``,
+  whose mean is ``div_s M~`` to ``O(delta^2)`` (Delong et al. 2014).
+
+One filament set without pinned separation (the Brownian integrator refuses it). Arrays in,
+arrays out; nothing here knows of files, configs or MPI.
+"""
+import numpy as np
+from numba import njit
+
+from .constraints import (constraint_jacobian_times, times_constraint_transpose,
+                          unit_bond_vectors)
+from .mobility import mobility_matrix
+
+
+@njit(cache=True)
+def metric_offdiagonal_inverse(c):
+    """``(H^-1)_{k,k+1}`` of the tridiagonal ``H`` (diagonal 2, off-diagonal ``-c_k``).
+
+    ``c`` has the ``m - 1`` off-diagonal cosines of an ``m x m`` ``H``. With the forward pivots
+    ``d_k = 2 - c_{k-1}^2 / d_{k-1}`` and the backward ones ``e_k = 2 - c_k^2 / e_{k+1}``,
+    ``(H^-1)_kk = 1 / (d_k + e_k - 2)`` and ``(H^-1)_{k,k+1} = c_k (H^-1)_{k+1,k+1} / d_k``:
+    O(m), no overflow (``H`` is diagonally dominant, every pivot is in ``[1, 2]``).
+    """
+    m = c.shape[0] + 1
+    d = np.empty(m)
+    e = np.empty(m)
+    d[0] = 2.0
+    for k in range(1, m):
+        d[k] = 2.0 - c[k - 1] * c[k - 1] / d[k - 1]
+    e[m - 1] = 2.0
+    for k in range(m - 2, -1, -1):
+        e[k] = 2.0 - c[k] * c[k] / e[k + 1]
+    out = np.empty(m - 1)
+    for k in range(m - 1):
+        diagonal_next = 1.0 / (d[k + 1] + e[k + 1] - 2.0)
+        out[k] = c[k] * diagonal_next / d[k]
+    return out
+
+
+@njit(cache=True)
+def log_det_metric(positions, n_fil, N):
+    """``sum_filaments ln det H`` with ``H = G G^T`` (the bond part), from the forward pivots."""
+    t = unit_bond_vectors(positions, n_fil, N)
+    total = 0.0
+    for f in range(n_fil):
+        k0 = f * (N - 1)
+        d = 2.0
+        total += np.log(d)
+        for k in range(1, N - 1):
+            c = (t[k0 + k - 1, 0] * t[k0 + k, 0] + t[k0 + k - 1, 1] * t[k0 + k, 1]
+                 + t[k0 + k - 1, 2] * t[k0 + k, 2])
+            d = 2.0 - c * c / d
+            total += np.log(d)
+    return total
+
+
+@njit(cache=True)
+def metric_force(positions, n_fil, N, kT, out):
+    """Add ``F_met = -(kT/2) grad ln det H`` to ``out`` ``(n, 3)`` (any bond lengths: the
+    gradient of the cosines is exact); returns ``out``."""
+    cosines = np.empty(max(N - 2, 1))
+    for f in range(n_fil):
+        start = f * N
+        for k in range(N - 2):
+            i = start + k + 1
+            ax = positions[i, 0] - positions[i - 1, 0]
+            ay = positions[i, 1] - positions[i - 1, 1]
+            az = positions[i, 2] - positions[i - 1, 2]
+            bx = positions[i + 1, 0] - positions[i, 0]
+            by = positions[i + 1, 1] - positions[i, 1]
+            bz = positions[i + 1, 2] - positions[i, 2]
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            cosines[k] = (ax * bx + ay * by + az * bz) / (la * lb)
+        weights = metric_offdiagonal_inverse(cosines[:N - 2])
+        for k in range(N - 2):
+            i = start + k + 1
+            w = kT * weights[k]
+            ax = positions[i, 0] - positions[i - 1, 0]
+            ay = positions[i, 1] - positions[i - 1, 1]
+            az = positions[i, 2] - positions[i - 1, 2]
+            bx = positions[i + 1, 0] - positions[i, 0]
+            by = positions[i + 1, 1] - positions[i, 1]
+            bz = positions[i + 1, 2] - positions[i, 2]
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            c = cosines[k]
+            # d c / d t_a and d c / d t_b (t_a = r_i - r_{i-1}, t_b = r_{i+1} - r_i)
+            ga0 = (bx / lb - c * ax / la) / la
+            ga1 = (by / lb - c * ay / la) / la
+            ga2 = (bz / lb - c * az / la) / la
+            gb0 = (ax / la - c * bx / lb) / lb
+            gb1 = (ay / la - c * by / lb) / lb
+            gb2 = (az / la - c * bz / lb) / lb
+            out[i - 1, 0] -= w * ga0
+            out[i - 1, 1] -= w * ga1
+            out[i - 1, 2] -= w * ga2
+            out[i, 0] += w * (ga0 - gb0)
+            out[i, 1] += w * (ga1 - gb1)
+            out[i, 2] += w * (ga2 - gb2)
+            out[i + 1, 0] += w * gb0
+            out[i + 1, 1] += w * gb1
+            out[i + 1, 2] += w * gb2
+    return out
+
+
+@njit(cache=True)
+def brownian_force(M, xi, scale):
+    """``scale * L^-T xi`` with ``M = L L^T`` (Cholesky; ``M`` must be positive definite), so
+    that ``M f = scale * L xi``: a velocity of covariance ``scale^2 M``. ``xi`` is ``(3n,)``;
+    returns ``(n, 3)``."""
+    lower = np.linalg.cholesky(M)
+    size = xi.shape[0]
+    y = np.empty(size)
+    for i in range(size - 1, -1, -1):  # back substitution with L^T
+        s = xi[i]
+        for j in range(i + 1, size):
+            s -= lower[j, i] * y[j]
+        y[i] = s / lower[i, i]
+    return (scale * y).reshape((size // 3, 3))
+
+
+@njit(cache=True)
+def tangent_projection(positions, v, n_fil, N):
+    """``Pi v = v - G^T H^-1 G v`` (Euclidean projection onto the tangent space of the bond
+    manifold at ``positions``); ``v`` and the result flat ``(3n,)``."""
+    t = unit_bond_vectors(positions, n_fil, N)
+    nb1 = N - 1
+    out = v.copy()
+    rhs = np.empty(nb1)
+    diag = np.empty(nb1)
+    off = np.empty(nb1)
+    for f in range(n_fil):
+        k0 = f * nb1
+        for j in range(nb1):
+            p = f * N + j
+            k = k0 + j
+            rhs[j] = (t[k, 0] * (v[3 * (p + 1)] - v[3 * p])
+                      + t[k, 1] * (v[3 * (p + 1) + 1] - v[3 * p + 1])
+                      + t[k, 2] * (v[3 * (p + 1) + 2] - v[3 * p + 2]))
+            diag[j] = 2.0
+            off[j] = 0.0
+            if j < nb1 - 1:
+                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
+        # Thomas algorithm on the symmetric tridiagonal H (diag 2, off-diagonal off)
+        for j in range(1, nb1):
+            w = off[j - 1] / diag[j - 1]
+            diag[j] -= w * off[j - 1]
+            rhs[j] -= w * rhs[j - 1]
+        rhs[nb1 - 1] /= diag[nb1 - 1]
+        for j in range(nb1 - 2, -1, -1):
+            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+        # out -= G^T mu: bond j pushes +t on bead j+1 and -t on bead j
+        for j in range(nb1):
+            p = f * N + j
+            k = k0 + j
+            for c in range(3):
+                out[3 * (p + 1) + c] -= rhs[j] * t[k, c]
+                out[3 * p + c] += rhs[j] * t[k, c]
+    return out
+
+
+@njit(cache=True)
+def projected_mobility_times(positions, v, n_fil, N, gamma0, a, kind):
+    """``M~ v = M v - M G^T (G M G^T)^-1 G M v`` at ``positions`` (``v`` flat ``(3n,)``)."""
+    n3 = v.shape[0]
+    M = np.empty((n3, n3))
+    mobility_matrix(positions, gamma0, a, kind, M)
+    Mv = M @ v
+    W = times_constraint_transpose(M, positions, n_fil, N, False)
+    GW = constraint_jacobian_times(positions, W, n_fil, N, False)
+    GMv = constraint_jacobian_times(positions, Mv.reshape((n3, 1)), n_fil, N, False)[:, 0]
+    tensions = np.linalg.solve(GW, GMv)
+    return Mv - W @ tensions
+
+
+@njit(cache=True)
+def rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind):
+    """Random finite difference ``(1/delta) [M~(r + delta/2 W_T) - M~(r - delta/2 W_T)] W_T``
+    with ``W_T = Pi W``; its mean over ``W ~ N(0, I)`` is ``div_s M~`` (module docstring).
+    ``W`` flat ``(3n,)``; returns ``(n, 3)`` (velocity per energy: multiply by kT)."""
+    n = positions.shape[0]
+    WT = tangent_projection(positions, W, n_fil, N)
+    shift = (0.5 * delta) * WT.reshape((n, 3))
+    plus = projected_mobility_times(positions + shift, WT, n_fil, N, gamma0, a, kind)
+    minus = projected_mobility_times(positions - shift, WT, n_fil, N, gamma0, a, kind)
+    return ((plus - minus) / delta).reshape((n, 3))

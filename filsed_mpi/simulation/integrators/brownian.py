@@ -1,0 +1,155 @@
+"""Brownian dynamics of inextensible filaments: the ``kT > 0`` step (docs/thermal.md).
+
+One step of ``dt`` from ``r`` (Ito, first weak order):
+
+1. forces ``F = F_e + F_met(r) + f_B``: the external force (zero with ``no_field``), the metric
+   pseudo-force of the rigid bonds and the Brownian force ``f_B = sqrt(2 kT/dt) L^-T xi``
+   (``M(r) = L L^T``, ``xi ~ N(0, I_3n)``; ``model.brownian``);
+2. the saddle point of ``model.velocity`` with bending taken by the trapezoidal rule,
+   ``u = M (F - K (r + theta dt u) + G^T lambda)``, ``G u = 0``, ``theta = 1/2``: on the quadratic
+   bending energy the trapezoidal rule keeps the stationary variance of every bending mode
+   exact at any ``dt`` (backward Euler would shrink a mode of rate ``lambda`` by
+   ``1 / (1 + lambda dt / 2)``), so the step stays unbound by ``1 / kappa`` *and* keeps the
+   statistics; ``M``, ``G`` at ``r``;
+3. the stochastic drift ``kT div_s M~`` by a random finite difference with its own
+   ``W ~ N(0, I_3n)`` (``model.brownian.rfd_drift``), added to the displacement:
+   ``r~ = r + dt (u + kT d)``;
+4. the closest-point projection onto the bonds. It supplies the normal part of the Ito drift
+   (the mean of ``-G^T H^-1 g(r~)``, ``g(r~) = (1/2) grad grad g : dr dr``), so only the
+   tangential part of ``d`` matters.
+
+Random numbers: one ``Generator`` (stream ``thermal`` of ``randomness.generator``), owned by
+the main integrator and its state part of ``state()``. The Richardson shadow (one step of
+``2 dt`` per two main steps) takes the *same* Brownian path, ``xi_H = (xi_1 + xi_2)/sqrt 2`` of
+the main's last two steps, and its own RFD direction from the same generator: main minus shadow
+per sample is a strong-error estimate, the difference of their time averages the weak
+time-step bias of the main run. A step that fails numerically is not retried (fixed steps):
+the run ends ``failed``.
+"""
+import numpy as np
+
+from ...model.brownian import brownian_force, metric_force, rfd_drift
+from ...model.mobility import mobility
+from ...model.velocity import constrained_velocity
+from .base import IntegrationFailure
+from .implicit import ImplicitIntegrator
+
+#: Generator state words of ``state()`` (PCG64: 128-bit state and increment, as uint64 pairs).
+_MASK = (1 << 64) - 1
+
+
+def generator_state(rng) -> np.ndarray:
+    """The PCG64 state of ``rng`` as six uint64 words (state hi, lo, inc hi, lo, has_uint32,
+    uinteger)."""
+    s = rng.bit_generator.state
+    state, inc = int(s["state"]["state"]), int(s["state"]["inc"])
+    return np.array([state >> 64, state & _MASK, inc >> 64, inc & _MASK,
+                     int(s["has_uint32"]), int(s["uinteger"])], dtype=np.uint64)
+
+
+def set_generator_state(rng, words) -> None:
+    """Restore what ``generator_state`` gave."""
+    w = [int(x) for x in np.asarray(words, dtype=np.uint64)]
+    rng.bit_generator.state = {"bit_generator": "PCG64",
+                               "state": {"state": (w[0] << 64) | w[1], "inc": (w[2] << 64) | w[3]},
+                               "has_uint32": w[4], "uinteger": w[5]}
+
+
+class BrownianIntegrator(ImplicitIntegrator):
+    """The Brownian step of the module docstring.
+
+    Parameters
+    ----------
+    system, positions
+        See ``Integrator``; ``system.thermal_energy`` is ``kT`` (simulation units).
+    rng : numpy.random.Generator, optional
+        The main integrator's generator (its state is saved with it).
+    partner : BrownianIntegrator, optional
+        For a shadow: the main integrator whose noise it reuses and whose generator it draws
+        its RFD directions from.
+    theta : float
+        Implicitness of bending (1/2 trapezoidal, default; 1 backward Euler).
+    drift, metric : bool
+        Switch the stochastic drift / the metric force off (only to show what they do,
+        docs/thermal.md).
+    """
+
+    name = "brownian"
+    order = 1
+    #: RFD step, in bonds.
+    rfd_delta = 1e-4
+
+    def __init__(self, system, positions, rng=None, partner=None, theta=0.5, drift=True,
+                 metric=True):
+        super().__init__(system, positions, order=1)
+        if (rng is None) == (partner is None):
+            raise ValueError("give either rng (main) or partner (shadow)")
+        self.rng = rng
+        self.partner = partner
+        self.theta = float(theta)
+        self.drift = drift
+        self.metric = metric
+        self.kT = system.thermal_energy
+        self.recent_noise = []  # the last two xi (main only), for the shadow
+
+    @property
+    def generator(self):
+        return self.rng if self.partner is None else self.partner.rng
+
+    def _noise(self, size):
+        if self.partner is None:
+            xi = self.generator.standard_normal(size)
+            self.recent_noise = (self.recent_noise + [xi])[-2:]
+            return xi
+        recent = self.partner.recent_noise
+        if len(recent) == 2:
+            return (recent[0] + recent[1]) / np.sqrt(2.0)
+        return self.generator.standard_normal(size)  # (no pair yet: an independent draw)
+
+    def step(self, dt: float) -> None:
+        m, r = self.system, self.positions
+        n3 = 3 * m.n_beads
+        xi = self._noise(n3)
+        W = self.generator.standard_normal(n3)
+        force = np.array(m.forces_without_bending(r), dtype=float)
+        if self.metric:
+            metric_force(r, m.n_fil, m.N, self.kT, force)
+        try:
+            M = mobility(r, m.gamma0, m.a, m.mobility_kind)
+            force += brownian_force(M, xi, np.sqrt(2.0 * self.kT / dt))
+            u, _ = self._solve_with(r, force, self.theta * dt)
+            displacement = dt * u
+            if self.drift:
+                displacement += (dt * self.kT) * rfd_drift(r, W, self.rfd_delta * m.b, m.n_fil,
+                                                           m.N, m.gamma0, m.a, m.mobility_kind)
+        except np.linalg.LinAlgError as error:
+            raise IntegrationFailure(f"Brownian step failed: {error}") from error
+        new_positions = r + displacement
+        self._project(new_positions)
+        self.local_error = float("nan")
+        self._accept(new_positions, dt)
+        self._velocity_cache = None
+
+    def _solve_with(self, r, force, h):
+        m = self.system
+        return constrained_velocity(r, r, h, m.kappa / m.b**3, force, m.n_fil, m.N, m.gamma0,
+                                    m.a, m.mobility_kind, False)
+
+    def state(self) -> dict:
+        state = super().state()
+        if self.partner is None:
+            state["thermal_generator"] = generator_state(self.rng)
+            noise = np.full((2, 3 * self.system.n_beads), np.nan)
+            for i, xi in enumerate(self.recent_noise):
+                noise[i] = xi
+            state["thermal_recent_noise"] = noise
+            state["thermal_recent_count"] = len(self.recent_noise)
+        return state
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        if self.partner is None:
+            set_generator_state(self.rng, state["thermal_generator"])
+            count = int(state["thermal_recent_count"])
+            noise = np.array(state["thermal_recent_noise"], dtype=float)
+            self.recent_noise = [noise[i].copy() for i in range(count)]

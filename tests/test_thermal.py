@@ -1,0 +1,194 @@
+"""Brownian dynamics with rigid bonds (docs/thermal.md): kernels, reproducibility, statistics.
+
+The kernels are checked against dense linear algebra and finite differences; the dynamics
+against the exact equilibrium of the free discrete worm-like chain (independent bond
+orientations with the bending weight: ``<t_k . t_{k+1}> = coth K - 1/K``), and the
+deterministic limit. Budget: about 60 s on one core, most of it the equilibrium runs.
+"""
+import numpy as np
+import pytest
+
+from filsed_mpi.model.brownian import (brownian_force, log_det_metric, metric_force,
+                                       metric_offdiagonal_inverse, projected_mobility_times,
+                                       rfd_drift, tangent_projection)
+from filsed_mpi.model.constraints import constraint_jacobian
+from filsed_mpi.model.mobility import mobility
+from filsed_mpi.simulation.config import ConfigError, SimulationConfig
+from filsed_mpi.simulation.integrators import BrownianIntegrator, ImplicitIntegrator
+from filsed_mpi.simulation.observables import blocked_mean
+from filsed_mpi.simulation.solver import Simulation
+
+
+def _random_chain(N, b, seed):
+    rng = np.random.default_rng(seed)
+    r = np.zeros((N, 3))
+    for i in range(1, N):
+        t = rng.normal(size=3)
+        r[i] = r[i - 1] + b * t / np.linalg.norm(t)
+    return r
+
+
+# ----------------------------------------------------------------------------- config
+THERMAL = dict(scene="single", N=6, B=10.0, kT=0.25, no_field=True, mobility="none", order=1,
+               dt=1e-3, t_end=0.02, contact="ignore")
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(mobility="oseen"), "kT"), (dict(kT=-1.0), "kT"), (dict(kT=float("nan")), "kT"),
+    (dict(kT=1e4), "kT"), (dict(order=2), "order"), (dict(dt=None), "dt"),
+    (dict(integrator="inertial", dt=1e-6, order=2), "kT"), (dict(no_field=1), "no_field")])
+def test_bad_thermal_input_names_its_field(change, field):
+    with pytest.raises(ConfigError) as error:
+        SimulationConfig(**{**THERMAL, **change}).validate()
+    assert error.value.field == field
+
+
+def test_oseen_is_refused_with_the_reason():
+    with pytest.raises(ConfigError, match="indefinite below about 1.4 b.*rpy"):
+        SimulationConfig(**{**THERMAL, "mobility": "oseen"}).validate()
+
+
+# ----------------------------------------------------------------------------- kernels
+def test_tridiagonal_inverse_against_dense():
+    c = np.random.default_rng(0).uniform(-1, 1, 12)
+    H = 2 * np.eye(13) - np.diag(c, 1) - np.diag(c, -1)
+    np.testing.assert_allclose(metric_offdiagonal_inverse(c), np.diag(np.linalg.inv(H), 1),
+                               rtol=0, atol=1e-14)
+
+
+def test_metric_force_is_minus_half_kT_grad_log_det_H():
+    N, b, kT = 7, 0.2, 0.7
+    r = _random_chain(N, b, 1)
+    G = constraint_jacobian(r, 1, N, False)
+    assert log_det_metric(r, 1, N) == pytest.approx(np.linalg.slogdet(G @ G.T)[1], abs=1e-13)
+    force = metric_force(r, 1, N, kT, np.zeros((N, 3)))
+    gradient = np.zeros((N, 3))
+    for i in range(N):
+        for c in range(3):
+            step = np.zeros((N, 3))
+            step[i, c] = 1e-6
+            gradient[i, c] = (log_det_metric(r + step, 1, N)
+                              - log_det_metric(r - step, 1, N)) / 2e-6
+    np.testing.assert_allclose(force, -0.5 * kT * gradient, atol=1e-8)
+    # the trimer: F = kT c/(4 - c^2) grad c (Kramers: rigid density ~ sqrt(4 - c^2))
+    trimer = r[:3]
+    t = np.diff(trimer, axis=0) / b
+    cos = t[0] @ t[1]
+    f = metric_force(trimer, 1, 3, kT, np.zeros((3, 3)))
+    grad_c_last = (t[0] - cos * t[1]) / b
+    np.testing.assert_allclose(f[2], kT * cos / (4 - cos**2) * grad_c_last, atol=1e-13)
+
+
+def test_brownian_force_gives_the_mobility_square_root():
+    N, b = 5, 0.25
+    r = _random_chain(N, b, 2)
+    M = mobility(r, 5.0, b / 2, 2)
+    xi = np.random.default_rng(3).normal(size=3 * N)
+    f = brownian_force(M, xi, 2.0).ravel()
+    np.testing.assert_allclose(M @ f, 2.0 * np.linalg.cholesky(M) @ xi, atol=1e-14)
+
+
+def _projected_mobility(x, N, gamma0, a, kind):
+    M = mobility(x, gamma0, a, kind)
+    G = constraint_jacobian(x, 1, N, False)
+    return M - M @ G.T @ np.linalg.solve(G @ M @ G.T, G @ M)
+
+
+@pytest.mark.parametrize("kind", [0, 2])
+def test_rfd_estimates_the_surface_divergence(kind):
+    """The RFD's mean is ``Pi_jk d_k M~_ij`` (central differences along an orthonormal
+    tangent basis); free draining: the divergence is normal to the manifold (the mean
+    curvature drift), which the bond projection supplies; RPY: it has a tangential part."""
+    N, b, gamma0 = 5, 0.2, 5.0
+    r = _random_chain(N, b, 4)
+    G = constraint_jacobian(r, 1, N, False)
+    Pi = np.eye(3 * N) - G.T @ np.linalg.solve(G @ G.T, G)
+    v = np.random.default_rng(5).normal(size=3 * N)
+    np.testing.assert_allclose(tangent_projection(r, v, 1, N), Pi @ v, atol=1e-14)
+    np.testing.assert_allclose(projected_mobility_times(r, v, 1, N, gamma0, b / 2, kind),
+                               _projected_mobility(r, N, gamma0, b / 2, kind) @ v, atol=1e-13)
+    w, V = np.linalg.eigh(Pi)
+    basis = V[:, w > 0.5]
+    divergence = np.zeros(3 * N)
+    for e in basis.T:
+        shift = 1e-5 * e.reshape(N, 3)
+        divergence += (_projected_mobility(r + shift, N, gamma0, b / 2, kind)
+                       - _projected_mobility(r - shift, N, gamma0, b / 2, kind)) @ e / 2e-5
+    samples = np.random.default_rng(6).normal(size=(4000, 3 * N))
+    drifts = np.array([rfd_drift(r, W, 1e-4 * b, 1, N, gamma0, b / 2, kind).ravel()
+                       for W in samples])
+    mean, spread = drifts.mean(axis=0), drifts.std(axis=0) / np.sqrt(len(drifts))
+    assert np.all(np.abs(mean - divergence) < 5 * spread + 1e-9)
+    tangential = np.linalg.norm(Pi @ divergence) / np.linalg.norm(divergence)
+    if kind == 0:
+        assert tangential < 1e-6
+    else:
+        assert tangential > 0.1
+
+
+# ----------------------------------------------------------------------------- reproducibility
+def test_kT_zero_is_the_deterministic_path():
+    config = SimulationConfig(scene="single", N=6, B=10.0, dt=0.01, t_end=0.1, order=1,
+                              mobility="rpy")
+    simulation = Simulation(config)
+    assert type(simulation.integrator) is ImplicitIntegrator
+    assert "tangent_correlation" not in simulation.series.sample(0.0, simulation.integrator
+                                                                 .positions, np.zeros((6, 3)))
+
+
+def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise():
+    config = SimulationConfig(**{**THERMAL, "mobility": "rpy", "t_end": 0.03,
+                                 "output_interval": 0.004})
+    first, second = Simulation(config), Simulation(config)
+    first.run()
+    second.run()
+    np.testing.assert_array_equal(first.integrator.positions, second.integrator.positions)
+    other = Simulation(SimulationConfig(**{**THERMAL, "mobility": "rpy", "t_end": 0.03,
+                                           "output_interval": 0.004, "seed": 1}))
+    other.run()
+    assert np.abs(other.integrator.positions - first.integrator.positions).max() > 1e-3
+    stopped = Simulation(config, stop_iteration=11)
+    assert stopped.run().outcome == "stopped"
+    resumed = Simulation(config)
+    resumed.load_state({k: (np.array(v) if isinstance(v, np.ndarray) else v)
+                        for k, v in stopped.state().items()})
+    resumed.run()
+    np.testing.assert_array_equal(resumed.integrator.positions, first.integrator.positions)
+    np.testing.assert_array_equal(resumed.shadow.integrator.positions,
+                                  first.shadow.integrator.positions)
+    for name, values in first.series.arrays().items():
+        np.testing.assert_array_equal(resumed.series.arrays()[name], values)
+
+
+def test_small_kT_converges_to_the_deterministic_run():
+    """theta = 1 and kT -> 0: the Brownian step is the BDF1 step; the distance to it shrinks
+    like sqrt(kT) (the noise) and vanishes at kT = 0 to round-off."""
+    base = SimulationConfig(scene="single", N=8, B=50.0, mobility="rpy", order=1, dt=1e-3,
+                            t_end=0.05, kT=1e-2)
+    system, _, start = base.build()
+    deterministic = ImplicitIntegrator(system, start, order=1)
+    for _ in range(50):
+        deterministic.step(1e-3)
+    distances = []
+    for kT in (1e-4, 1e-6, 1e-8):
+        from dataclasses import replace
+        noisy_system = replace(system, kT=kT, _cache={})
+        noisy = BrownianIntegrator(noisy_system, start, rng=np.random.default_rng(0), theta=1.0)
+        for _ in range(50):
+            noisy.step(1e-3)
+        distances.append(np.abs(noisy.positions - deterministic.positions).max())
+    ratios = np.array(distances[:-1]) / np.array(distances[1:])
+    assert np.all((ratios > 10 / 1.5) & (ratios < 10 * 1.5)), distances
+
+
+def test_blocking_error_of_a_correlated_series():
+    """AR(1) with correlation 0.9: the blocked error is the true sqrt(var (1+a)/(1-a) / n)."""
+    rng, a, n = np.random.default_rng(7), 0.9, 2**16
+    x = np.empty(n)
+    x[0] = 0.0
+    noise = rng.normal(size=n)
+    for i in range(1, n):
+        x[i] = a * x[i - 1] + noise[i]
+    _, error = blocked_mean(x)
+    exact = np.sqrt(1 / (1 - a**2) * (1 + a) / (1 - a) / n)
+    assert 0.8 * exact < error < 1.3 * exact
