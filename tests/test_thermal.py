@@ -192,3 +192,29 @@ def test_blocking_error_of_a_correlated_series():
     _, error = blocked_mean(x)
     exact = np.sqrt(1 / (1 - a**2) * (1 + a) / (1 - a) / n)
     assert 0.8 * exact < error < 1.3 * exact
+
+
+def test_manifold_hessian_is_the_second_derivative_along_the_manifold():
+    """``v . A v = d^2/ds^2 U(project(r + s v))`` for tangent ``v``, U the bending energy plus
+    a constant external force; ``K`` alone is not."""
+    from filsed_mpi.model.bending import bending_energy, bending_stiffness
+    from filsed_mpi.model.brownian import manifold_hessian
+    from filsed_mpi.model.constraints import project_bond_lengths
+    N, b, kappa = 6, 0.2, 1.3
+    r = _random_chain(N, b, 8)
+    external = np.tile([0.0, 0.0, -0.4], (N, 1))
+    K = bending_stiffness(N, kappa, b)
+    force = external - K @ r
+    A = manifold_hessian(r, 1, N, kappa / b**3, force.ravel())
+    v = tangent_projection(r, np.random.default_rng(9).normal(size=3 * N), 1, N)
+
+    def energy(s):
+        x = r + s * v.reshape(N, 3)
+        assert project_bond_lengths(x, 1, N, b, 1e-15, 100) >= 0
+        return bending_energy(x, 1, N, kappa, b) - np.sum(external * x)
+
+    s = 1e-4
+    second = (energy(s) - 2 * energy(0.0) + energy(-s)) / s**2
+    assert v @ A @ v == pytest.approx(second, rel=1e-5)
+    quadratic = v @ np.kron(K, np.eye(3)) @ v
+    assert abs(quadratic - second) > 1e-2 * abs(second)

@@ -25,8 +25,8 @@ arrays out; nothing here knows of files, configs or MPI.
 import numpy as np
 from numba import njit
 
-from .constraints import (constraint_jacobian_times, times_constraint_transpose,
-                          unit_bond_vectors)
+from .constraints import (constraint_jacobian, constraint_jacobian_times,
+                          times_constraint_transpose, unit_bond_vectors)
 from .mobility import mobility_matrix
 
 
@@ -136,6 +136,117 @@ def brownian_force(M, xi, scale):
             s -= lower[j, i] * y[j]
         y[i] = s / lower[i, i]
     return (scale * y).reshape((size // 3, 3))
+
+
+@njit(cache=True)
+def metric_solve(positions, v, n_fil, N):
+    """``H^-1 G v`` (``H = G G^T``, bonds only) at ``positions``, ``v`` flat ``(3n,)``: the
+    Euclidean multipliers of ``v``; Thomas algorithm per filament."""
+    t = unit_bond_vectors(positions, n_fil, N)
+    nb1 = N - 1
+    out = np.empty(n_fil * nb1)
+    rhs = np.empty(nb1)
+    diag = np.empty(nb1)
+    off = np.empty(nb1)
+    for f in range(n_fil):
+        k0 = f * nb1
+        for j in range(nb1):
+            p = f * N + j
+            k = k0 + j
+            rhs[j] = (t[k, 0] * (v[3 * (p + 1)] - v[3 * p])
+                      + t[k, 1] * (v[3 * (p + 1) + 1] - v[3 * p + 1])
+                      + t[k, 2] * (v[3 * (p + 1) + 2] - v[3 * p + 2]))
+            diag[j] = 2.0
+            off[j] = 0.0
+            if j < nb1 - 1:
+                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
+        for j in range(1, nb1):
+            w = off[j - 1] / diag[j - 1]
+            diag[j] -= w * off[j - 1]
+            rhs[j] -= w * rhs[j - 1]
+        rhs[nb1 - 1] /= diag[nb1 - 1]
+        for j in range(nb1 - 2, -1, -1):
+            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+        out[k0:k0 + nb1] = rhs
+    return out
+
+
+@njit(cache=True)
+def manifold_hessian(positions, n_fil, N, bending_scale, force):
+    """The Hessian on the bond manifold of the energy whose force is ``force`` (flat, its
+    bending part ``-K r``): ``A = K - sum_k mu_k D^2 g_k`` with the Euclidean multipliers
+    ``mu = -H^-1 G force`` and ``D^2 g_k`` the curvature of bond ``k``'s constraint
+    (``(I - t t^T)/l`` on its two beads, with signs ``[[+, -], [-, +]]``). Dense ``(3n, 3n)``.
+
+    In tangent directions ``v`` it is ``d^2 U / ds^2`` along the manifold (the constraint
+    curvature times the tension that holds the force); ``K`` alone is the Hessian of the
+    quadratic form off the manifold, which differs from it by ``O(1 - cos theta)`` at a bend.
+    """
+    n = n_fil * N
+    A = np.zeros((3 * n, 3 * n))
+    for f in range(n_fil):
+        for i in range(N - 2):
+            # K = (kappa / b^3) D^T D, D the second difference, per coordinate
+            rows = (f * N + i, f * N + i + 1, f * N + i + 2)
+            weights = (1.0, -2.0, 1.0)
+            for x in range(3):
+                for y in range(3):
+                    w = bending_scale * weights[x] * weights[y]
+                    for c in range(3):
+                        A[3 * rows[x] + c, 3 * rows[y] + c] += w
+    mu = metric_solve(positions, force, n_fil, N)
+    t = unit_bond_vectors(positions, n_fil, N)
+    for f in range(n_fil):
+        for j in range(N - 1):
+            k = f * (N - 1) + j
+            p = f * N + j
+            dx = positions[p + 1, 0] - positions[p, 0]
+            dy = positions[p + 1, 1] - positions[p, 1]
+            dz = positions[p + 1, 2] - positions[p, 2]
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            # - mu_k D^2 g_k with mu_k = -(H^-1 G force)_k
+            scale = mu[k] / length
+            for c in range(3):
+                for e in range(3):
+                    block = scale * ((1.0 if c == e else 0.0) - t[k, c] * t[k, e])
+                    A[3 * p + c, 3 * p + e] += block
+                    A[3 * (p + 1) + c, 3 * (p + 1) + e] += block
+                    A[3 * p + c, 3 * (p + 1) + e] -= block
+                    A[3 * (p + 1) + c, 3 * p + e] -= block
+    return A
+
+
+@njit(cache=True)
+def brownian_velocity(positions, h, bending_scale, force, hessian, M, n_fil, N):
+    """The saddle point ``u = M (force - K r - h A u + G^T lambda)``, ``G u = 0`` with the
+    manifold Hessian ``A`` (``manifold_hessian``) implicit and the mobility ``M`` at
+    ``positions``; ``force`` flat ``(3n,)`` without bending. Returns ``u`` ``(n, 3)``."""
+    n = positions.shape[0]
+    n3 = 3 * n
+    W = times_constraint_transpose(M, positions, n_fil, N, False)
+    G = constraint_jacobian(positions, n_fil, N, False)
+    nc = G.shape[0]
+    size = n3 + nc
+    S = np.zeros((size, size))
+    S[:n3, :n3] = h * (M @ hessian)
+    for row in range(n3):
+        S[row, row] += 1.0
+    S[:n3, n3:] = -W
+    S[n3:, :n3] = G
+    total = force.copy()
+    for f in range(n_fil):
+        for i in range(N - 2):
+            for c in range(3):
+                p = f * N + i
+                w = bending_scale * (positions[p, c] - 2.0 * positions[p + 1, c]
+                                     + positions[p + 2, c])
+                total[3 * p + c] -= w
+                total[3 * (p + 1) + c] += 2.0 * w
+                total[3 * (p + 2) + c] -= w
+    rhs = np.zeros(size)
+    rhs[:n3] = M @ total
+    solution = np.linalg.solve(S, rhs)
+    return solution[:n3].reshape((n, 3))
 
 
 @njit(cache=True)

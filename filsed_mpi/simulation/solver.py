@@ -353,6 +353,21 @@ class Simulation:
         return {name: np.asarray(values[-1]).tolist() for name, values in arrays.items()
                 if name != "t"}
 
+    @property
+    def thermal(self) -> bool:
+        """A thermal run (``kT > 0`` or ``no_field``): it has the equilibrium results of
+        ``thermal_summary``."""
+        return self.config.kT > 0.0 or self.config.no_field
+
+    def thermal_summary(self) -> dict:
+        """Time averages over the second half with their statistical errors and time-step
+        biases (``observables.thermal_summary``); empty for a deterministic run."""
+        if not self.thermal:
+            return {}
+        from .observables import thermal_summary
+        shadow = self.shadow.series.arrays() if self.shadow.enabled else None
+        return thermal_summary(self.series.arrays(), shadow, self.config.sampling_interval)
+
     def final_errors(self) -> dict:
         """The error estimate at the last output (and ``position_error``), like the values."""
         return {name: np.asarray(values[-1]).tolist() for name, values in self.errors().items()}

@@ -58,7 +58,7 @@ import numpy as np
 
 from .. import code_version
 from .atomic import hdf5_image, write_bytes
-from ..simulation.observables import UNITS
+from ..simulation.observables import THERMAL_UNITS, UNITS
 
 #: The H5MD particles group of the filaments' beads.
 PARTICLES = "particles/filaments"
@@ -136,8 +136,32 @@ def run_file_image(simulation) -> bytes:
                                    data=simulation.integrator.velocities() / system.velocity_unit),
               "L/tau_c", legacy=True)
         _write_h5md(h5, simulation)
+        if simulation.thermal:
+            _write_thermal(h5.create_group("thermal"), simulation.thermal_summary())
 
     return hdf5_image(write, libver=LIBVER)
+
+
+def _thermal_unit(name: str) -> str:
+    for suffix in ("_error", "_bias"):
+        if name.endswith(suffix):
+            name = name[:-len(suffix)]
+    return THERMAL_UNITS.get(name, "1")
+
+
+def _write_thermal(group, summary: dict) -> None:
+    """The equilibrium results of a thermal run (docs/thermal.md), each with its unit;
+    ``NAME_error``: statistical (blocking), ``NAME_bias``: time step (main - shadow)."""
+    group.attrs["averaging"] = ("time average over t >= t_final/2; _error: standard error by "
+                                "blocking; _bias: main (dt) minus shadow (2 dt) average, the "
+                                "weak time-step error of the first-order scheme")
+    for name, value in summary.items():
+        _unit(group.create_dataset(name, data=np.asarray(value)), _thermal_unit(name))
+
+
+def _json_ready(value):
+    value = np.asarray(value)
+    return value.item() if value.ndim == 0 else value.tolist()
 
 
 def _unit(dataset, unit: str, legacy: bool = False):
@@ -310,4 +334,9 @@ def run_summary(simulation) -> dict:
         "reason": report.reason,
         "contact_time": None if np.isnan(report.contact_time) else report.contact_time,
         "code_version": code_version(),
+        **({"thermal": {name: _json_ready(value)
+                        for name, value in simulation.thermal_summary().items()},
+            "thermal_units": {name: _thermal_unit(name)
+                              for name in simulation.thermal_summary()}}
+           if simulation.thermal else {}),
     }

@@ -5,12 +5,16 @@ One step of ``dt`` from ``r`` (Ito, first weak order):
 1. forces ``F = F_e + F_met(r) + f_B``: the external force (zero with ``no_field``), the metric
    pseudo-force of the rigid bonds and the Brownian force ``f_B = sqrt(2 kT/dt) L^-T xi``
    (``M(r) = L L^T``, ``xi ~ N(0, I_3n)``; ``model.brownian``);
-2. the saddle point of ``model.velocity`` with bending taken by the trapezoidal rule,
-   ``u = M (F - K (r + theta dt u) + G^T lambda)``, ``G u = 0``, ``theta = 1/2``: on the quadratic
-   bending energy the trapezoidal rule keeps the stationary variance of every bending mode
-   exact at any ``dt`` (backward Euler would shrink a mode of rate ``lambda`` by
-   ``1 / (1 + lambda dt / 2)``), so the step stays unbound by ``1 / kappa`` *and* keeps the
-   statistics; ``M``, ``G`` at ``r``;
+2. the saddle point ``u = M (F - K r - theta dt A u + G^T lambda)``, ``G u = 0``,
+   ``theta = 1/2`` (``model.brownian.brownian_velocity``), ``A`` the Hessian of the energy *on
+   the manifold* (``K`` minus the constraint curvature times the tensions that hold the
+   forces, ``model.brownian.manifold_hessian``), ``M``, ``G`` at ``r``. For a quadratic energy
+   the trapezoidal (theta = 1/2) rule keeps the stationary covariance exact at any ``dt``
+   (backward Euler shrinks a mode of rate ``lambda`` by ``1 / (1 + lambda dt / 2)``), so the
+   step stays unbound by ``1 / kappa`` for stability and, to first order in the anharmonicity,
+   for the statistics. With ``K`` alone in place of ``A`` (the Hessian of the quadratic form
+   off the manifold) a bend of angle ``theta_b`` is mis-stiffened by ``1 - cos theta_b`` and
+   the statistics are off by ``~ 0.27 lambda dt`` (measured, docs/thermal.md);
 3. the stochastic drift ``kT div_s M~`` by a random finite difference with its own
    ``W ~ N(0, I_3n)`` (``model.brownian.rfd_drift``), added to the displacement:
    ``r~ = r + dt (u + kT d)``;
@@ -28,9 +32,9 @@ the run ends ``failed``.
 """
 import numpy as np
 
-from ...model.brownian import brownian_force, metric_force, rfd_drift
+from ...model.brownian import (brownian_force, brownian_velocity, manifold_hessian,
+                               metric_force, rfd_drift)
 from ...model.mobility import mobility
-from ...model.velocity import constrained_velocity
 from .base import IntegrationFailure
 from .implicit import ImplicitIntegrator
 
@@ -55,6 +59,13 @@ def set_generator_state(rng, words) -> None:
                                "has_uint32": w[4], "uinteger": w[5]}
 
 
+def stiffness_matrix(n_fil, N, scale):
+    """``K`` on all coordinates, ``(3n, 3n)``: the quadratic form alone (``hessian=False``)."""
+    from ...model.bending import bending_stiffness
+    K = bending_stiffness(N, scale, 1.0)
+    return np.kron(np.eye(n_fil), np.kron(K, np.eye(3)))
+
+
 class BrownianIntegrator(ImplicitIntegrator):
     """The Brownian step of the module docstring.
 
@@ -69,9 +80,9 @@ class BrownianIntegrator(ImplicitIntegrator):
         its RFD directions from.
     theta : float
         Implicitness of bending (1/2 trapezoidal, default; 1 backward Euler).
-    drift, metric : bool
-        Switch the stochastic drift / the metric force off (only to show what they do,
-        docs/thermal.md).
+    drift, metric, hessian : bool
+        Switch the stochastic drift / the metric force / the manifold Hessian (``K`` alone
+        instead) off: only to show what they do (docs/thermal.md).
     """
 
     name = "brownian"
@@ -80,7 +91,7 @@ class BrownianIntegrator(ImplicitIntegrator):
     rfd_delta = 1e-4
 
     def __init__(self, system, positions, rng=None, partner=None, theta=0.5, drift=True,
-                 metric=True):
+                 metric=True, hessian=True):
         super().__init__(system, positions, order=1)
         if (rng is None) == (partner is None):
             raise ValueError("give either rng (main) or partner (shadow)")
@@ -89,6 +100,7 @@ class BrownianIntegrator(ImplicitIntegrator):
         self.theta = float(theta)
         self.drift = drift
         self.metric = metric
+        self.hessian = hessian
         self.kT = system.thermal_energy
         self.recent_noise = []  # the last two xi (main only), for the shadow
 
@@ -114,10 +126,18 @@ class BrownianIntegrator(ImplicitIntegrator):
         force = np.array(m.forces_without_bending(r), dtype=float)
         if self.metric:
             metric_force(r, m.n_fil, m.N, self.kT, force)
+        bending = -np.einsum("ij,fjc->fic", m.stiffness, r.reshape(m.n_fil, m.N, 3))
+        scale = m.kappa / m.b**3
         try:
             M = mobility(r, m.gamma0, m.a, m.mobility_kind)
+            if self.hessian:
+                hessian = manifold_hessian(r, m.n_fil, m.N, scale,
+                                           (force + bending.reshape(-1, 3)).ravel())
+            else:
+                hessian = stiffness_matrix(m.n_fil, m.N, scale)
             force += brownian_force(M, xi, np.sqrt(2.0 * self.kT / dt))
-            u, _ = self._solve_with(r, force, self.theta * dt)
+            u = brownian_velocity(r, self.theta * dt, scale, force.ravel(), hessian, M,
+                                  m.n_fil, m.N)
             displacement = dt * u
             if self.drift:
                 displacement += (dt * self.kT) * rfd_drift(r, W, self.rfd_delta * m.b, m.n_fil,
@@ -129,11 +149,6 @@ class BrownianIntegrator(ImplicitIntegrator):
         self.local_error = float("nan")
         self._accept(new_positions, dt)
         self._velocity_cache = None
-
-    def _solve_with(self, r, force, h):
-        m = self.system
-        return constrained_velocity(r, r, h, m.kappa / m.b**3, force, m.n_fil, m.N, m.gamma0,
-                                    m.a, m.mobility_kind, False)
 
     def state(self) -> dict:
         state = super().state()
