@@ -314,3 +314,40 @@ def rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind):
     plus = projected_mobility_times(positions + shift, WT, n_fil, N, gamma0, a, kind)
     minus = projected_mobility_times(positions - shift, WT, n_fil, N, gamma0, a, kind)
     return ((plus - minus) / delta).reshape((n, 3))
+
+
+@njit(cache=True)
+def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_scale, n_fil, N,
+                          gamma0, a, kind, delta, metric, drift, hessian):
+    """One Brownian step's displacement before the bond projection (docs/thermal.md), fused:
+    metric force, Cholesky noise, the saddle point with the manifold Hessian (or ``K``)
+    implicit by ``theta``, and the RFD drift. ``external`` ``(n, 3)``: forces without bending
+    and noise; ``xi``, ``W`` flat ``(3n,)`` standard normal. Returns ``(n, 3)``."""
+    n = positions.shape[0]
+    n3 = 3 * n
+    force = external.copy()
+    if metric:
+        metric_force(positions, n_fil, N, kT, force)
+    flat = force.reshape(n3).copy()
+    if hessian:
+        with_bending = flat.copy()
+        for f in range(n_fil):
+            for i in range(N - 2):
+                for c in range(3):
+                    p = f * N + i
+                    w = bending_scale * (positions[p, c] - 2.0 * positions[p + 1, c]
+                                         + positions[p + 2, c])
+                    with_bending[3 * p + c] -= w
+                    with_bending[3 * (p + 1) + c] += 2.0 * w
+                    with_bending[3 * (p + 2) + c] -= w
+        A = manifold_hessian(positions, n_fil, N, bending_scale, with_bending)
+    else:
+        A = manifold_hessian(positions, n_fil, N, bending_scale, np.zeros(n3))
+    M = np.empty((n3, n3))
+    mobility_matrix(positions, gamma0, a, kind, M)
+    noise = brownian_force(M, xi, np.sqrt(2.0 * kT / dt)).reshape(n3)
+    u = brownian_velocity(positions, theta * dt, bending_scale, flat + noise, A, M, n_fil, N)
+    out = dt * u
+    if drift:
+        out += (dt * kT) * rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind)
+    return out

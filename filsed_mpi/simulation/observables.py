@@ -213,9 +213,10 @@ def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -
     the main run and of the Richardson shadow, or ``None``).
 
     Time averages over the second half of the run (``t >= t_final / 2``), each with
-    ``NAME_error`` (blocking, ``blocked_mean``) and ``NAME_bias`` = main minus shadow average:
-    the shadow takes steps of ``2 dt`` on the same Brownian path, so for the first-order scheme
-    this is the leading weak (time-step) error of the main run. ``D_short`` and ``D_long``:
+    ``NAME_error`` (blocking, ``blocked_mean``) and ``NAME_bias`` = shadow minus main average:
+    the shadow takes steps of ``2 dt`` on the same Brownian path, so for the first-order
+    scheme (weak error ``C dt``) this is the leading time-step error of the main run, and
+    ``NAME - NAME_bias`` the bias-corrected (extrapolated) value. ``D_short`` and ``D_long``:
     centre-of-mass diffusion ``<|dR|^2> / (6 tau)`` at the shortest lag (one sampling interval)
     and at the longest (an eighth of the averaging window), from non-overlapping increments.
     ``msd_lag``, ``msd``, ``msd_error``: the mean-square displacement against the lag.
@@ -229,7 +230,7 @@ def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -
         mean, error = blocked_mean(values)
         bias = np.full_like(mean, np.nan)
         if shadow is not None and name in shadow and len(shadow[name]) == len(main[name]):
-            bias = mean - transform(np.asarray(shadow[name])[keep]).mean(axis=0)
+            bias = transform(np.asarray(shadow[name])[keep]).mean(axis=0) - mean
         return mean, error, bias
 
     for name, key, transform in (("tangent_correlation", "tangent_correlation", None),

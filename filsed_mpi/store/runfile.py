@@ -151,10 +151,11 @@ def _thermal_unit(name: str) -> str:
 
 def _write_thermal(group, summary: dict) -> None:
     """The equilibrium results of a thermal run (docs/thermal.md), each with its unit;
-    ``NAME_error``: statistical (blocking), ``NAME_bias``: time step (main - shadow)."""
+    ``NAME_error``: statistical (blocking), ``NAME_bias``: time step (shadow - main)."""
     group.attrs["averaging"] = ("time average over t >= t_final/2; _error: standard error by "
-                                "blocking; _bias: main (dt) minus shadow (2 dt) average, the "
-                                "weak time-step error of the first-order scheme")
+                                "blocking; _bias: shadow (2 dt) minus main (dt) average, the "
+                                "weak time-step error of the first-order main run (value - bias: "
+                                "extrapolated to dt = 0)")
     for name, value in summary.items():
         _unit(group.create_dataset(name, data=np.asarray(value)), _thermal_unit(name))
 

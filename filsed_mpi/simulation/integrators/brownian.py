@@ -32,9 +32,7 @@ the run ends ``failed``.
 """
 import numpy as np
 
-from ...model.brownian import (brownian_force, brownian_velocity, manifold_hessian,
-                               metric_force, rfd_drift)
-from ...model.mobility import mobility
+from ...model.brownian import brownian_displacement
 from .base import IntegrationFailure
 from .implicit import ImplicitIntegrator
 
@@ -57,13 +55,6 @@ def set_generator_state(rng, words) -> None:
     rng.bit_generator.state = {"bit_generator": "PCG64",
                                "state": {"state": (w[0] << 64) | w[1], "inc": (w[2] << 64) | w[3]},
                                "has_uint32": w[4], "uinteger": w[5]}
-
-
-def stiffness_matrix(n_fil, N, scale):
-    """``K`` on all coordinates, ``(3n, 3n)``: the quadratic form alone (``hessian=False``)."""
-    from ...model.bending import bending_stiffness
-    K = bending_stiffness(N, scale, 1.0)
-    return np.kron(np.eye(n_fil), np.kron(K, np.eye(3)))
 
 
 class BrownianIntegrator(ImplicitIntegrator):
@@ -123,25 +114,11 @@ class BrownianIntegrator(ImplicitIntegrator):
         n3 = 3 * m.n_beads
         xi = self._noise(n3)
         W = self.generator.standard_normal(n3)
-        force = np.array(m.forces_without_bending(r), dtype=float)
-        if self.metric:
-            metric_force(r, m.n_fil, m.N, self.kT, force)
-        bending = -np.einsum("ij,fjc->fic", m.stiffness, r.reshape(m.n_fil, m.N, 3))
-        scale = m.kappa / m.b**3
         try:
-            M = mobility(r, m.gamma0, m.a, m.mobility_kind)
-            if self.hessian:
-                hessian = manifold_hessian(r, m.n_fil, m.N, scale,
-                                           (force + bending.reshape(-1, 3)).ravel())
-            else:
-                hessian = stiffness_matrix(m.n_fil, m.N, scale)
-            force += brownian_force(M, xi, np.sqrt(2.0 * self.kT / dt))
-            u = brownian_velocity(r, self.theta * dt, scale, force.ravel(), hessian, M,
-                                  m.n_fil, m.N)
-            displacement = dt * u
-            if self.drift:
-                displacement += (dt * self.kT) * rfd_drift(r, W, self.rfd_delta * m.b, m.n_fil,
-                                                           m.N, m.gamma0, m.a, m.mobility_kind)
+            displacement = brownian_displacement(
+                r, np.ascontiguousarray(m.forces_without_bending(r), dtype=float), xi, W, dt,
+                self.theta, self.kT, m.kappa / m.b**3, m.n_fil, m.N, m.gamma0, m.a,
+                m.mobility_kind, self.rfd_delta * m.b, self.metric, self.drift, self.hessian)
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"Brownian step failed: {error}") from error
         new_positions = r + displacement

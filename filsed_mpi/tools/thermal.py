@@ -1,0 +1,80 @@
+"""Equilibrium checks of the Brownian dynamics (docs/thermal.md): free chains, no field.
+
+``python -m filsed_mpi.tools.thermal [CASE ...]`` runs each case through ``Simulation`` (main
+at ``dt``, Richardson shadow at ``2 dt`` on the same Brownian path) and prints, per case, the
+consecutive-bond correlation with its statistical error, its time-step bias (shadow - main)
+and the bias-corrected value ``main - bias = 2 main - shadow`` against the exact ``coth K - 1/K``
+(``K = (N - 1) / (B kT)``), the same for ``<R_ee^2>`` against the exact discrete worm-like
+chain, the centre-of-mass diffusion (short- and long-time from the MSD, the configuration
+averages of the Kirkwood and the constrained short-time expressions) and the wall time.
+"""
+import sys
+import time as wallclock
+
+import numpy as np
+
+from ..simulation.config import SimulationConfig
+from ..simulation.solver import Simulation
+
+
+def bond_correlation(K: float) -> float:
+    """``<t_k . t_{k+1}>`` of the free discrete worm-like chain: ``coth K - 1/K``."""
+    return 1.0 / np.tanh(K) - 1.0 / K
+
+
+def end_to_end_squared(K: float, N: int) -> float:
+    """``<R^2> / L^2 = (1/n^2) [n + 2 sum_{i<j} c^(j-i)]``, ``n = N - 1`` bonds, in ``L^2``."""
+    c, n = bond_correlation(K), N - 1
+    pairs = sum((n - k) * c**k for k in range(1, n))
+    return (n + 2.0 * pairs) / n**2
+
+
+def equilibrium_config(N, K, mobility, dt, t_end, B=10.0, seed=0, sampling=None):
+    """A free chain without field at ``K = (N - 1) / (B kT)``."""
+    return SimulationConfig(scene="single", N=N, B=B, kT=(N - 1) / (B * K), no_field=True,
+                            mobility=mobility, order=1, dt=dt, t_end=t_end, contact="ignore",
+                            trajectory="none", seed=seed,
+                            output_interval=sampling if sampling else 10 * dt)
+
+
+def run_case(N, K, mobility, dt, t_end, **options) -> dict:
+    """One equilibrium run; its summary with the exact values and the wall time."""
+    config = equilibrium_config(N, K, mobility, dt, t_end, **options)
+    simulation = Simulation(config)
+    start = wallclock.perf_counter()
+    report = simulation.run()
+    summary = simulation.thermal_summary()
+    summary.update(outcome=report.outcome, wall_time=wallclock.perf_counter() - start,
+                   exact_c=bond_correlation(K), exact_R2=end_to_end_squared(K, N),
+                   steps=report.steps, solves=report.solves)
+    return summary
+
+
+def line(label, s) -> str:
+    c, ce, cb = s["tangent_correlation"], s["tangent_correlation_error"], s["tangent_correlation_bias"]
+    r, re_, rb = s["R_ee2"], s["R_ee2_error"], s["R_ee2_bias"]
+    return (f"{label}: c = {c:.4f} +- {ce:.4f} (bias {cb:+.4f}; corrected {c - cb:.4f}) exact "
+            f"{s['exact_c']:.4f} [{100 * (c / s['exact_c'] - 1):+.2f}%, corrected "
+            f"{100 * ((c - cb) / s['exact_c'] - 1):+.2f}%]; R2 = {r:.4f} +- {re_:.4f} (bias "
+            f"{rb:+.4f}) exact {s['exact_R2']:.4f} [{100 * (r / s['exact_R2'] - 1):+.2f}%, "
+            f"corrected {100 * ((r - rb) / s['exact_R2'] - 1):+.2f}%]; D_short "
+            f"{s['D_short']:.4g} +- {s['D_short_error']:.2g}, D_long {s['D_long']:.4g} +- "
+            f"{s['D_long_error']:.2g}, Kirkwood {s['D_kirkwood']:.4g}, constrained "
+            f"{s['D_constrained']:.4g} L^2/tau_c; {s['steps']} steps, {s['wall_time']:.1f} s "
+            f"({s['outcome']})")
+
+
+#: Named cases: (N, K, mobility, dt, t_end).
+CASES = {"N6-none": (6, 2.0, "none", 2.5e-4, 50.0), "N6-rpy": (6, 2.0, "rpy", 2.5e-4, 50.0),
+         "N20-rpy": (20, 5.0, "rpy", 2e-5, 2.0)}
+
+
+def main(argv=None) -> int:
+    names = (argv if argv is not None else sys.argv[1:]) or list(CASES)
+    for name in names:
+        print(line(name, run_case(*CASES[name])), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
