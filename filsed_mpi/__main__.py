@@ -104,7 +104,8 @@ def _simulate_options(p):
                    help="hold the centres of mass at their initial separation")
     g.add_argument("--contact", default="stop", choices=CONTACT_MODES,
                    help="stop: first contact of beads ends the run as collide; repel: steric "
-                        "repulsion between non-bonded beads, the run goes on")
+                        "repulsion between non-bonded beads, the run goes on; ignore: phantom "
+                        "beads (ideal chains in equilibrium, docs/thermal.md)")
     g.add_argument("--steric-strength", type=float, default=100.0,
                    help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one "
                         "bead's weight overlaps two beads by 1%% of a radius)")
@@ -115,6 +116,12 @@ def _simulate_options(p):
     g.add_argument("--seed", type=int, default=0,
                    help="integer >= 0 seeding the random numbers, with the other physical "
                         "parameters (simulation/randomness.py)")
+    g.add_argument("--kT", type=float, default=0.0,
+                   help="thermal energy in F_e L (Peclet number 1/kT), in [0, 1e3]; 0 "
+                        "(default): deterministic. > 0: Brownian dynamics (docs/thermal.md), "
+                        "needs --dt, --order 1 and --mobility rpy or none")
+    g.add_argument("--no-field", action="store_true",
+                   help="no external force (equilibrium runs); F_e still sets the units")
     n = p.add_argument_group("numerics (docs/numerics.md)")
     n.add_argument("--integrator", default="implicit", choices=INTEGRATOR_NAMES,
                    help="implicit (overdamped, adaptive), inertial (the paper's MD scheme) or "

@@ -218,3 +218,68 @@ def test_manifold_hessian_is_the_second_derivative_along_the_manifold():
     assert v @ A @ v == pytest.approx(second, rel=1e-5)
     quadratic = v @ np.kron(K, np.eye(3)) @ v
     assert abs(quadratic - second) > 1e-2 * abs(second)
+
+
+# ----------------------------------------------------------------------------- command line
+def test_cli_refuses_noise_with_oseen_in_one_line(capsys):
+    from filsed_mpi.__main__ import main
+    assert main(["simulate", "--kT", "0.1", "--order", "1", "--dt", "0.01"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--kT" in lines[0] and "rpy" in lines[0]
+
+
+def test_cli_thermal_run_reports_its_equilibrium_results_with_errors(tmp_path, capsys):
+    import json
+
+    import h5py
+    from filsed_mpi.__main__ import main
+    out = tmp_path / "run.h5"
+    assert main(["simulate", "--kT", "0.25", "--no-field", "--N", "6", "--B", "10",
+                 "--mobility", "rpy", "--order", "1", "--dt", "1e-3", "--t-end", "0.2",
+                 "--contact", "ignore", "--json", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    thermal = summary["thermal"]
+    for name in ("tangent_correlation", "R_ee2", "D_short", "D_kirkwood"):
+        assert np.isfinite(thermal[name]) and np.isfinite(thermal[f"{name}_error"])
+    assert np.isfinite(thermal["tangent_correlation_bias"])
+    assert len(thermal["tangent_correlation_k"]) == 4
+    assert summary["thermal_units"]["msd"] == "L^2"
+    with h5py.File(out, "r") as h5:
+        assert h5["thermal/tangent_correlation"].attrs["unit"] in ("1", b"1")
+        assert h5["thermal/msd_lag"].attrs["unit"] in ("tau_c", b"tau_c")
+        assert "tangent_correlation" in h5["timeseries"]
+
+
+# ----------------------------------------------------------------------------- equilibrium
+def _equilibrium_series(N, K, mobility, dt_over_tau_b, steps, measure, B=10.0, **options):
+    """Run the Brownian integrator of a free chain without field (K = (N-1)/(B kT)) for
+    ``steps`` steps of ``dt_over_tau_b`` bond diffusion times ``gamma0 b^2 / kT``; returns
+    ``measure(unit bond vectors)`` after each step past the first tenth."""
+    from filsed_mpi.simulation.randomness import generator
+    from filsed_mpi.tools.thermal import equilibrium_config
+    config = equilibrium_config(N, K, mobility, 1e-3, 1.0, B=B).validate()
+    system, _, start = config.build()
+    dt = dt_over_tau_b * system.gamma0 * system.b**2 / system.thermal_energy
+    integrator = BrownianIntegrator(system, start, rng=generator(config, "thermal"), **options)
+    values = []
+    for i in range(steps):
+        integrator.step(dt)
+        if i >= steps // 10:
+            t = np.diff(integrator.positions, axis=0) / system.b
+            values.append(measure(t))
+    return np.array(values)
+
+
+def test_rigid_trimer_samples_independent_bonds_with_the_metric_force():
+    """Kramers' trimer without bending: the rigid bonds alone weight the bond angle by
+    ``sqrt(1 - cos^2/4)`` (``<cos^2> = 0.3210``); with the metric force the bonds are
+    independent, ``<cos^2> = 1/3``. 2.5e5 steps, statistical error ~0.5 %; the same run
+    without the metric force gives 0.3228 +- 0.0017 (docs/thermal.md)."""
+    cos2 = _equilibrium_series(3, 1e-4, "none", 0.015, 250_000,
+                               lambda t: float(t[0] @ t[1]) ** 2, B=1e7)
+    mean, error = blocked_mean(cos2)
+    rigid = 0.3210210538742287  # int c^2 sqrt(1 - c^2/4) dc / int sqrt(1 - c^2/4) dc
+    assert error < 0.006 * mean
+    assert abs(mean - rigid) > 5 * error  # the test tells 1/3 from the rigid value
+    assert abs(mean - 1.0 / 3.0) < 0.01 / 3.0
+    assert abs(mean - 1.0 / 3.0) < 4 * error
