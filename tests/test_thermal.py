@@ -283,3 +283,24 @@ def test_rigid_trimer_samples_independent_bonds_with_the_metric_force():
     assert abs(mean - rigid) > 5 * error  # the test tells 1/3 from the rigid value
     assert abs(mean - 1.0 / 3.0) < 0.01 / 3.0
     assert abs(mean - 1.0 / 3.0) < 4 * error
+
+
+def test_free_chain_bond_correlations_and_end_to_end_distance():
+    """``N = 5``, ``K = 2``, free draining, ``lambda dt = 0.21``: ``<t_k . t_{k+1}>``,
+    ``<t_k . t_{k+2}>`` and ``<R^2>`` against the exact discrete worm-like chain (independent
+    bonds with the bending weight), within three standard errors. The statistical error here
+    is ~1 % (3.4 % for separation 2); the 1 % comparison with a 0.4 % error bar is the 1.5e6-step run of
+    docs/thermal.md (not in the suite's time budget). What this run does tell apart: the
+    implicit step with ``K`` alone (+5 %)."""
+    from filsed_mpi.tools.thermal import bond_correlation, end_to_end_squared
+
+    def measure(t):
+        return [np.mean(np.sum(t[:-1] * t[1:], axis=1)), np.mean(np.sum(t[:-2] * t[2:], axis=1)),
+                np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2]
+
+    values = _equilibrium_series(5, 2.0, "none", 0.0066, 200_000, measure)
+    mean, error = blocked_mean(values)
+    c = bond_correlation(2.0)
+    exact = np.array([c, c**2, end_to_end_squared(2.0, 5)])
+    assert np.all(error < np.array([0.015, 0.04, 0.015]) * exact)
+    assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)

@@ -71,9 +71,38 @@ CASES = {"N6-none": (6, 2.0, "none", 2.5e-4, 50.0), "N6-rpy": (6, 2.0, "rpy", 2.
 
 def main(argv=None) -> int:
     names = (argv if argv is not None else sys.argv[1:]) or list(CASES)
+    if names[0] == "--bench":
+        for N, dt in ((10, 1e-4), (30, 1e-4), (60, 1e-5)):
+            cost = step_cost(N, dt=dt)
+            ratio = cost["brownian"] / min(cost["deterministic"], cost["deterministic again"])
+            print(f"N = {N} rpy: deterministic BDF1 step {1e6 * cost['deterministic']:.0f} us "
+                  f"(again {1e6 * cost['deterministic again']:.0f}), Brownian step "
+                  f"{1e6 * cost['brownian']:.0f} us: {ratio:.2f} x", flush=True)
+        return 0
     for name in names:
         print(line(name, run_case(*CASES[name])), flush=True)
     return 0
+
+
+def step_cost(N=30, mobility="rpy", repeats=200, dt=1e-4) -> dict:
+    """Wall time per step (s) of the Brownian and the deterministic BDF1 step at the same
+    ``n``, measured side by side (``python -m filsed_mpi.tools.thermal --bench``)."""
+    from ..simulation.integrators import BrownianIntegrator, ImplicitIntegrator
+    from ..simulation.randomness import generator
+    config = SimulationConfig(scene="single", N=N, B=100.0, kT=1e-3, mobility=mobility,
+                              order=1, dt=dt, t_end=1.0)
+    system, _, start = config.validate().build()
+    brownian = BrownianIntegrator(system, start, rng=generator(config, "thermal"))
+    deterministic = ImplicitIntegrator(system, start, order=1)
+    out = {}
+    for name, integrator in (("deterministic", deterministic), ("brownian", brownian),
+                             ("deterministic again", deterministic)):
+        integrator.step(dt)  # compiled
+        begin = wallclock.perf_counter()
+        for _ in range(repeats):
+            integrator.step(dt)
+        out[name] = (wallclock.perf_counter() - begin) / repeats
+    return out
 
 
 if __name__ == "__main__":
