@@ -17,9 +17,11 @@ One step of ``dt`` from ``r`` (Ito, first weak order):
    the statistics are off by ``~ 0.27 lambda dt`` (measured, docs/thermal.md);
 3. the stochastic drift ``kT div_s M~`` by a random finite difference with its own
    ``W ~ N(0, I_3n)`` (``model.brownian.rfd_drift``), added to the displacement:
-   ``r~ = r + dt (u + kT d)``. For free draining ``div_s M~`` is normal to the manifold,
-   and the projection should supply it alone; measured, leaving the RFD out there biases
-   the bond correlation by +8 % (docs/thermal.md: not understood, so it stays in);
+   ``r~ = r + dt (u + kT d)``. For free draining ``div_s M~`` is normal to the manifold and
+   the projection alone gets the drift right; the RFD's normal part still matters: it puts
+   ``r~`` back on the manifold on average, so the projection does not shorten the tangential
+   noise (an ``O(dt / tau_b)`` effective-temperature error with a large constant: +8 % in
+   the bond correlation at ``dt = 0.0066 tau_b`` without it; docs/thermal.md);
 4. the closest-point projection onto the bonds. It supplies the normal part of the Ito drift
    (the mean of ``-G^T H^-1 g(r~)``, ``g(r~) = (1/2) grad grad g : dr dr``), so only the
    tangential part of ``d`` matters.
