@@ -98,7 +98,8 @@ class SimulationResult:
             if name == "t":
                 continue
             unit = UNITS.get(name.removesuffix("_error"), "L")
-            dims = ("time",) if np.ndim(values) == 1 else ("time", "filament")
+            dims = (THERMAL_DIMS.get(name.removesuffix("_error"))
+                    or (("time",) if np.ndim(values) == 1 else ("time", "filament")))
             variables[name] = (dims, values, {"units": unit})
         frames = trajectory["positions"].reshape(-1, n_fil, N, 3)
         if self.config.trajectory == "every":
@@ -116,6 +117,11 @@ class SimulationResult:
         attrs.update(outcome=self.report.outcome, reason=self.report.reason,
                      steps=self.report.steps)
         return xr.Dataset(variables, coords=coords, attrs=attrs)
+
+
+#: Dimensions of the thermal runs' series that are not ``(time,)`` or ``(time, filament)``.
+THERMAL_DIMS = {"tangent_correlation_k": ("time", "bond_separation"),
+                "com": ("time", "filament", "xyz")}
 
 
 class ProgressLine:

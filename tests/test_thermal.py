@@ -136,7 +136,7 @@ def test_kT_zero_is_the_deterministic_path():
                                                                  .positions, np.zeros((6, 3)))
 
 
-def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise():
+def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise(tmp_path):
     config = SimulationConfig(**{**THERMAL, "mobility": "rpy", "t_end": 0.03,
                                  "output_interval": 0.004})
     first, second = Simulation(config), Simulation(config)
@@ -149,9 +149,11 @@ def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise():
     assert np.abs(other.integrator.positions - first.integrator.positions).max() > 1e-3
     stopped = Simulation(config, stop_iteration=11)
     assert stopped.run().outcome == "stopped"
+    from filsed_mpi.store.checkpoint import load_checkpoint, write_checkpoint
+    path = str(tmp_path / "thermal.ckpt.h5")
+    write_checkpoint(path, stopped.state(), "task", config.as_dict())
     resumed = Simulation(config)
-    resumed.load_state({k: (np.array(v) if isinstance(v, np.ndarray) else v)
-                        for k, v in stopped.state().items()})
+    resumed.load_state(load_checkpoint(path, "task"))
     resumed.run()
     np.testing.assert_array_equal(resumed.integrator.positions, first.integrator.positions)
     np.testing.assert_array_equal(resumed.shadow.integrator.positions,
