@@ -163,24 +163,29 @@ def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise(tm
 
 
 def test_small_kT_converges_to_the_deterministic_run():
-    """theta = 1 and kT -> 0: the Brownian step is the BDF1 step; the distance to it shrinks
-    like sqrt(kT) (the noise) and vanishes at kT = 0 to round-off."""
+    """theta = 1: the Brownian step tends to the BDF1 step. The distance shrinks like
+    sqrt(kT) (the noise); at kT = 0 with ``K`` as the implicit operator it is the BDF1 step to
+    round-off (the manifold Hessian differs from ``K`` by the tensions' curvature term, an
+    O(dt^2) change of the deterministic step)."""
+    from dataclasses import replace
     base = SimulationConfig(scene="single", N=8, B=50.0, mobility="rpy", order=1, dt=1e-3,
                             t_end=0.05, kT=1e-2)
     system, _, start = base.build()
     deterministic = ImplicitIntegrator(system, start, order=1)
     for _ in range(50):
         deterministic.step(1e-3)
-    distances = []
-    for kT in (1e-4, 1e-6, 1e-8):
-        from dataclasses import replace
-        noisy_system = replace(system, kT=kT, _cache={})
-        noisy = BrownianIntegrator(noisy_system, start, rng=np.random.default_rng(0), theta=1.0)
+
+    def distance(kT, **options):
+        noisy = BrownianIntegrator(replace(system, kT=kT, _cache={}), start,
+                                   rng=np.random.default_rng(0), theta=1.0, **options)
         for _ in range(50):
             noisy.step(1e-3)
-        distances.append(np.abs(noisy.positions - deterministic.positions).max())
+        return np.abs(noisy.positions - deterministic.positions).max()
+
+    distances = [distance(kT) for kT in (1e-4, 1e-6, 1e-8)]
     ratios = np.array(distances[:-1]) / np.array(distances[1:])
     assert np.all((ratios > 10 / 1.5) & (ratios < 10 * 1.5)), distances
+    assert distance(0.0, hessian=False) < 1e-12
 
 
 def test_blocking_error_of_a_correlated_series():
