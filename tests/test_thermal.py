@@ -97,7 +97,7 @@ def _projected_mobility(x, N, gamma0, a, kind):
 @pytest.mark.parametrize("kind", [0, 2])
 def test_rfd_estimates_the_surface_divergence(kind):
     """The RFD's mean is ``Pi_jk d_k M~_ij`` (central differences along an orthonormal
-    tangent basis); free draining: the divergence is normal to the manifold (the mean
+    tangent basis), and ``normal_drift`` its normal part exactly; free draining: the divergence is normal to the manifold (the mean
     curvature drift), which the bond projection supplies; RPY: it has a tangential part."""
     N, b, gamma0 = 5, 0.2, 5.0
     r = _random_chain(N, b, 4)
@@ -119,6 +119,10 @@ def test_rfd_estimates_the_surface_divergence(kind):
                        for W in samples])
     mean, spread = drifts.mean(axis=0), drifts.std(axis=0) / np.sqrt(len(drifts))
     assert np.all(np.abs(mean - divergence) < 5 * spread + 1e-9)
+    from filsed_mpi.model.brownian import normal_drift
+    normal = normal_drift(r, mobility(r, gamma0, b / 2, kind), 1, N).ravel()
+    np.testing.assert_allclose(normal, divergence - Pi @ divergence,
+                               atol=1e-7 * np.linalg.norm(divergence))
     tangential = np.linalg.norm(Pi @ divergence) / np.linalg.norm(divergence)
     if kind == 0:
         assert tangential < 1e-6

@@ -349,5 +349,87 @@ def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_sca
     u = brownian_velocity(positions, theta * dt, bending_scale, flat + noise, A, M, n_fil, N)
     out = dt * u
     if drift:
-        out += (dt * kT) * rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind)
+        # the tangential part of div_s M~ by the RFD, the normal part exactly: the RFD's random
+        # normal part grows like n and pushes the point off the bonds (N = 60: 1.3 x the
+        # Brownian step), while its tangential part stays ~2 % of it
+        rfd = rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind).reshape(n3)
+        tangential = tangent_projection(positions, rfd, n_fil, N).reshape((n, 3))
+        out += (dt * kT) * (tangential + normal_drift(positions, M, n_fil, N))
+    return out
+
+
+@njit(cache=True)
+def _metric_solve_constraints(positions, rhs_in, n_fil, N):
+    """``H^-1 rhs`` for a vector ``rhs`` on the bonds (Thomas algorithm per filament)."""
+    t = unit_bond_vectors(positions, n_fil, N)
+    nb1 = N - 1
+    out = rhs_in.copy()
+    diag = np.empty(nb1)
+    off = np.empty(nb1)
+    for f in range(n_fil):
+        k0 = f * nb1
+        rhs = out[k0:k0 + nb1]
+        for j in range(nb1):
+            k = k0 + j
+            diag[j] = 2.0
+            off[j] = 0.0
+            if j < nb1 - 1:
+                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
+        for j in range(1, nb1):
+            w = off[j - 1] / diag[j - 1]
+            diag[j] -= w * off[j - 1]
+            rhs[j] -= w * rhs[j - 1]
+        rhs[nb1 - 1] /= diag[nb1 - 1]
+        for j in range(nb1 - 2, -1, -1):
+            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+    return out
+
+
+@njit(cache=True)
+def normal_drift(positions, M, n_fil, N):
+    """The normal part of ``div_s M~`` exactly: ``-G^T H^-1 (D^2 g : M~)`` (apply ``G`` to
+    ``Pi_jk d_k M~_ij`` and use ``G M~ = 0``), with ``M`` the mobility at ``positions``.
+    ``D^2 g_k : M~ = (1/l_k) (I - t t^T) : (M~_{k+1,k+1} - M~_{k+1,k} - M~_{k,k+1} + M~_{kk})``
+    needs only the blocks of neighbouring beads. Returns ``(n, 3)`` (multiply by kT)."""
+    n = positions.shape[0]
+    W = times_constraint_transpose(M, positions, n_fil, N, False)
+    GW = constraint_jacobian_times(positions, W, n_fil, N, False)
+    X = np.linalg.solve(GW, W.T.copy())
+    t = unit_bond_vectors(positions, n_fil, N)
+    nc = W.shape[1]
+    rhs = np.zeros(nc)
+    for f in range(n_fil):
+        for j in range(N - 1):
+            k = f * (N - 1) + j
+            p = f * N + j
+            dx = positions[p + 1, 0] - positions[p, 0]
+            dy = positions[p + 1, 1] - positions[p, 1]
+            dz = positions[p + 1, 2] - positions[p, 2]
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            total = 0.0
+            for c in range(3):
+                for e in range(3):
+                    weight = (1.0 if c == e else 0.0) - t[k, c] * t[k, e]
+                    if weight == 0.0:
+                        continue
+                    s = 0.0
+                    for (i, jj, sign) in ((p + 1, p + 1, 1.0), (p + 1, p, -1.0),
+                                          (p, p + 1, -1.0), (p, p, 1.0)):
+                        row = 3 * i + c
+                        col = 3 * jj + e
+                        value = M[row, col]
+                        for a_ in range(nc):
+                            value -= W[row, a_] * X[a_, col]
+                        s += sign * value
+                    total += weight * s
+            rhs[k] = total / length
+    mu = _metric_solve_constraints(positions, rhs, n_fil, N)
+    out = np.zeros((n, 3))
+    for f in range(n_fil):
+        for j in range(N - 1):
+            k = f * (N - 1) + j
+            p = f * N + j
+            for c in range(3):
+                out[p + 1, c] -= mu[k] * t[k, c]
+                out[p, c] += mu[k] * t[k, c]
     return out

@@ -15,8 +15,9 @@ One step of ``dt`` from ``r`` (Ito, first weak order):
    for the statistics. With ``K`` alone in place of ``A`` (the Hessian of the quadratic form
    off the manifold) a bend of angle ``theta_b`` is mis-stiffened by ``1 - cos theta_b`` and
    the statistics are off by ``~ 0.27 lambda dt`` (measured, docs/thermal.md);
-3. the stochastic drift ``kT div_s M~`` by a random finite difference with its own
-   ``W ~ N(0, I_3n)`` (``model.brownian.rfd_drift``), added to the displacement:
+3. the stochastic drift ``kT div_s M~``: its tangential part by a random finite difference
+   with its own ``W ~ N(0, I_3n)`` (``model.brownian.rfd_drift``, projected), its normal part
+   exactly (``model.brownian.normal_drift``), added to the displacement:
    ``r~ = r + dt (u + kT d)``. For free draining ``div_s M~`` is normal to the manifold and
    the projection alone gets the drift right; the RFD's normal part still matters: it puts
    ``r~`` back on the manifold on average, so the projection does not shorten the tangential
