@@ -127,7 +127,15 @@ class BrownianIntegrator(ImplicitIntegrator):
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"Brownian step failed: {error}") from error
         new_positions = r + displacement
-        self._project(new_positions)
+        try:
+            self._project(new_positions)
+        except IntegrationFailure as failure:
+            ratio = dt * self.kT / (m.gamma0 * m.b**2)
+            raise IntegrationFailure(
+                f"{failure}: the Brownian step is too large for the bonds (dt / tau_b = "
+                f"{ratio:.3g}, N dt / tau_b = {m.N * ratio:.3g}, tau_b = gamma0 b^2 / kT); "
+                f"nearly straight chains need N dt / tau_b below about 0.05 "
+                f"(docs/thermal.md)") from failure
         self.local_error = float("nan")
         self._accept(new_positions, dt)
         self._velocity_cache = None
