@@ -19,13 +19,13 @@ One step of ``dt`` from ``r`` (Ito, first weak order):
    with its own ``W ~ N(0, I_3n)`` (``model.brownian.rfd_drift``, projected), its normal part
    exactly (``model.brownian.normal_drift``), added to the displacement:
    ``r~ = r + dt (u + kT d)``. For free draining ``div_s M~`` is normal to the manifold and
-   the projection alone gets the drift right; the RFD's normal part still matters: it puts
+   the projection alone gets the drift right; the normal part still matters: it puts
    ``r~`` back on the manifold on average, so the projection does not shorten the tangential
    noise (an ``O(dt / tau_b)`` effective-temperature error with a large constant: +8 % in
    the bond correlation at ``dt = 0.0066 tau_b`` without it; docs/thermal.md);
-4. the closest-point projection onto the bonds. It supplies the normal part of the Ito drift
-   (the mean of ``-G^T H^-1 g(r~)``, ``g(r~) = (1/2) grad grad g : dr dr``), so only the
-   tangential part of ``d`` matters.
+4. the closest-point projection onto the bonds (whose mean correction equals the normal part
+   of the Ito drift on its own, so the drift's normal part changes the step's diffusion, not
+   its drift, at leading order).
 
 Random numbers: one ``Generator`` (stream ``thermal`` of ``randomness.generator``), owned by
 the main integrator and its state part of ``state()``. The Richardson shadow (one step of
