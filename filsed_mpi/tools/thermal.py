@@ -1,5 +1,8 @@
 """Equilibrium checks of the Brownian dynamics (docs/thermal.md): free chains, no field.
 
+``python -m filsed_mpi.tools.thermal --direct N K MOBILITY DT_OVER_TAU_B STEPS [metric=0]
+[hessian=0] [drift=0]`` runs the integrator alone (the tables of docs/thermal.md);
+``--bench`` times the Brownian against the deterministic step;
 ``python -m filsed_mpi.tools.thermal [CASE ...]`` runs each case through ``Simulation`` (main
 at ``dt``, Richardson shadow at ``2 dt`` on the same Brownian path) and prints, per case, the
 consecutive-bond correlation with its statistical error, its time-step bias (shadow - main)
@@ -69,8 +72,42 @@ CASES = {"N6-none": (6, 2.0, "none", 2.5e-4, 50.0), "N6-rpy": (6, 2.0, "rpy", 2.
          "N20-rpy": (20, 5.0, "rpy", 2e-5, 2.0)}
 
 
+def direct_run(N, K, mobility, dt_over_tau_b, steps, every=5, seed=5, **options) -> str:
+    """The integrator alone (no shadow, no observables series): ``steps`` steps of a free chain
+    at ``dt = dt_over_tau_b gamma0 b^2 / kT``, the first tenth discarded, bond correlations at
+    separation 1 and 2 and ``<R^2>`` every ``every`` steps against exact, blocking errors
+    (the table rows of docs/thermal.md; ``options``: ``metric``, ``hessian``, ``drift``)."""
+    from ..simulation.integrators import BrownianIntegrator
+    from ..simulation.observables import blocked_mean
+    system, _, start = equilibrium_config(N, K, mobility, 1e-3, 1.0).build()
+    dt = dt_over_tau_b * system.gamma0 * system.b**2 / system.thermal_energy
+    integrator = BrownianIntegrator(system, start, rng=np.random.default_rng(seed), **options)
+    values = []
+    begin = wallclock.perf_counter()
+    for i in range(steps):
+        integrator.step(dt)
+        if i >= steps // 10 and i % every == 0:
+            t = np.diff(integrator.positions, axis=0) / system.b
+            values.append([np.mean(np.sum(t[:-1] * t[1:], axis=1)),
+                           np.mean(np.sum(t[:-2] * t[2:], axis=1)) if N > 3 else np.nan,
+                           np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2])
+    wall = wallclock.perf_counter() - begin
+    mean, error = blocked_mean(np.array(values))
+    c = bond_correlation(K)
+    exact = np.array([c, c**2, end_to_end_squared(K, N)])
+    parts = [f"{name} {100 * (m / e - 1):+.2f} +- {100 * s / e:.2f} %"
+             for name, m, s, e in zip(("c", "c_2", "R2"), mean, error, exact)]
+    return (f"N = {N}, K = {K:g}, {mobility}, dt/tau_b = {dt_over_tau_b:g}, {options or ''} "
+            f"{steps} steps, {wall:.1f} s: " + ", ".join(parts))
+
+
 def main(argv=None) -> int:
     names = (argv if argv is not None else sys.argv[1:]) or list(CASES)
+    if names[0] == "--direct":  # --direct N K MOBILITY DT_OVER_TAU_B STEPS [flag=0|1 ...]
+        N, K, mobility, fraction, steps = names[1:6]
+        flags = {key: value == "1" for key, value in (f.split("=") for f in names[6:])}
+        print(direct_run(int(N), float(K), mobility, float(fraction), int(steps), **flags))
+        return 0
     if names[0] == "--bench":
         for N, dt in ((10, 1e-4), (30, 1e-4), (60, 1e-5)):
             cost = step_cost(N, dt=dt)
