@@ -109,7 +109,8 @@ class Simulation:
         self.system, self.scene, initial = config.build()
         self.integrator = build_integrator(config, self.system, initial)
         self.order = self.integrator.order
-        self.shadow = RichardsonShadow(build_integrator(config, self.system, initial),
+        self.shadow = RichardsonShadow(build_integrator(config, self.system, initial,
+                                                        partner=self.integrator),
                                        self.scene, self.system, self.order,
                                        config.error_estimate)
         self.control = StepController(config, self.system, self.order)
@@ -166,7 +167,7 @@ class Simulation:
     # ------------------------------------------------------------------ one macro step
     def _sample(self) -> None:
         main, time = self.integrator, self.time
-        values = self.series.sample(time, main.positions, main.velocities())
+        values = self.series.sample(time, main.positions, main.velocities(), main.origin)
         self.shadow.sample(time, main)
         self.sample_steps.append(main.iteration)
         positions = main.absolute_positions / self.system.L
@@ -188,7 +189,7 @@ class Simulation:
                 beads = first_contact(main, self.system)
                 if beads is not None:
                     return local_errors, beads
-            else:
+            elif self.config.contact == "repel":
                 check_repulsion(main, self.system)
         if self.shadow.step(H):
             self.report.solves += 1
@@ -351,6 +352,21 @@ class Simulation:
         arrays = self.series.arrays()
         return {name: np.asarray(values[-1]).tolist() for name, values in arrays.items()
                 if name != "t"}
+
+    @property
+    def thermal(self) -> bool:
+        """A thermal run (``kT > 0`` or ``no_field``): it has the equilibrium results of
+        ``thermal_summary``."""
+        return self.config.kT > 0.0 or self.config.no_field
+
+    def thermal_summary(self) -> dict:
+        """Time averages over the second half with their statistical errors and time-step
+        biases (``observables.thermal_summary``); empty for a deterministic run."""
+        if not self.thermal:
+            return {}
+        from .observables import thermal_summary
+        shadow = self.shadow.series.arrays() if self.shadow.enabled else None
+        return thermal_summary(self.series.arrays(), shadow, self.config.sampling_interval)
 
     def final_errors(self) -> dict:
         """The error estimate at the last output (and ``position_error``), like the values."""

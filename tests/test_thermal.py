@@ -1,0 +1,317 @@
+"""Brownian dynamics with rigid bonds (docs/thermal.md): kernels, reproducibility, statistics.
+
+The kernels are checked against dense linear algebra and finite differences; the dynamics
+against the exact equilibrium of the free discrete worm-like chain (independent bond
+orientations with the bending weight: ``<t_k . t_{k+1}> = coth K - 1/K``), and the
+deterministic limit. Budget: about 60 s on one core, most of it the equilibrium runs.
+"""
+import numpy as np
+import pytest
+
+from filsed_mpi.model.brownian import (brownian_force, log_det_metric, metric_force,
+                                       metric_offdiagonal_inverse, projected_mobility_times,
+                                       rfd_drift, tangent_projection)
+from filsed_mpi.model.constraints import constraint_jacobian
+from filsed_mpi.model.mobility import mobility
+from filsed_mpi.simulation.config import ConfigError, SimulationConfig
+from filsed_mpi.simulation.integrators import BrownianIntegrator, ImplicitIntegrator
+from filsed_mpi.simulation.observables import blocked_mean
+from filsed_mpi.simulation.solver import Simulation
+
+
+def _random_chain(N, b, seed):
+    rng = np.random.default_rng(seed)
+    r = np.zeros((N, 3))
+    for i in range(1, N):
+        t = rng.normal(size=3)
+        r[i] = r[i - 1] + b * t / np.linalg.norm(t)
+    return r
+
+
+# ----------------------------------------------------------------------------- config
+THERMAL = dict(scene="single", N=6, B=10.0, kT=0.25, no_field=True, mobility="none", order=1,
+               dt=1e-3, t_end=0.02, contact="ignore")
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(mobility="oseen"), "kT"), (dict(kT=-1.0), "kT"), (dict(kT=float("nan")), "kT"),
+    (dict(kT=1e4), "kT"), (dict(order=2), "order"), (dict(dt=None), "dt"),
+    (dict(integrator="inertial", dt=1e-6, order=2), "kT"), (dict(no_field=1), "no_field")])
+def test_bad_thermal_input_names_its_field(change, field):
+    with pytest.raises(ConfigError) as error:
+        SimulationConfig(**{**THERMAL, **change}).validate()
+    assert error.value.field == field
+
+
+def test_oseen_is_refused_with_the_reason():
+    with pytest.raises(ConfigError, match="indefinite below about 1.4 b.*rpy"):
+        SimulationConfig(**{**THERMAL, "mobility": "oseen"}).validate()
+
+
+# ----------------------------------------------------------------------------- kernels
+def test_tridiagonal_inverse_against_dense():
+    c = np.random.default_rng(0).uniform(-1, 1, 12)
+    H = 2 * np.eye(13) - np.diag(c, 1) - np.diag(c, -1)
+    np.testing.assert_allclose(metric_offdiagonal_inverse(c), np.diag(np.linalg.inv(H), 1),
+                               rtol=0, atol=1e-14)
+
+
+def test_metric_force_is_minus_half_kT_grad_log_det_H():
+    N, b, kT = 7, 0.2, 0.7
+    r = _random_chain(N, b, 1)
+    G = constraint_jacobian(r, 1, N, False)
+    assert log_det_metric(r, 1, N) == pytest.approx(np.linalg.slogdet(G @ G.T)[1], abs=1e-13)
+    force = metric_force(r, 1, N, kT, np.zeros((N, 3)))
+    gradient = np.zeros((N, 3))
+    for i in range(N):
+        for c in range(3):
+            step = np.zeros((N, 3))
+            step[i, c] = 1e-6
+            gradient[i, c] = (log_det_metric(r + step, 1, N)
+                              - log_det_metric(r - step, 1, N)) / 2e-6
+    np.testing.assert_allclose(force, -0.5 * kT * gradient, atol=1e-8)
+    # the trimer: F = kT c/(4 - c^2) grad c (Kramers: rigid density ~ sqrt(4 - c^2))
+    trimer = r[:3]
+    t = np.diff(trimer, axis=0) / b
+    cos = t[0] @ t[1]
+    f = metric_force(trimer, 1, 3, kT, np.zeros((3, 3)))
+    grad_c_last = (t[0] - cos * t[1]) / b
+    np.testing.assert_allclose(f[2], kT * cos / (4 - cos**2) * grad_c_last, atol=1e-13)
+
+
+def test_brownian_force_gives_the_mobility_square_root():
+    N, b = 5, 0.25
+    r = _random_chain(N, b, 2)
+    M = mobility(r, 5.0, b / 2, 2)
+    xi = np.random.default_rng(3).normal(size=3 * N)
+    f = brownian_force(M, xi, 2.0).ravel()
+    np.testing.assert_allclose(M @ f, 2.0 * np.linalg.cholesky(M) @ xi, atol=1e-14)
+
+
+def _projected_mobility(x, N, gamma0, a, kind):
+    M = mobility(x, gamma0, a, kind)
+    G = constraint_jacobian(x, 1, N, False)
+    return M - M @ G.T @ np.linalg.solve(G @ M @ G.T, G @ M)
+
+
+@pytest.mark.parametrize("kind", [0, 2])
+def test_rfd_estimates_the_surface_divergence(kind):
+    """The RFD's mean is ``Pi_jk d_k M~_ij`` (central differences along an orthonormal
+    tangent basis), and ``normal_drift`` its normal part exactly; free draining: the divergence is normal to the manifold (the mean
+    curvature drift), which the bond projection supplies; RPY: it has a tangential part."""
+    N, b, gamma0 = 5, 0.2, 5.0
+    r = _random_chain(N, b, 4)
+    G = constraint_jacobian(r, 1, N, False)
+    Pi = np.eye(3 * N) - G.T @ np.linalg.solve(G @ G.T, G)
+    v = np.random.default_rng(5).normal(size=3 * N)
+    np.testing.assert_allclose(tangent_projection(r, v, 1, N), Pi @ v, atol=1e-14)
+    np.testing.assert_allclose(projected_mobility_times(r, v, 1, N, gamma0, b / 2, kind),
+                               _projected_mobility(r, N, gamma0, b / 2, kind) @ v, atol=1e-13)
+    w, V = np.linalg.eigh(Pi)
+    basis = V[:, w > 0.5]
+    divergence = np.zeros(3 * N)
+    for e in basis.T:
+        shift = 1e-5 * e.reshape(N, 3)
+        divergence += (_projected_mobility(r + shift, N, gamma0, b / 2, kind)
+                       - _projected_mobility(r - shift, N, gamma0, b / 2, kind)) @ e / 2e-5
+    samples = np.random.default_rng(6).normal(size=(4000, 3 * N))
+    drifts = np.array([rfd_drift(r, W, 1e-4 * b, 1, N, gamma0, b / 2, kind).ravel()
+                       for W in samples])
+    mean, spread = drifts.mean(axis=0), drifts.std(axis=0) / np.sqrt(len(drifts))
+    assert np.all(np.abs(mean - divergence) < 5 * spread + 1e-9)
+    from filsed_mpi.model.brownian import normal_drift
+    normal = normal_drift(r, mobility(r, gamma0, b / 2, kind), 1, N).ravel()
+    np.testing.assert_allclose(normal, divergence - Pi @ divergence,
+                               atol=1e-7 * np.linalg.norm(divergence))
+    tangential = np.linalg.norm(Pi @ divergence) / np.linalg.norm(divergence)
+    if kind == 0:
+        assert tangential < 1e-6
+    else:
+        assert tangential > 0.1
+
+
+# ----------------------------------------------------------------------------- reproducibility
+def test_kT_zero_is_the_deterministic_path():
+    config = SimulationConfig(scene="single", N=6, B=10.0, dt=0.01, t_end=0.1, order=1,
+                              mobility="rpy")
+    simulation = Simulation(config)
+    assert type(simulation.integrator) is ImplicitIntegrator
+    assert "tangent_correlation" not in simulation.series.sample(0.0, simulation.integrator
+                                                                 .positions, np.zeros((6, 3)))
+
+
+def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise(tmp_path):
+    config = SimulationConfig(**{**THERMAL, "mobility": "rpy", "t_end": 0.03,
+                                 "output_interval": 0.004})
+    first, second = Simulation(config), Simulation(config)
+    first.run()
+    second.run()
+    np.testing.assert_array_equal(first.integrator.positions, second.integrator.positions)
+    other = Simulation(SimulationConfig(**{**THERMAL, "mobility": "rpy", "t_end": 0.03,
+                                           "output_interval": 0.004, "seed": 1}))
+    other.run()
+    assert np.abs(other.integrator.positions - first.integrator.positions).max() > 1e-3
+    stopped = Simulation(config, stop_iteration=11)
+    assert stopped.run().outcome == "stopped"
+    from filsed_mpi.store.checkpoint import load_checkpoint, write_checkpoint
+    path = str(tmp_path / "thermal.ckpt.h5")
+    write_checkpoint(path, stopped.state(), "task", config.as_dict())
+    resumed = Simulation(config)
+    resumed.load_state(load_checkpoint(path, "task"))
+    resumed.run()
+    np.testing.assert_array_equal(resumed.integrator.positions, first.integrator.positions)
+    np.testing.assert_array_equal(resumed.shadow.integrator.positions,
+                                  first.shadow.integrator.positions)
+    for name, values in first.series.arrays().items():
+        np.testing.assert_array_equal(resumed.series.arrays()[name], values)
+
+
+def test_small_kT_converges_to_the_deterministic_run():
+    """theta = 1: the Brownian step tends to the BDF1 step. The distance shrinks like
+    sqrt(kT) (the noise); at kT = 0 with ``K`` as the implicit operator it is the BDF1 step to
+    round-off (the manifold Hessian differs from ``K`` by the tensions' curvature term, an
+    O(dt^2) change of the deterministic step)."""
+    from dataclasses import replace
+    base = SimulationConfig(scene="single", N=8, B=50.0, mobility="rpy", order=1, dt=1e-3,
+                            t_end=0.05, kT=1e-2)
+    system, _, start = base.build()
+    deterministic = ImplicitIntegrator(system, start, order=1)
+    for _ in range(50):
+        deterministic.step(1e-3)
+
+    def distance(kT, **options):
+        noisy = BrownianIntegrator(replace(system, kT=kT, _cache={}), start,
+                                   rng=np.random.default_rng(0), theta=1.0, **options)
+        for _ in range(50):
+            noisy.step(1e-3)
+        return np.abs(noisy.positions - deterministic.positions).max()
+
+    distances = [distance(kT) for kT in (1e-4, 1e-6, 1e-8)]
+    ratios = np.array(distances[:-1]) / np.array(distances[1:])
+    assert np.all((ratios > 10 / 1.5) & (ratios < 10 * 1.5)), distances
+    assert distance(0.0, hessian=False) < 1e-12
+
+
+def test_blocking_error_of_a_correlated_series():
+    """AR(1) with correlation 0.9: the blocked error is the true sqrt(var (1+a)/(1-a) / n)."""
+    rng, a, n = np.random.default_rng(7), 0.9, 2**16
+    x = np.empty(n)
+    x[0] = 0.0
+    noise = rng.normal(size=n)
+    for i in range(1, n):
+        x[i] = a * x[i - 1] + noise[i]
+    _, error = blocked_mean(x)
+    exact = np.sqrt(1 / (1 - a**2) * (1 + a) / (1 - a) / n)
+    assert 0.8 * exact < error < 1.3 * exact
+
+
+def test_manifold_hessian_is_the_second_derivative_along_the_manifold():
+    """``v . A v = d^2/ds^2 U(project(r + s v))`` for tangent ``v``, U the bending energy plus
+    a constant external force; ``K`` alone is not."""
+    from filsed_mpi.model.bending import bending_energy, bending_stiffness
+    from filsed_mpi.model.brownian import manifold_hessian
+    from filsed_mpi.model.constraints import project_bond_lengths
+    N, b, kappa = 6, 0.2, 1.3
+    r = _random_chain(N, b, 8)
+    external = np.tile([0.0, 0.0, -0.4], (N, 1))
+    K = bending_stiffness(N, kappa, b)
+    force = external - K @ r
+    A = manifold_hessian(r, 1, N, kappa / b**3, force.ravel())
+    v = tangent_projection(r, np.random.default_rng(9).normal(size=3 * N), 1, N)
+
+    def energy(s):
+        x = r + s * v.reshape(N, 3)
+        assert project_bond_lengths(x, 1, N, b, 1e-15, 100) >= 0
+        return bending_energy(x, 1, N, kappa, b) - np.sum(external * x)
+
+    s = 1e-4
+    second = (energy(s) - 2 * energy(0.0) + energy(-s)) / s**2
+    assert v @ A @ v == pytest.approx(second, rel=1e-5)
+    quadratic = v @ np.kron(K, np.eye(3)) @ v
+    assert abs(quadratic - second) > 1e-2 * abs(second)
+
+
+# ----------------------------------------------------------------------------- command line
+def test_cli_refuses_noise_with_oseen_in_one_line(capsys):
+    from filsed_mpi.__main__ import main
+    assert main(["simulate", "--kT", "0.1", "--order", "1", "--dt", "0.01"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--kT" in lines[0] and "rpy" in lines[0]
+
+
+def test_cli_thermal_run_reports_its_equilibrium_results_with_errors(tmp_path, capsys):
+    import json
+
+    import h5py
+    from filsed_mpi.__main__ import main
+    out = tmp_path / "run.h5"
+    assert main(["simulate", "--kT", "0.25", "--no-field", "--N", "6", "--B", "10",
+                 "--mobility", "rpy", "--order", "1", "--dt", "1e-3", "--t-end", "0.2",
+                 "--contact", "ignore", "--json", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    thermal = summary["thermal"]
+    for name in ("tangent_correlation", "R_ee2", "D_short", "D_kirkwood"):
+        assert np.isfinite(thermal[name]) and np.isfinite(thermal[f"{name}_error"])
+    assert np.isfinite(thermal["tangent_correlation_bias"])
+    assert len(thermal["tangent_correlation_k"]) == 4
+    assert summary["thermal_units"]["msd"] == "L^2"
+    with h5py.File(out, "r") as h5:
+        assert h5["thermal/tangent_correlation"].attrs["unit"] in ("1", b"1")
+        assert h5["thermal/msd_lag"].attrs["unit"] in ("tau_c", b"tau_c")
+        assert "tangent_correlation" in h5["timeseries"]
+
+
+# ----------------------------------------------------------------------------- equilibrium
+def _equilibrium_series(N, K, mobility, dt_over_tau_b, steps, measure, B=10.0, **options):
+    """Run the Brownian integrator of a free chain without field (K = (N-1)/(B kT)) for
+    ``steps`` steps of ``dt_over_tau_b`` bond diffusion times ``gamma0 b^2 / kT``; returns
+    ``measure(unit bond vectors)`` after each step past the first tenth."""
+    from filsed_mpi.simulation.randomness import generator
+    from filsed_mpi.tools.thermal import equilibrium_config
+    config = equilibrium_config(N, K, mobility, 1e-3, 1.0, B=B).validate()
+    system, _, start = config.build()
+    dt = dt_over_tau_b * system.gamma0 * system.b**2 / system.thermal_energy
+    integrator = BrownianIntegrator(system, start, rng=generator(config, "thermal"), **options)
+    values = []
+    for i in range(steps):
+        integrator.step(dt)
+        if i >= steps // 10:
+            t = np.diff(integrator.positions, axis=0) / system.b
+            values.append(measure(t))
+    return np.array(values)
+
+
+def test_rigid_trimer_samples_independent_bonds_with_the_metric_force():
+    """Kramers' trimer without bending: the rigid bonds alone weight the bond angle by
+    ``sqrt(1 - cos^2/4)`` (``<cos^2> = 0.3210``); with the metric force the bonds are
+    independent, ``<cos^2> = 1/3``. 2.5e5 steps, statistical error ~0.5 %; the same run
+    without the metric force gives 0.3228 +- 0.0017 (docs/thermal.md)."""
+    cos2 = _equilibrium_series(3, 1e-4, "none", 0.015, 250_000,
+                               lambda t: float(t[0] @ t[1]) ** 2, B=1e7)
+    mean, error = blocked_mean(cos2)
+    rigid = 0.3210210538742287  # int c^2 sqrt(1 - c^2/4) dc / int sqrt(1 - c^2/4) dc
+    assert error < 0.006 * mean
+    assert abs(mean - rigid) > 5 * error  # the test tells 1/3 from the rigid value
+    assert abs(mean - 1.0 / 3.0) < 0.01 / 3.0
+    assert abs(mean - 1.0 / 3.0) < 4 * error
+
+
+def test_free_chain_bond_correlations_and_end_to_end_distance():
+    """``N = 5``, ``K = 2``, free draining, ``lambda dt = 0.21``: ``<t_k . t_{k+1}>``,
+    ``<t_k . t_{k+2}>`` and ``<R^2>`` against the exact discrete worm-like chain (independent
+    bonds with the bending weight), within three standard errors. The statistical error here
+    is ~1 % (3.4 % for separation 2); the 1 % comparison with a 0.4 % error bar is the 1.5e6-step run of
+    docs/thermal.md (not in the suite's time budget). What this run does tell apart: the
+    implicit step with ``K`` alone (+5 %)."""
+    from filsed_mpi.tools.thermal import bond_correlation, end_to_end_squared
+
+    def measure(t):
+        return [np.mean(np.sum(t[:-1] * t[1:], axis=1)), np.mean(np.sum(t[:-2] * t[2:], axis=1)),
+                np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2]
+
+    values = _equilibrium_series(5, 2.0, "none", 0.0066, 200_000, measure)
+    mean, error = blocked_mean(values)
+    c = bond_correlation(2.0)
+    exact = np.array([c, c**2, end_to_end_squared(2.0, 5)])
+    assert np.all(error < np.array([0.015, 0.04, 0.015]) * exact)
+    assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)
