@@ -306,8 +306,9 @@ def simulate(args) -> int:
 
 
 def _fmt(value):
-    if isinstance(value, list):
-        return "[" + ", ".join(f"{x:.5g}" for x in value) + "]"
+    """A number as ``%.5g``, a (nested) list as bracketed numbers."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in value) + "]"
     return f"{value:.5g}"
 
 
