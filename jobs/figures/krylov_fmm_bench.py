@@ -1,3 +1,6 @@
+# The Krylov step on direct and FMM products against the bead count (docs/numerics.md, "The
+# Krylov step on the fast products"): PYTHONPATH=. python jobs/figures/krylov_fmm_bench.py
+# (about 25 min on one loaded core; writes krylov_fmm.json in the working directory).
 import json, sys, time
 from filsed_mpi.tools.bench import _krylov_point_subprocess
 rows = []
