@@ -27,7 +27,7 @@ import sys  # noqa: E402
 from . import __version__  # noqa: E402
 from .model.mobility import MOBILITY_KINDS  # noqa: E402
 from .simulation.config import (CONTACT_MODES, DEFAULT_DT, DEFAULT_RTOL,  # noqa: E402
-                                INTEGRATOR_NAMES, TRAJECTORY_MODES, ConfigError,
+                                INTEGRATOR_NAMES, MAX_FILAMENTS, TRAJECTORY_MODES, ConfigError,
                                 SimulationConfig)
 from .simulation.scenes import SCENES  # noqa: E402
 from .store.atomic import OutputPathError, check_output_file, describe_os_error  # noqa: E402
@@ -102,9 +102,20 @@ def _simulate_options(p):
                         "[-1.5, 1.5] (0: perpendicular to the field)")
     g.add_argument("--pin-separation", action="store_true",
                    help="hold the centres of mass at their initial separation")
-    g.add_argument("--contact", default="stop", choices=CONTACT_MODES,
+    g.add_argument("--contact", default=None, choices=CONTACT_MODES,
                    help="stop: first contact of beads ends the run as collide; repel: steric "
-                        "repulsion between non-bonded beads, the run goes on")
+                        "repulsion between non-bonded beads, the run goes on (unset: repel "
+                        "for scene cloud, stop for the others)")
+    g.add_argument("--filaments", type=int, default=None,
+                   help=f"scene cloud: number M of filaments, in [1, {MAX_FILAMENTS}] (unset: "
+                        "from --initial)")
+    g.add_argument("--radius", type=float, default=None,
+                   help="scene cloud: radius R in L of the sphere holding the filament "
+                        "centres, in [1e-3, 1e4] (unset with --initial: the largest centre "
+                        "distance)")
+    g.add_argument("--initial", default=None, metavar="FILE",
+                   help="scene cloud: start from these bead positions, an .npy or an .h5 "
+                        "(dataset /positions) shaped (M, N, 3) in L (docs/clouds.md)")
     g.add_argument("--steric-strength", type=float, default=100.0,
                    help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one "
                         "bead's weight overlaps two beads by 1%% of a radius)")
@@ -250,7 +261,10 @@ def simulate(args) -> int:
     if args.json:
         print(json.dumps(run_summary(simulation)))
     else:
-        final, errors = simulation.final_observables(), simulation.final_errors()
+        from .store.runfile import condensed
+
+        final, errors = condensed(simulation.final_observables(), simulation.final_errors(),
+                                  simulation.system.n_fil)
         shown = ", ".join(f"{k}={_fmt(v)} +- {_fmt(errors[k + '_error'])}"
                           for k, v in final.items())
         print(f"{config.scene} B={config.B:g}: {report.outcome} at t={report.t_final:.4g} tau_c "
@@ -261,6 +275,8 @@ def simulate(args) -> int:
 
 
 def _fmt(value):
+    if isinstance(value, dict):  # statistics over many filaments (store.runfile.condensed)
+        return "{" + ", ".join(f"{k} {x:.5g}" for k, x in value.items()) + "}"
     if isinstance(value, list):
         return "[" + ", ".join(f"{x:.5g}" for x in value) + "]"
     return f"{value:.5g}"

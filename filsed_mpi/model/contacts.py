@@ -102,3 +102,183 @@ def steric_force(positions, n_fil, N, a, stiffness, out):
                 out[j, 1] -= scale * dy
                 out[j, 2] -= scale * dz
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Cell lists: the same pairs in O(n log n) for many beads (clouds of filaments)
+
+#: Above this many beads the contact kernels use the cell list (``closest_pair``,
+#: ``add_steric_force``); at or below it the all-pairs kernels above, whose summation order
+#: every existing result was computed in (the paper scenes have at most 2 x 1000 beads).
+CELL_LIST_MIN_BEADS = 2001
+
+
+@njit(cache=True)
+def _cells(positions, cell):
+    """``(index, sorted_keys, order, dims)``: each bead's integer cell ``(n, 3)``, the beads'
+    linear cell keys sorted and the bead order that sorts them, and the grid's extent."""
+    n = positions.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for c in range(3):
+        lo[c] = positions[0, c]
+        hi[c] = positions[0, c]
+    for i in range(n):
+        for c in range(3):
+            lo[c] = min(lo[c], positions[i, c])
+            hi[c] = max(hi[c], positions[i, c])
+    dims = np.empty(3, dtype=np.int64)
+    for c in range(3):
+        dims[c] = int(np.floor((hi[c] - lo[c]) / cell)) + 1
+    index = np.empty((n, 3), dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        for c in range(3):
+            k = int(np.floor((positions[i, c] - lo[c]) / cell))
+            index[i, c] = min(max(k, 0), dims[c] - 1)
+        keys[i] = (index[i, 0] * dims[1] + index[i, 1]) * dims[2] + index[i, 2]
+    order = np.argsort(keys, kind="mergesort")
+    return index, keys[order], order, dims
+
+
+@njit(cache=True)
+def _neighbour_pairs(positions, n_fil, N, cutoff, interfilament_only):
+    """Every pair ``i < j`` closer than ``cutoff`` that is not bonded (and, with
+    ``interfilament_only``, not on one filament): ``(i, j, r)`` arrays, by a cell list of cell
+    size ``cutoff`` (pairs closer than it lie in adjacent cells)."""
+    n = n_fil * N
+    index, sorted_keys, order, dims = _cells(positions, cutoff)
+    capacity = 16 + 4 * n
+    first = np.empty(capacity, dtype=np.int64)
+    second = np.empty(capacity, dtype=np.int64)
+    distance = np.empty(capacity)
+    count = 0
+    cut2 = cutoff * cutoff
+    for i in range(n):
+        fi = i // N
+        for ox in range(-1, 2):
+            cx = index[i, 0] + ox
+            if cx < 0 or cx >= dims[0]:
+                continue
+            for oy in range(-1, 2):
+                cy = index[i, 1] + oy
+                if cy < 0 or cy >= dims[1]:
+                    continue
+                for oz in range(-1, 2):
+                    cz = index[i, 2] + oz
+                    if cz < 0 or cz >= dims[2]:
+                        continue
+                    key = (cx * dims[1] + cy) * dims[2] + cz
+                    p = np.searchsorted(sorted_keys, key)
+                    while p < n and sorted_keys[p] == key:
+                        j = order[p]
+                        p += 1
+                        if j <= i:
+                            continue
+                        if j // N == fi and (interfilament_only or j == i + 1):
+                            continue
+                        dx = positions[i, 0] - positions[j, 0]
+                        dy = positions[i, 1] - positions[j, 1]
+                        dz = positions[i, 2] - positions[j, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < cut2:
+                            if count == capacity:
+                                capacity *= 2
+                                first = _grow_int(first, capacity)
+                                second = _grow_int(second, capacity)
+                                distance = _grow_float(distance, capacity)
+                            first[count] = i
+                            second[count] = j
+                            distance[count] = np.sqrt(d2)
+                            count += 1
+    return first[:count], second[:count], distance[:count]
+
+
+@njit(cache=True)
+def _grow_int(values, capacity):
+    out = np.empty(capacity, dtype=np.int64)
+    out[:values.shape[0]] = values
+    return out
+
+
+@njit(cache=True)
+def _grow_float(values, capacity):
+    out = np.empty(capacity)
+    out[:values.shape[0]] = values
+    return out
+
+
+@njit(cache=True)
+def closest_pair_cells(positions, n_fil, N, cutoff, interfilament_only):
+    """``(distance, i, j)`` of the closest non-bonded pair (with ``interfilament_only``: of
+    beads on different filaments) *among those closer than* ``cutoff``; ``(inf, -1, -1)`` when
+    no pair is that close. Cell list, ``O(n log n)``."""
+    first, second, distance = _neighbour_pairs(positions, n_fil, N, cutoff,
+                                               interfilament_only)
+    if distance.shape[0] == 0:
+        return np.inf, -1, -1
+    k = np.argmin(distance)
+    return distance[k], first[k], second[k]
+
+
+@njit(cache=True)
+def steric_force_cells(positions, n_fil, N, a, stiffness, out):
+    """``steric_force`` by a cell list (the same pairs, summed in another order)."""
+    first, second, distance = _neighbour_pairs(positions, n_fil, N, 2.0 * a, False)
+    contact = 2.0 * a
+    for k in range(first.shape[0]):
+        i = first[k]
+        j = second[k]
+        r = distance[k]
+        dx = positions[i, 0] - positions[j, 0]
+        dy = positions[i, 1] - positions[j, 1]
+        dz = positions[i, 2] - positions[j, 2]
+        scale = stiffness * (contact - r) / r
+        out[i, 0] += scale * dx
+        out[i, 1] += scale * dy
+        out[i, 2] += scale * dz
+        out[j, 0] -= scale * dx
+        out[j, 1] -= scale * dy
+        out[j, 2] -= scale * dz
+    return out
+
+
+@njit(cache=True)
+def closest_interfilament_pair(positions, n_fil, N):
+    """``(distance, i, j)`` of the closest beads of different filaments, all pairs
+    (any number of filaments; ``(inf, -1, -1)`` for one filament)."""
+    n = n_fil * N
+    best = np.inf
+    best_i = -1
+    best_j = -1
+    for i in range(n):
+        for j in range((i // N + 1) * N, n):
+            dx = positions[i, 0] - positions[j, 0]
+            dy = positions[i, 1] - positions[j, 1]
+            dz = positions[i, 2] - positions[j, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < best:
+                best = d2
+                best_i = i
+                best_j = j
+    return np.sqrt(best), best_i, best_j
+
+
+def closest_pair(positions, n_fil, N, cutoff, interfilament_only=False):
+    """``(distance, i, j)`` of the closest non-bonded (or inter-filament) pair, exact when it
+    is closer than ``cutoff``: all pairs up to ``CELL_LIST_MIN_BEADS`` beads (the exact global
+    minimum, as before), a cell list of cell size ``cutoff`` beyond (``(inf, -1, -1)`` when no
+    pair is closer than ``cutoff``)."""
+    if n_fil * N <= CELL_LIST_MIN_BEADS:
+        if interfilament_only:
+            return closest_interfilament_pair(positions, n_fil, N)
+        return closest_nonbonded_pair(positions, n_fil, N)
+    return closest_pair_cells(positions, n_fil, N, float(cutoff), bool(interfilament_only))
+
+
+def add_steric_force(positions, n_fil, N, a, stiffness, out):
+    """``steric_force`` (all pairs, today's summation order) up to ``CELL_LIST_MIN_BEADS``
+    beads, ``steric_force_cells`` beyond."""
+    if n_fil * N <= CELL_LIST_MIN_BEADS:
+        return steric_force(positions, n_fil, N, a, stiffness, out)
+    return steric_force_cells(positions, n_fil, N, a, stiffness, out)

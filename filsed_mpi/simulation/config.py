@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass, fields
 
 from ..model.mobility import MOBILITY_KINDS
 from .system import FilamentSystem
-from .scenes import SCENES
+from .scenes import (CLOUD_MAX_VOLUME_FRACTION, SCENES, PackingError, cloud_positions,
+                     cloud_scene, cloud_volume_fraction, read_initial, INITIAL_DATASET)
 from .fields import IDENTITY_OPTIONAL  # noqa: F401  (re-exported for sweep.spec)
 
 INTEGRATOR_NAMES = ("implicit", "inertial", "explicit")
@@ -24,6 +25,13 @@ MAX_BEADS_PER_FILAMENT = 1000
 #: filament (and pairs at d = 0.2 start in contact).
 MAX_PERTURBATION = 0.1
 MAX_SEED = 2**63 - 1
+#: Filaments of a cloud (scene ``cloud``), and its radius in L.
+MAX_FILAMENTS = 10000
+RADIUS_RANGE = (1e-3, 1e4)
+#: Bond lengths of an ``initial`` file must be ``L / (N - 1)`` to this relative tolerance.
+INITIAL_BOND_RTOL = 1e-8
+#: ``contact`` when left unset (``None``): a cloud's filaments are expected to touch.
+DEFAULT_CONTACT = {"cloud": "repel"}
 
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
@@ -94,9 +102,11 @@ class SimulationConfig:
         Sampling interval of the observables in ``tau_c``, at least ``dt``; ``None``:
         ``t_end / 100`` (or ``2 dt`` if larger: a macro step is two steps). With fixed steps an
         interval shorter than ``2 dt`` makes the steps shorter than ``dt``.
-    contact : {"stop", "repel"}
+    contact : {"stop", "repel"} or None
         What a contact of beads does (docs/model.md §2): ``stop`` ends the run as ``collide``;
-        ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on.
+        ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on. ``None``
+        (default) is resolved when the config is made: ``repel`` for scene ``cloud``, ``stop``
+        for every other scene (so a config of the paper scenes holds ``"stop"`` as before).
     steric_strength : float
         Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
         the external force pushes two beads into each other by ``a / steric_strength``
@@ -116,6 +126,20 @@ class SimulationConfig:
     seed : int
         Non-negative integer seed of the run's random numbers (``randomness.generator``: the
         seed and the other physical parameters together).
+    filaments : int or None
+        Scene ``cloud``: the number ``M`` of filaments, in ``[1, MAX_FILAMENTS]``. Required
+        unless ``initial`` gives the beads (then it may be left unset, or must match).
+    radius : float or None
+        Scene ``cloud``: radius ``R`` (in L) of the sphere holding the filament centres.
+        Required unless ``initial`` is given (then unset means the largest distance of a
+        filament centre from the cloud's centre); ``n_left`` counts filaments farther than
+        ``observables.LEFT_FACTOR R`` from the cloud's centre.
+    initial : str or None
+        Scene ``cloud`` only: an ``.npy`` file, or an ``.h5`` file with the dataset
+        ``/positions``, of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
+        ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``; no non-bonded beads closer than ``2a``;
+        finite). Replaces the random placement (``perturbation`` still applies). The path,
+        not the file's content, is part of a task's identity.
     """
 
     scene: str = "single"
@@ -135,12 +159,19 @@ class SimulationConfig:
     t_end: float = 1.0
     output_interval: float | None = None
     bead_mass: float | None = None
-    contact: str = "stop"
+    contact: str | None = None
     steric_strength: float = 100.0
     error_estimate: bool = True
     trajectory: str = "every"
     perturbation: float = 0.0
     seed: int = 0
+    filaments: int | None = None
+    radius: float | None = None
+    initial: str | None = None
+
+    def __post_init__(self):
+        if self.contact is None:  # resolved here, so every identity holds the mode it ran
+            object.__setattr__(self, "contact", DEFAULT_CONTACT.get(self.scene, "stop"))
 
     @property
     def adaptive(self) -> bool:
@@ -181,7 +212,93 @@ class SimulationConfig:
         self._validate_sampling()
         self._validate_scene()
         self._validate_randomness()
+        self._validate_cloud()
         return self
+
+    def _validate_cloud(self) -> None:
+        cloud = self.scene == "cloud"
+        for name in ("filaments", "radius", "initial"):
+            if getattr(self, name) is not None and not cloud:
+                raise ConfigError(name, f"is for scene 'cloud' only (got scene {self.scene!r})")
+        if not cloud:
+            return
+        if self.filaments is not None and (
+                isinstance(self.filaments, bool) or not isinstance(self.filaments, int)
+                or not 1 <= self.filaments <= MAX_FILAMENTS):
+            raise ConfigError("filaments", f"must be an integer in [1, {MAX_FILAMENTS}] "
+                                           f"(got {self.filaments!r})")
+        if self.radius is not None:
+            _in_range("radius", self.radius, *RADIUS_RANGE)
+        if self.initial is not None:
+            self._validate_initial()
+            return
+        if self.filaments is None:
+            raise ConfigError("filaments", f"scene 'cloud' needs the number of filaments, in "
+                                           f"[1, {MAX_FILAMENTS}] (or an initial file)")
+        if self.radius is None:
+            raise ConfigError("radius", "scene 'cloud' needs the cloud radius R in L, in "
+                                        f"[{RADIUS_RANGE[0]:g}, {RADIUS_RANGE[1]:g}] (or an "
+                                        "initial file)")
+        fraction = cloud_volume_fraction(self.filaments, self.N, 1.0, float(self.radius))
+        if fraction > CLOUD_MAX_VOLUME_FRACTION:
+            smallest = ((self.filaments * self.N) ** (1 / 3) * 0.5 / (self.N - 1)
+                        / CLOUD_MAX_VOLUME_FRACTION ** (1 / 3) - 0.5 - 0.5 / (self.N - 1))
+            raise ConfigError("radius", f"{self.filaments} filaments of {self.N} beads cannot "
+                                        f"be packed in radius {self.radius:g} L: bead volume "
+                                        f"fraction {fraction:.3g} > "
+                                        f"{CLOUD_MAX_VOLUME_FRACTION:g}; give radius > "
+                                        f"{max(smallest, 0.0):.3g} L or fewer filaments")
+
+    def _validate_initial(self) -> None:
+        import os
+
+        import numpy as np
+
+        from ..model.contacts import closest_pair
+
+        path = self.initial
+        if not isinstance(path, str) or not path:
+            raise ConfigError("initial", f"must be the path of an .npy or .h5 file "
+                                         f"(got {path!r})")
+        if not os.path.isfile(path):
+            raise ConfigError("initial", f"{path}: no such file")
+        try:
+            beads = read_initial(path)
+        except Exception as error:  # noqa: BLE001 (any unreadable file is the user's input)
+            raise ConfigError("initial", f"{path}: not readable as .npy or as .h5 with dataset "
+                                         f"/{INITIAL_DATASET} ({type(error).__name__}: "
+                                         f"{error})".replace("\n", " ")) from None
+        if beads.ndim != 3 or beads.shape[2] != 3 or beads.shape[0] < 1:
+            raise ConfigError("initial", f"{path}: positions must have shape (M, N, 3) "
+                                         f"(got {beads.shape})")
+        M, N = beads.shape[0], beads.shape[1]
+        if not 3 <= N <= MAX_BEADS_PER_FILAMENT:
+            raise ConfigError("initial", f"{path}: N = {N} beads per filament, must be in "
+                                         f"[3, {MAX_BEADS_PER_FILAMENT}]")
+        if N != self.N:
+            raise ConfigError("initial", f"{path}: holds N = {N} beads per filament, the "
+                                         f"config N = {self.N}: give N = {N}")
+        if not 1 <= M <= MAX_FILAMENTS:
+            raise ConfigError("initial", f"{path}: M = {M} filaments, must be in "
+                                         f"[1, {MAX_FILAMENTS}]")
+        if self.filaments is not None and self.filaments != M:
+            raise ConfigError("filaments", f"the initial file holds {M} filaments "
+                                           f"(got {self.filaments})")
+        if not np.all(np.isfinite(beads)):
+            raise ConfigError("initial", f"{path}: positions must be finite")
+        b = 1.0 / (N - 1)
+        bonds = np.linalg.norm(np.diff(beads, axis=1), axis=2)
+        worst = float(np.max(np.abs(bonds / b - 1.0)))
+        if worst > INITIAL_BOND_RTOL:
+            raise ConfigError("initial", f"{path}: bond lengths must be L/(N-1) = {b:.6g} L "
+                                         f"within {INITIAL_BOND_RTOL:g} relative (worst "
+                                         f"{worst:.3g})")
+        flat = np.ascontiguousarray(beads.reshape(M * N, 3))
+        distance, i, j = closest_pair(flat, M, N, b)
+        if distance < b:
+            raise ConfigError("initial", f"{path}: beads {i} and {j} (filaments {i // N}, "
+                                         f"{j // N}) are {distance:.4g} L apart, closer than "
+                                         f"contact 2a = {b:.4g} L")
 
     def _validate_randomness(self) -> None:
         if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
@@ -259,10 +376,13 @@ class SimulationConfig:
 
     def _validate_scene(self) -> None:
         scene = SCENES[self.scene]
+        if self.scene == "cloud" and (self.d is not None or self.pin_separation):
+            raise ConfigError("d" if self.d is not None else "pin_separation",
+                              "scene 'cloud' takes no d and no pin_separation")
         if isinstance(self.tilt, bool) or not isinstance(self.tilt, (int, float)) \
                 or not abs(self.tilt) <= 1.5:
             raise ConfigError("tilt", f"must be a number in [-1.5, 1.5] rad (got {self.tilt!r})")
-        if self.tilt != 0.0 and scene.needs_distance:
+        if self.tilt != 0.0 and self.scene != "single":
             raise ConfigError("tilt", f"a tilted start is for scene 'single' only "
                                       f"(got scene {self.scene!r})")
         if not scene.needs_distance:
@@ -285,15 +405,21 @@ class SimulationConfig:
 
         Nothing is checked here: an invalid config gives undefined results, not ``ConfigError``.
         """
-        scene = SCENES[self.scene]
-        positions = scene.initial_positions(self.N, self.L, self.d, float(self.tilt))
+        from .randomness import generator, perturb_initial_positions
+
+        rng = None
+        if self.scene == "cloud":
+            scene, positions, rng = self._build_cloud()
+        else:
+            scene = SCENES[self.scene]
+            positions = scene.initial_positions(self.N, self.L, self.d, float(self.tilt))
         if self.perturbation > 0.0:
-            from .randomness import generator, perturb_initial_positions
+            # one stream for the whole start: a cloud's placement, then the perturbation
             positions = perturb_initial_positions(positions, scene.n_fil, self.N, float(self.L),
                                                   float(self.perturbation),
-                                                  generator(self, "initial"))
+                                                  rng or generator(self, "initial"))
         separation = (0.0, 0.0, 0.0)
-        if scene.n_fil == 2:
+        if scene.needs_distance:
             centres = positions.reshape(2, self.N, 3).mean(axis=1)
             separation = tuple(float(x) for x in centres[1] - centres[0])
         system = FilamentSystem(
@@ -305,6 +431,43 @@ class SimulationConfig:
             stiffness = self.steric_strength * system.total_force / self.N / system.a
             system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})
         return system, scene, positions
+
+    @property
+    def n_filaments(self) -> int:
+        """Filaments of this config (a cloud from an ``initial`` file: its ``M``)."""
+        if self.scene != "cloud":
+            return SCENES[self.scene].n_fil
+        if self.filaments is not None:
+            return int(self.filaments)
+        return int(read_initial(self.initial).shape[0]) if self.initial else 0
+
+    def _build_cloud(self):
+        """``(scene, positions, rng)`` of scene ``cloud``: the file's beads, or a random
+        placement (``scenes.cloud_positions``) from the ``initial`` stream (returned, so that
+        a perturbation continues it)."""
+        import numpy as np
+
+        from .randomness import generator
+
+        L = float(self.L)
+        if self.initial is not None:
+            beads = read_initial(self.initial)
+            M = beads.shape[0]
+            radius = self.radius
+            if radius is None:
+                centres = beads.mean(axis=1)
+                radius = float(np.max(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
+            return cloud_scene(M, radius), beads.reshape(-1, 3) * L, None
+        rng = generator(self, "initial")
+        try:
+            positions = cloud_positions(self.filaments, self.N, L, float(self.radius), rng)
+        except PackingError as error:
+            fraction = cloud_volume_fraction(self.filaments, self.N, 1.0, float(self.radius))
+            raise ConfigError("radius", f"random placement failed: {error} (bead volume "
+                                        f"fraction {fraction:.3g}; random placement of rods "
+                                        f"jams far below {CLOUD_MAX_VOLUME_FRACTION:g}): give "
+                                        f"a larger radius or fewer filaments") from None
+        return cloud_scene(self.filaments, float(self.radius)), positions, rng
 
 
 def _choice(field: str, value, allowed: tuple) -> None:

@@ -4,4 +4,5 @@
 which they are left out of a task's identity (``sweep.spec.task_identity``) and of the seeded
 generator's key (``randomness.parameter_key``), so adding a field changes neither.
 """
-IDENTITY_OPTIONAL = {"order": 2, "trajectory": "every", "perturbation": 0.0, "seed": 0}
+IDENTITY_OPTIONAL = {"order": 2, "trajectory": "every", "perturbation": 0.0, "seed": 0,
+                     "filaments": None, "radius": None, "initial": None}

@@ -15,6 +15,19 @@ Units on output: lengths in ``L``, velocities in ``L / tau_c``, angles in radian
 - ``v_x`` (scene III): ``v_1x - v_2x``, positive when the filaments approach.
 - ``separation``: closest centre-to-centre distance of beads of different filaments;
   ``com_separation``: distance of the centres of mass.
+
+Scene ``cloud`` (docs/clouds.md), ``M`` filaments: per filament ``A``, ``v`` and ``tilt``, the
+last being the angle of the end-to-end vector to the horizontal plane,
+``atan2(dz, sqrt(dx^2 + dy^2))`` (their azimuth is random; for a filament in the ``x-z`` plane
+with ``dx > 0`` it is the ``tilt`` above); and of the whole cloud, from the filament centres
+``c_f`` (bead means) and their mean ``C``:
+
+- ``v_mean``: mean of the filaments' ``v`` (the velocity of ``C`` along the field), positive
+  when sedimenting;
+- ``R_g``: radius of gyration of the centres, ``sqrt(mean |c_f - C|^2)`` (a uniform sphere of
+  radius ``R`` has ``sqrt(3/5) R``);
+- ``centre``: ``C`` in the laboratory frame, 3 components;
+- ``n_left``: filaments with ``|c_f - C| > LEFT_FACTOR R``, ``R`` the initial radius.
 """
 import numpy as np
 
@@ -24,7 +37,11 @@ from ..model.contacts import closest_interfilament_distance
 UNITS = {
     "A": "L", "v": "L/tau_c", "D": "1", "tilt": "rad", "omega": "1/tau_c",
     "v_r": "L/tau_c", "v_x": "L/tau_c", "separation": "L", "com_separation": "L",
+    "v_mean": "L/tau_c", "R_g": "L", "centre": "L", "n_left": "1",
 }
+#: A cloud's filament has left it when its centre is farther than this many initial radii
+#: from the cloud's centre (``n_left``).
+LEFT_FACTOR = 2.0
 
 
 def tilt_angle(filament: np.ndarray) -> float:
@@ -68,10 +85,19 @@ def deformation_asymmetry(filament: np.ndarray, L: float) -> float:
     return float((delta_first - delta_last) / (delta_first + delta_last))
 
 
-def measure(scene, system, positions: np.ndarray, velocities: np.ndarray) -> dict:
+def elevation_angle(filaments: np.ndarray) -> np.ndarray:
+    """``atan2(dz, sqrt(dx^2 + dy^2))`` of the end-to-end vectors of filaments ``(M, N, 3)``."""
+    end_to_end = filaments[:, -1] - filaments[:, 0]
+    return np.arctan2(end_to_end[:, 2], np.hypot(end_to_end[:, 0], end_to_end[:, 1]))
+
+
+def measure(scene, system, positions: np.ndarray, velocities: np.ndarray,
+            origin=None) -> dict:
     """Every observable ``scene`` defines, at one state. Per-filament ones are arrays.
 
-    ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units.
+    ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units; ``origin`` (3,) is
+    the integrator's moving frame (``positions + origin`` is the laboratory frame), needed
+    for ``centre`` only.
     """
     N, unit_v, tau_c = system.N, system.velocity_unit, system.tau_c
     filaments = positions.reshape(scene.n_fil, N, 3)
@@ -86,7 +112,10 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray) -> dic
     if "D" in wanted:
         values["D"] = np.array([deformation_asymmetry(f, system.L) for f in filaments])
     if "tilt" in wanted:
-        values["tilt"] = np.array([tilt_angle(f) for f in filaments])
+        if scene.cloud_observables:
+            values["tilt"] = elevation_angle(filaments)
+        else:
+            values["tilt"] = np.array([tilt_angle(f) for f in filaments])
     if "omega" in wanted:
         values["omega"] = np.array([tilt_rate(f, u) * tau_c
                                     for f, u in zip(filaments, bead_velocities)])
@@ -99,7 +128,22 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray) -> dic
     if "com_separation" in wanted:
         centres = filaments.mean(axis=1)
         values["com_separation"] = float(np.linalg.norm(centres[1] - centres[0])) / system.L
+    if scene.cloud_observables:
+        values.update(cloud_observables(scene, system, filaments, com_velocity, origin))
     return values
+
+
+def cloud_observables(scene, system, filaments, com_velocity, origin=None) -> dict:
+    """``v_mean``, ``R_g``, ``centre`` and ``n_left`` of a cloud (module docstring) from its
+    filaments ``(M, N, 3)`` and their centre-of-mass velocities ``(M, 3)`` in ``L/tau_c``."""
+    centres = filaments.mean(axis=1)
+    centre = centres.mean(axis=0)
+    distance = np.sqrt(((centres - centre) ** 2).sum(axis=1))
+    shift = np.zeros(3) if origin is None else np.asarray(origin, dtype=float)
+    return {"v_mean": float(-com_velocity[:, 2].mean()),
+            "R_g": float(np.sqrt(np.mean(distance**2))) / system.L,
+            "centre": (centre + shift) / system.L,
+            "n_left": int(np.count_nonzero(distance > LEFT_FACTOR * scene.radius * system.L))}
 
 
 class ObservableSeries:
@@ -111,8 +155,8 @@ class ObservableSeries:
         self.times = []
         self.samples = []
 
-    def sample(self, time_tau_c: float, positions, velocities) -> dict:
-        values = measure(self.scene, self.system, positions, velocities)
+    def sample(self, time_tau_c: float, positions, velocities, origin=None) -> dict:
+        values = measure(self.scene, self.system, positions, velocities, origin)
         self.times.append(time_tau_c)
         self.samples.append(values)
         return values

@@ -166,7 +166,7 @@ class Simulation:
     # ------------------------------------------------------------------ one macro step
     def _sample(self) -> None:
         main, time = self.integrator, self.time
-        values = self.series.sample(time, main.positions, main.velocities())
+        values = self.series.sample(time, main.positions, main.velocities(), main.origin)
         self.shadow.sample(time, main)
         self.sample_steps.append(main.iteration)
         positions = main.absolute_positions / self.system.L

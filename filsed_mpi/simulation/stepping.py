@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from ..model.contacts import closest_nonbonded_pair
+from ..model.contacts import closest_pair
 from .integrators import IntegrationFailure, largest_bead_norm
 from .observables import ObservableSeries
 
@@ -236,7 +236,7 @@ class RichardsonShadow:
             self.position_errors.append(float("nan"))
             return
         shadow = self.integrator
-        self.series.sample(time, shadow.positions, shadow.velocities())
+        self.series.sample(time, shadow.positions, shadow.velocities(), shadow.origin)
         difference = main.absolute_positions - shadow.absolute_positions
         self.position_errors.append(
             largest_bead_norm(difference) / self.error_denominator / self.system.L)
@@ -270,13 +270,13 @@ class RichardsonShadow:
 def first_contact(integrator, system):
     """The closest non-bonded beads ``(i, j)`` if they are closer than ``2a`` (they touch),
     else ``None``."""
-    distance, i, j = closest_nonbonded_pair(integrator.positions, system.n_fil, system.N)
+    distance, i, j = closest_pair(integrator.positions, system.n_fil, system.N, 2.0 * system.a)
     return (int(i), int(j)) if distance < 2.0 * system.a else None
 
 
 def check_repulsion(integrator, system) -> None:
     """With steric repulsion, beads may touch but not pass through each other."""
-    distance, i, j = closest_nonbonded_pair(integrator.positions, system.n_fil, system.N)
+    distance, i, j = closest_pair(integrator.positions, system.n_fil, system.N, 2.0 * system.a)
     if distance < system.a:  # deeper than half a bead: the repulsion is too weak for the step
         raise IntegrationFailure(f"beads {i} and {j} overlap by more than a radius "
                                  f"({distance / system.a:.3g} a apart) despite the repulsion")

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.bending import bending_stiffness
-from ..model.contacts import steric_force
+from ..model.contacts import add_steric_force
 from ..model.mobility import MOBILITY_KINDS
 
 
@@ -24,7 +24,7 @@ class FilamentSystem:
     Parameters
     ----------
     n_fil : int
-        Number of filaments (1 or 2).
+        Number of filaments (any; the kernels loop over them).
     N : int
         Beads per filament, ``N >= 3``.
     B : float
@@ -142,7 +142,7 @@ class FilamentSystem:
         if self.steric_stiffness == 0.0:
             return self.external_forces
         forces = self.external_forces.copy()
-        steric_force(positions, self.n_fil, self.N, self.a, self.steric_stiffness, forces)
+        add_steric_force(positions, self.n_fil, self.N, self.a, self.steric_stiffness, forces)
         return forces
 
     def to_tau_c(self, t_sim: float) -> float:

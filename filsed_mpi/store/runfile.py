@@ -69,6 +69,7 @@ PARAMETER_UNITS = {
     "mobility": "", "pin_separation": "", "tilt": "rad", "integrator": "", "order": "1",
     "dt": "tau_c", "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "bead_mass": "sim",
     "contact": "", "steric_strength": "1", "error_estimate": "", "trajectory": "",
+    "filaments": "1", "radius": "L", "initial": "",
 }
 #: HDF5 file format of run files: 1.8's compact groups take ~13 kB less than the earliest
 #: format for the many small groups of H5MD (every HDF5 from 1.8, 2008, reads them).
@@ -291,13 +292,48 @@ def error_method(simulation) -> str:
             f"{simulation.order}: error = |main - shadow| / {simulation.error_denominator:g}")
 
 
+#: A summary lists per-filament values for at most this many filaments; beyond, their
+#: statistics (``condensed``); the run file's series keep every filament.
+SUMMARY_MAX_FILAMENTS = 10
+
+
+def condensed(observables: dict, errors: dict, n_fil: int) -> tuple:
+    """``(observables, errors)`` of a summary: with more than ``SUMMARY_MAX_FILAMENTS``
+    filaments each per-filament value becomes ``{"mean", "std", "min", "max"}`` over the
+    filaments and its error the largest of theirs; unchanged otherwise."""
+    if n_fil <= SUMMARY_MAX_FILAMENTS:
+        return observables, errors
+
+    def per_filament(value):
+        return isinstance(value, list) and len(value) == n_fil
+
+    values, uncertainties = {}, {}
+    for name, value in observables.items():
+        if per_filament(value):
+            x = np.asarray(value, dtype=float)
+            values[name] = {"mean": float(x.mean()), "std": float(x.std()),
+                            "min": float(x.min()), "max": float(x.max())}
+        else:
+            values[name] = value
+    for name, value in errors.items():
+        uncertainties[name] = (float(np.max(np.asarray(value, dtype=float)))
+                               if per_filament(value) else value)
+    return values, uncertainties
+
+
 def run_summary(simulation) -> dict:
-    """JSON-ready summary: parameters, final observables, cost and outcome (CLI ``--json``)."""
+    """JSON-ready summary: parameters, final observables, cost and outcome (CLI ``--json``).
+
+    Per-filament values of more than ``SUMMARY_MAX_FILAMENTS`` filaments are condensed to
+    their statistics (``condensed``; ``per_filament`` says which form it is)."""
     report = simulation.report
-    return {
+    n_fil = simulation.system.n_fil
+    observables, errors = condensed(simulation.final_observables(),
+                                    simulation.final_errors(), n_fil)
+    summary = {
         "parameters": simulation.config.as_dict(),
-        "observables": simulation.final_observables(),
-        "errors": simulation.final_errors(),
+        "observables": observables,
+        "errors": errors,
         "error_method": error_method(simulation),
         "units": {k: UNITS[k] for k in simulation.final_observables()},
         "t_final": report.t_final,
@@ -311,3 +347,8 @@ def run_summary(simulation) -> dict:
         "contact_time": None if np.isnan(report.contact_time) else report.contact_time,
         "code_version": code_version(),
     }
+    if n_fil > SUMMARY_MAX_FILAMENTS:
+        summary["per_filament"] = (f"statistics over the {n_fil} filaments (mean, std, min, "
+                                   f"max; errors: the largest); every filament is in the run "
+                                   f"file's /timeseries")
+    return summary

@@ -172,7 +172,7 @@ def estimated_cost(config: SimulationConfig) -> float:
 
     Only the order matters: most expensive first. Runs ending early (``collide``) cost less.
     """
-    n_beads = SCENES[config.scene].n_fil * config.N
+    n_beads = config.n_filaments * config.N
     # Nominal steps: the fixed dt, else the integrator's default step (an adaptive run's step
     # count is not known in advance; only relative costs matter here).
     dt = float(config.dt) if config.dt is not None else DEFAULT_DT[config.integrator]
