@@ -75,6 +75,7 @@ def test_checkpoint_settings():
 
 def test_run_keys_come_from_the_config_fields():
     allowed = set(SimulationConfig.field_names()) - {"scene", "B", "d", "t_end", "pin_separation",
+                                                     "filaments", "radius",  # [sweep] axes
                                                      "seed"}  # seed: the [sweep] axis seeds
     with pytest.raises(SweepError) as error:
         parse_sweep(GOOD + "bogus = 1\n")

@@ -11,6 +11,8 @@ two-filament scenes), with common run settings and optional per-scene overrides:
     pin_separation = false                 # or true, or [false, true]
     seeds = [0, 1, 2]                      # or { count = 16 } (seeds 0..15), { first = 16, count = 16 }
     perturbations = [1e-3, 1e-2]           # L; or set perturbation in [run] (one value)
+    filaments = [50, 100]                  # scene "cloud" only (ignored for the others)
+    radius = [5.0, 10.0]                   # L; scene "cloud" only; or { from, to, count }
     [run]                                  # any other SimulationConfig field
     N = 30
     dt = 0.01
@@ -44,10 +46,14 @@ from ..simulation.scenes import SCENES
 logger = logging.getLogger(__name__)
 
 #: Keys of [sweep] that span the product, and the scalar ones.
-SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations")
+SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations", "filaments",
+              "radius")
+#: Axes of scene ``cloud`` only: ignored for the other scenes, like ``d`` for one filament.
+CLOUD_AXES = ("filaments", "radius")
 SWEEP_SCALARS = ("t_end",)
 #: Config fields the [sweep] table owns; [run] may not set them.
-SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed")
+SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed", "filaments",
+                      "radius")
 CHECKPOINT_KEYS = ("every", "every_steps")
 DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: Allowed wall-clock checkpoint intervals, seconds (one day at most).
@@ -103,6 +109,10 @@ class Task:
             text += "-pinned"
         if c.perturbation:
             text += f"-p{c.perturbation:g}"
+        if c.filaments is not None:
+            text += f"-M{c.filaments}"
+        if c.radius is not None:
+            text += f"-R{c.radius:g}"
         if c.seed or c.perturbation:
             text += f"-s{c.seed}"
         return text
@@ -252,18 +262,23 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
             for scene in scenes]
     # count before building anything: a range table can describe any number of values
-    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts)
-                for _, _, _, B, d, pins, _, seeds, perts in axes)
+    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts) * len(Ms) * len(Rs)
+                for _, _, _, B, d, pins, _, seeds, perts, Ms, Rs in axes)
     if count > MAX_TASKS:
         raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
                                           f"split the sweep")
     tasks = {}
-    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts in axes:
-        for B, d, pin, seed, pert in itertools.product(B_values, d_values, pins, seeds, perts):
+    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, Ms, Rs in axes:
+        for B, d, pin, seed, pert, M, R in itertools.product(B_values, d_values, pins, seeds,
+                                                             perts, Ms, Rs):
             values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin, t_end=t_end,
                           seed=seed)
             if pert is not None:
                 values["perturbation"] = pert
+            if M is not None:
+                values["filaments"] = M
+            if R is not None:
+                values["radius"] = R
             config = _validated(source, origin, values)
             task = Task(config, task_identity(config), estimated_cost(config))
             tasks.setdefault(task.task_id, task)  # repeated values give one task
@@ -324,6 +339,8 @@ def _scene_axes(source, scene, sweep, run_fields, override):
         if key in ("d", "pin_separation") and not two_filaments:
             raise SweepError(source, prefix, f"scene {scene!r} has one filament: it takes no "
                                              f"{key}")
+        if key in CLOUD_AXES and scene != "cloud":
+            raise SweepError(source, prefix, f"{key} is for scene 'cloud' only")
         if key in SWEEP_AXES[1:] + SWEEP_SCALARS:
             local[key] = value
         else:
@@ -349,7 +366,25 @@ def _scene_axes(source, scene, sweep, run_fields, override):
                                            local["perturbations"])))
     else:
         perts = [None]
-    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts
+    Ms, Rs = [None], [None]
+    if scene == "cloud":
+        if "filaments" in local:
+            Ms = _integers(source, origin["filaments"], local["filaments"])
+        if "radius" in local:
+            Rs = list(dict.fromkeys(_values(source, origin["radius"], local["radius"])))
+    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, Ms, Rs
+
+
+def _integers(source, key, value):
+    """A positive integer or a non-empty list of them (the ``filaments`` axis)."""
+    values = value if isinstance(value, list) else [value]
+    if not values:
+        raise SweepError(source, key, "is an empty list: the product has no task")
+    for i, v in enumerate(values):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise SweepError(source, f"{key}[{i}]" if isinstance(value, list) else key,
+                             f"must be an integer >= 1, got {v!r}")
+    return list(dict.fromkeys(values))
 
 
 # ------------------------------------------------------------------------------------------
