@@ -278,3 +278,47 @@ def test_cloud_settles_like_a_drop(mobility):
     # difference is the near-field O((L/r)^2) of close pairs, far below the seeds' spread
     np.testing.assert_allclose(excess, point_sums, rtol=0.01)
     assert np.std(excess / theory) > 0.003  # the seeds do differ: the mean is a real average
+
+
+# ------------------------------------------------------------------ sweeps and gather
+
+CLOUD_SWEEP = """\
+[sweep]
+scenes = ["cloud"]
+B = [10, 1000]
+filaments = [3, 6]
+radius = 1.5
+t_end = 0.04
+[run]
+N = 4
+dt = 0.02
+"""
+
+
+def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
+    from filsed_mpi.analysis.clouds import drop_velocity, single_speed
+    from filsed_mpi.sweep.spec import SweepError, parse_sweep
+
+    sweep = parse_sweep(CLOUD_SWEEP)
+    assert sorted((t.config.B, t.config.filaments, t.config.radius) for t in sweep.tasks) == \
+        [(10.0, 3, 1.5), (10.0, 6, 1.5), (1000.0, 3, 1.5), (1000.0, 6, 1.5)]
+    assert all(t.config.contact == "repel" and "-M" in t.name for t in sweep.tasks)
+    with pytest.raises(SweepError):
+        parse_sweep(CLOUD_SWEEP.replace("filaments = [3, 6]", "filaments = [3.5]"))
+    path = tmp_path / "cloud.toml"
+    path.write_text(CLOUD_SWEEP)
+    out = tmp_path / "sweep"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    assert main(["gather", str(out)]) == 0
+    capsys.readouterr()
+    rows = list(__import__("csv").DictReader(open(out / "clouds.csv")))
+    assert len(rows) == 4
+    for row in rows:
+        M, N, B = int(row["filaments"]), int(row["N"]), float(row["B"])
+        assert float(row["theory"]) == pytest.approx(drop_velocity(M, 1.5, N), rel=1e-5)
+        assert float(row["v_single"]) == pytest.approx(single_speed(N, B, "oseen"), rel=1e-5)
+        assert float(row["excess"]) > 0  # a cloud settles faster than one filament
+        assert 0.0 <= float(row["left_fraction"]) <= 1.0
+    for stem in ("cloud_velocity", "cloud_leakage"):
+        assert (out / "figures" / f"{stem}.png").exists()
+    assert "## Clouds" in (out / "report.md").read_text()

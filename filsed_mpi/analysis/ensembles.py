@@ -50,8 +50,8 @@ def groups(rows):
     """``{key: [rows]}`` of the finished perturbed tasks, in first-seen order."""
     out = {}
     for row in rows:
-        if row.get("_path") is None or not is_perturbed(row):
-            continue
+        if row.get("_path") is None or not is_perturbed(row) or row.get("scene") == "cloud":
+            continue  # (perturbed clouds are analysed by analysis.clouds)
         out.setdefault(group_key(row), []).append(row)
     return out
 

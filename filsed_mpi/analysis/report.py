@@ -30,7 +30,7 @@ import os
 
 import numpy as np
 
-from . import ensembles, fits, phases, plots
+from . import clouds, ensembles, fits, phases, plots
 from ..store.atomic import write_text
 from ..store.sweepdir import SweepDirectory, find_sweep_directories
 from .laws import OUT_OF_RANGE, all_exponents, claims, fmt
@@ -466,6 +466,20 @@ def write_report(directory, tol=0.1):
         if fig is not None:
             plots.save_figure(fig, os.path.join(sweep.figures, "single_W_and_U_shapes"))
             figures["single_W_and_U_shapes"] = (fig, caption)
+    cloud_rows = clouds.cloud_rows(rows)
+    if cloud_rows:
+        write_text(sweep.file("clouds.csv"), _csv(clouds.COLUMNS, cloud_rows))
+        write_text(sweep.file("clouds.units.csv"),
+                   "column,unit\n" + "".join(f"{c},{u}\n" for c, u in clouds.UNITS.items()))
+        for stem, make, caption in (
+                ("cloud_velocity", clouds.cloud_velocity_figure,
+                 "clouds: settling speed at t = 0 minus one filament's, times ln(L/b), "
+                 "against (M-1) L/R, with the drop theory (slope 0.8)"),
+                ("cloud_leakage", clouds.leakage_figure,
+                 "clouds: fraction of filaments farther than 2 R from the centre at t_end, "
+                 "against B")):
+            fig = make(cloud_rows, os.path.join(sweep.figures, stem))
+            figures[stem] = (fig, caption)
 
     n_sweeps = len(find_sweep_directories(directory))
     md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
@@ -482,13 +496,16 @@ def write_report(directory, tol=0.1):
     md += _claims_section(claim_list)
     if ensemble_rows:
         md += [""] + ensembles.report_section(ensemble_rows)
+    if cloud_rows:
+        md += [""] + clouds.report_section(cloud_rows)
     md += [""] + _appendix_section()
     md += ["", "## Figures", ""]
     for stem, (_, caption) in figures.items():
         md += [f"### {caption}", "", f"![{caption}](figures/{stem}.png)", ""]
     write_text(sweep.file("report.md"), "\n".join(md) + "\n")
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
-                claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows)
+                claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows,
+                clouds=cloud_rows)
 
 
 def print_summary(report, directory):

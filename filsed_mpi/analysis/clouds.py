@@ -1,0 +1,128 @@
+"""Clouds of filaments in a gathered sweep (docs/clouds.md): the settling speed against the
+drop theory, and the leakage against B.
+
+Per finished ``cloud`` task (``cloud_rows``): ``M``, ``R`` (L), ``N``, ``B``, mobility, seed;
+``v_cloud`` = ``v_mean`` at ``t = 0`` (the exact instantaneous velocity of the start, L/tau_c)
+and its error estimate; ``v_single``, an isolated horizontal filament's speed of the same
+``N``, ``B`` and mobility (computed here, exactly, by ``overdamped_velocity``); the excess
+``v_cloud - v_single``; the drop theory ``0.8 (M - 1) L / (R ln(L/b))`` (Hadamard-Rybczynski
+at viscosity ratio 1, the factor ``(M - 1)/M`` because a filament does not push itself:
+docs/clouds.md); their ratio; ``left_fraction`` = ``n_left / M`` at the end (``n_left``:
+filaments farther than ``observables.LEFT_FACTOR R`` from the cloud's centre) and
+``t_first_left``, the first sample time with ``n_left > 0`` (tau_c; empty if none).
+
+``cloud_velocity_figure``: ``(v_cloud - v_single) ln(L/b)`` against ``(M - 1) L / R`` with the
+theory line of slope 0.8; ``leakage_figure``: ``left_fraction`` against ``B``.
+"""
+import functools
+import math
+
+import numpy as np
+
+from . import plots
+from ..simulation.config import SimulationConfig
+from ..simulation.integrators.base import overdamped_velocity
+from ..simulation.observables import LEFT_FACTOR
+from ..store.runfile import read_series
+
+COLUMNS = ("name", "filaments", "radius", "N", "B", "mobility", "seed", "t_end", "outcome",
+           "v_cloud", "v_cloud_error", "v_single", "excess", "theory", "ratio",
+           "left_fraction", "t_first_left")
+UNITS = {"radius": "L", "t_end": "tau_c", "v_cloud": "L/tau_c", "v_cloud_error": "L/tau_c",
+         "v_single": "L/tau_c", "excess": "L/tau_c", "theory": "L/tau_c", "ratio": "1",
+         "left_fraction": "1", "t_first_left": "tau_c"}
+
+
+def drop_velocity(M, R, N):
+    """``0.8 (M - 1) L / (R ln(L/b))`` in L/tau_c (``R`` in L, ``b = L/(N - 1)``)."""
+    return 0.8 * (M - 1) / (R * math.log(N - 1))
+
+
+@functools.lru_cache(maxsize=None)
+def single_speed(N, B, mobility, L=1.0, gamma0=5.0):
+    """Settling speed of one straight horizontal filament, L/tau_c (exact, instantaneous)."""
+    config = SimulationConfig(scene="cloud", filaments=1, radius=1e-3, N=int(N), B=float(B),
+                              mobility=mobility, L=float(L), gamma0=float(gamma0))
+    system, _, positions = config.validate().build()
+    return float(-overdamped_velocity(system, positions)[:, 2].mean() / system.velocity_unit)
+
+
+def cloud_rows(rows):
+    """One row (``COLUMNS``) per finished cloud task of gathered ``rows`` (``measure.collect``)."""
+    out = []
+    for row in rows:
+        if row.get("scene") != "cloud" or row.get("_path") is None:
+            continue
+        series = read_series(row["_path"])
+        M = int(series["v"].shape[1])
+        R = float(row.get("radius") or math.nan)
+        N = int(row["N"])
+        v_cloud = float(series["v_mean"][0])
+        v_single = single_speed(N, float(row["B"]), row.get("mobility", "oseen"),
+                                float(row.get("L", 1.0)), float(row.get("gamma0", 5.0)))
+        theory = drop_velocity(M, R, N)
+        left = np.asarray(series["n_left"])
+        first = np.flatnonzero(left > 0)
+        out.append(dict(
+            name=row["name"], filaments=M, radius=R, N=N, B=float(row["B"]),
+            mobility=row.get("mobility"), seed=row.get("seed"), t_end=row.get("t_end"),
+            outcome=row.get("outcome"), v_cloud=v_cloud,
+            v_cloud_error=float(series["v_mean_error"][0]), v_single=v_single,
+            excess=v_cloud - v_single, theory=theory, ratio=(v_cloud - v_single) / theory,
+            left_fraction=float(left[-1]) / M,
+            t_first_left=float(series["t"][first[0]]) if first.size else None))
+    return out
+
+
+def cloud_velocity_figure(crows, path=None):
+    """Excess settling speed times ``ln(L/b)`` against ``(M - 1) L / R``; theory slope 0.8."""
+    fig, ax = plots.new_figure()
+    x = np.array([(r["filaments"] - 1) / r["radius"] for r in crows])
+    y = np.array([r["excess"] * math.log(r["N"] - 1) for r in crows])
+    ax.plot(x, y, "o", ms=3, label="simulated (t = 0)")
+    if len(x):
+        grid = np.linspace(0.0, 1.05 * x.max(), 2)
+        ax.plot(grid, 0.8 * grid, "k-", lw=1, label="drop: 0.8 (M-1) L/R")
+    ax.set_xlabel("(M - 1) L / R")
+    ax.set_ylabel(r"$(v_{cloud} - v_1)\,\ln(L/b)$  [L/$\tau_c$]")
+    ax.legend(fontsize="x-small", frameon=False)
+    if path:
+        plots.save_figure(fig, path)
+    return fig
+
+
+def leakage_figure(crows, path=None):
+    """Fraction of filaments farther than ``LEFT_FACTOR R`` from the centre at the end,
+    against ``B``, one marker series per ``(M, R)``."""
+    fig, ax = plots.new_figure()
+    keys = sorted({(r["filaments"], r["radius"]) for r in crows})
+    for M, R in keys:
+        sel = [r for r in crows if (r["filaments"], r["radius"]) == (M, R)]
+        ax.plot([r["B"] for r in sel], [r["left_fraction"] for r in sel], "o", ms=3,
+                label=f"M = {M}, R = {R:g} L")
+    ax.set_xscale("log")
+    ax.set_xlabel("B")
+    ax.set_ylabel(f"fraction farther than {LEFT_FACTOR:g} R at t_end")
+    ax.legend(fontsize="x-small", frameon=False)
+    if path:
+        plots.save_figure(fig, path)
+    return fig
+
+
+def report_section(crows):
+    """Markdown lines of the clouds section of ``report.md``."""
+    if not crows:
+        return []
+    ratios = np.array([r["ratio"] for r in crows])
+    md = ["## Clouds", "",
+          f"{len(crows)} cloud runs. Settling speed at t = 0 minus an isolated filament's, "
+          f"over the drop theory 0.8 (M-1) L/(R ln(L/b)) (docs/clouds.md): mean "
+          f"{ratios.mean():.4g}, spread {ratios.std():.2g} (clouds.csv).", "",
+          "| M | R (L) | N | B | seed | excess (L/tau_c) | theory | ratio | left at t_end | "
+          "first left (tau_c) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in crows:
+        first = "-" if r["t_first_left"] is None else f"{r['t_first_left']:.3g}"
+        md.append(f"| {r['filaments']} | {r['radius']:g} | {r['N']} | {r['B']:g} | "
+                  f"{r['seed']} | {r['excess']:.4g} | {r['theory']:.4g} | {r['ratio']:.4g} | "
+                  f"{r['left_fraction']:.3g} | {first} |")
+    return md
