@@ -231,6 +231,10 @@ def test_many_filaments_summarised_not_listed(tmp_path, capsys):
         assert summary["observables"]["v"]["mean"] == pytest.approx(v[-1].mean())
         assert summary["observables"]["v_mean"] == pytest.approx(v[-1].mean())
         assert h5["particles/filaments/position/value"].shape == (2, M * 4, 3)
+    from filsed_mpi.analysis.movie import make_movie  # the movie draws M filaments
+
+    frames, trajectory = make_movie(str(out), str(tmp_path / "cloud.gif"), fmt="gif", dpi=40)
+    assert frames == 2 and trajectory["n_filaments"] == M
     few, few_errors = condensed({"v": [1.0, 2.0]}, {"v_error": [0.1, 0.2]}, 2)
     assert few == {"v": [1.0, 2.0]} and few_errors == {"v_error": [0.1, 0.2]}
 

@@ -90,10 +90,13 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
     heading = title if title is not None else describe(trajectory).rsplit(",", 1)[0]
     if scene == "I":
         heading += "\n(x-z projection; filaments offset in y)"
+    elif n_filaments > len(COLOURS):  # a cloud: M filaments, x-z projection
+        heading += f"\n{n_filaments} filaments, x-z projection"
     ax.set_title(heading, fontsize="small")
-    lines = [ax.plot([], [], "o-", ms=2.5, lw=1.2, color=COLOURS[k % len(COLOURS)],
+    marker = 2.5 if n_filaments <= len(COLOURS) else 1.0
+    lines = [ax.plot([], [], "o-", ms=marker, lw=1.2, color=COLOURS[k % len(COLOURS)],
                      label=f"filament {k + 1}")[0] for k in range(n_filaments)]
-    if n_filaments > 1:
+    if 1 < n_filaments <= len(COLOURS):  # a cloud's colours repeat: no legend
         ax.legend(loc="lower right", fontsize="x-small", frameon=False)
     clock = ax.text(0.03, 0.97, "", transform=ax.transAxes, ha="left", va="top",
                     fontsize="small", family="monospace")

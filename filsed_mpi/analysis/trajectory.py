@@ -92,8 +92,11 @@ def describe(trajectory) -> str:
     """One line: scene, B, d, frames."""
     p = trajectory["parameters"]
     d = p.get("d")
+    M, R = p.get("filaments"), p.get("radius")
     return (f"scene {trajectory['scene']}, B = {float(p.get('B', math.nan)):g}"
             + ("" if d is None else f", d = {float(d):g} L")
+            + ("" if M is None else f", M = {int(M)}")
+            + ("" if R is None else f", R = {float(R):g} L")
             + f", {len(trajectory['time'])} frame(s)")
 
 
