@@ -98,7 +98,9 @@ class SimulationResult:
             if name == "t":
                 continue
             unit = UNITS.get(name.removesuffix("_error"), "L")
-            dims = ("time",) if np.ndim(values) == 1 else ("time", "filament")
+            dims = ("time",) if np.ndim(values) == 1 else (
+                ("time", "xyz") if name.removesuffix("_error") == "centre"  # a cloud's centre
+                else ("time", "filament"))
             variables[name] = (dims, values, {"units": unit})
         frames = trajectory["positions"].reshape(-1, n_fil, N, 3)
         if self.config.trajectory == "every":

@@ -126,3 +126,56 @@ def report_section(crows):
                   f"{r['seed']} | {r['excess']:.4g} | {r['theory']:.4g} | {r['ratio']:.4g} | "
                   f"{r['left_fraction']:.3g} | {first} |")
     return md
+
+
+def evolution(path):
+    """``{t, n_left, left_fraction, R_g, v_mean, z_centre, M, R, t_first_left,
+    t_10_percent}`` of one cloud run file: the leakage and the cloud's size and speed over
+    time (times in tau_c, lengths in L, speeds in L/tau_c); ``t_10_percent``, the first sample
+    with ``n_left >= 0.1 M``, is the breakup time quoted in docs/clouds.md (None if never)."""
+    from ..store.runfile import read_trajectory
+
+    series = read_series(path)
+    trajectory = read_trajectory(path)
+    M = int(series["v"].shape[1])
+    R = float(trajectory["parameters"].get("radius") or math.nan)
+    left = np.asarray(series["n_left"], dtype=float)
+
+    def first(mask):
+        index = np.flatnonzero(mask)
+        return float(series["t"][index[0]]) if index.size else None
+
+    return dict(t=series["t"], n_left=left, left_fraction=left / M, R_g=series["R_g"],
+                v_mean=series["v_mean"], z_centre=series["centre"][:, 2], M=M, R=R,
+                t_first_left=first(left > 0), t_10_percent=first(left >= 0.1 * M))
+
+
+def evolution_figure(paths, labels, path=None):
+    """``n_left / M`` and ``R_g / R_g(0)`` against time for the run files ``paths``."""
+    fig, ax = plots.new_figure(width=3.4, height=2.6)
+    for run, label in zip(paths, labels):
+        e = evolution(run)
+        line, = ax.plot(e["t"], e["left_fraction"], "-", lw=1.2, label=f"{label}: n_left/M")
+        ax.plot(e["t"], e["R_g"] / e["R_g"][0], "--", lw=1.0, color=line.get_color(),
+                label=f"{label}: R_g/R_g(0)")
+    ax.set_xlabel(r"$t$ [$\tau_c$]")
+    ax.set_ylabel("fraction left; relative size")
+    ax.legend(fontsize="xx-small", frameon=False)
+    if path:
+        plots.save_figure(fig, path)
+    return fig
+
+
+def snapshots(path, times, out=None):
+    """``plots.snapshots_figure`` of a cloud run file at the stored frames nearest ``times``."""
+    from ..store.runfile import read_trajectory
+
+    trajectory = read_trajectory(path)
+    t = trajectory["time"]
+    frames = [(float(t[i]), trajectory["positions"][i])
+              for i in sorted({int(np.argmin(np.abs(t - x))) for x in times})]
+    p = trajectory["parameters"]
+    title = (f"cloud M = {trajectory['n_filaments']}, N = {trajectory['N']}, "
+             f"R = {float(p['radius']):g} L, B = {float(p['B']):g}, {p['mobility']} "
+             f"(x-z projection)")
+    return plots.snapshots_figure(frames, trajectory["filament"], title=title, path=out)
