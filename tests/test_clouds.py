@@ -326,3 +326,18 @@ def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
     for stem in ("cloud_velocity", "cloud_leakage"):
         assert (out / "figures" / f"{stem}.png").exists()
     assert "## Clouds" in (out / "report.md").read_text()
+
+
+def test_a_cloud_continued_from_its_state_is_the_uninterrupted_run():
+    config = SimulationConfig(scene="cloud", filaments=5, radius=1.0, N=5, B=100.0,
+                              t_end=0.05, rtol=1e-3)
+    whole = Simulation(config)
+    whole.run()
+    first = Simulation(config, stop_iteration=3)
+    first.run()
+    second = Simulation(config)
+    second.load_state(first.state())
+    second.run()
+    assert whole.report.outcome == second.report.outcome == "completed"
+    for name, values in whole.series.arrays().items():
+        np.testing.assert_array_equal(second.series.arrays()[name], values)
