@@ -195,7 +195,7 @@ def test_initial_refuses_missing_files_wrong_N_and_other_scenes(tmp_path):
 
 def test_cloud_observables_of_a_known_configuration():
     # four straight filaments, centres at +-2 on x and y, one of them far out
-    N, L = 5, 1.0
+    N = 5
     line = np.column_stack([np.linspace(-0.5, 0.5, N), np.zeros(N), np.zeros(N)])
     centres = np.array([[2.0, 0, 0], [-2.0, 0, 0], [0, 2.0, 0], [0, -2.0, 9.0]])
     positions = np.concatenate([line + c for c in centres])

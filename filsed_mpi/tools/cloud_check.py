@@ -52,8 +52,9 @@ def check(M, N, R, seeds, mobility="oseen", B=100.0):
               f"excess/theory {excess / theory:.4f}, {seconds:.2f} s", flush=True)
     ratio = np.array([r[1] for r in rows]) / theory
     to_point = np.array([r[1] / r[2] for r in rows])
+    stderr = ratio.std(ddof=1) / np.sqrt(len(ratio)) if len(ratio) > 1 else float("nan")
     print(f"M={M} N={N} R={R:g} {mobility}: v_single {single:.5g}, theory {theory:.5g} "
-          f"L/tau_c; excess/theory {ratio.mean():.4f} +- {ratio.std(ddof=1) / np.sqrt(len(ratio)) if len(ratio) > 1 else float('nan'):.4f} "
+          f"L/tau_c; excess/theory {ratio.mean():.4f} +- {stderr:.4f} "
           f"(standard error, {len(ratio)} seeds); excess/point-sum {to_point.mean():.4f}; "
           f"{sum(r[3] for r in rows):.3g} s")
     return rows
