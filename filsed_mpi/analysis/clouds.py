@@ -151,16 +151,23 @@ def evolution(path):
 
 
 def evolution_figure(paths, labels, path=None):
-    """``n_left / M`` and ``R_g / R_g(0)`` against time for the run files ``paths``."""
-    fig, ax = plots.new_figure(width=3.4, height=2.6)
+    """Two panels against time for the run files ``paths``: ``n_left / M``, and ``R_g`` in
+    units of its initial value."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 2.6), dpi=150, layout="constrained")
+    FigureCanvasAgg(fig)
+    left, size = fig.subplots(1, 2)
     for run, label in zip(paths, labels):
         e = evolution(run)
-        line, = ax.plot(e["t"], e["left_fraction"], "-", lw=1.2, label=f"{label}: n_left/M")
-        ax.plot(e["t"], e["R_g"] / e["R_g"][0], "--", lw=1.0, color=line.get_color(),
-                label=f"{label}: R_g/R_g(0)")
-    ax.set_xlabel(r"$t$ [$\tau_c$]")
-    ax.set_ylabel("fraction left; relative size")
-    ax.legend(fontsize="xx-small", frameon=False)
+        left.plot(e["t"], e["left_fraction"], "-", lw=1.2, label=label)
+        size.plot(e["t"], e["R_g"] / e["R_g"][0], "-", lw=1.2, label=label)
+    left.set_ylabel(f"n_left / M (farther than {LEFT_FACTOR:g} R)")
+    size.set_ylabel(r"$R_g / R_g(0)$")
+    for ax in (left, size):
+        ax.set_xlabel(r"$t$ [$\tau_c$]")
+        ax.legend(fontsize="x-small", frameon=False)
     if path:
         plots.save_figure(fig, path)
     return fig
