@@ -126,7 +126,7 @@ def test_paper_scenes_refuse_cloud_fields():
 
 
 def test_a_jammed_placement_is_one_config_error_naming_radius():
-    config = cloud(filaments=300, radius=0.6)  # passes the volume bound (0.18), cannot be placed
+    config = cloud(filaments=300, radius=0.6)  # passes the volume bound (0.54 < 0.64), jams
     with pytest.raises(ConfigError) as caught:
         Simulation(config)
     assert caught.value.field == "radius" and "fraction" in str(caught.value)
