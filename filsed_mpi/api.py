@@ -98,8 +98,11 @@ class SimulationResult:
             if name == "t":
                 continue
             unit = UNITS.get(name.removesuffix("_error"), "L")
-            dims = (THERMAL_DIMS.get(name.removesuffix("_error"))
-                    or (("time",) if np.ndim(values) == 1 else ("time", "filament")))
+            base = name.removesuffix("_error")
+            dims = (THERMAL_DIMS.get(base)
+                    or (("time",) if np.ndim(values) == 1 else
+                        ("time", "xyz") if base == "centre"  # a cloud's centre
+                        else ("time", "filament")))
             variables[name] = (dims, values, {"units": unit})
         frames = trajectory["positions"].reshape(-1, n_fil, N, 3)
         if self.config.trajectory == "every":

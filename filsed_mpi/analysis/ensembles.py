@@ -131,8 +131,8 @@ def groups(rows):
     """``{key: [rows]}`` of the finished perturbed or noisy tasks, in first-seen order."""
     out = {}
     for row in rows:
-        if row.get("_path") is None or not is_ensemble_member(row):
-            continue
+        if row.get("_path") is None or not is_ensemble_member(row) or row.get("scene") == "cloud":
+            continue  # (perturbed clouds are analysed by analysis.clouds)
         out.setdefault(group_key(row), []).append(row)
     return out
 

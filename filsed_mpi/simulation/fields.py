@@ -6,4 +6,5 @@ generator's key (``randomness.parameter_key``), so adding a field changes neithe
 """
 IDENTITY_OPTIONAL = {"order": 2, "trajectory": "every", "perturbation": 0.0, "seed": 0,
                      "kT": 0.0, "no_field": False, "solver": "auto",
-                     "summation": "auto"}
+                     "summation": "auto", "filaments": None, "radius": None,
+                     "initial": None}

@@ -27,6 +27,19 @@ Thermal runs (``kT > 0`` or ``no_field``; docs/thermal.md) add, per sample:
   (the short-time centre-of-mass diffusion of the rigid-bond chain), per filament.
 
 ``thermal_summary`` turns the series into the run's equilibrium results with their errors.
+
+Scene ``cloud`` (docs/clouds.md), ``M`` filaments: per filament ``A``, ``v`` and ``tilt``, the
+last being the angle of the end-to-end vector to the horizontal plane,
+``atan2(dz, sqrt(dx^2 + dy^2))`` (their azimuth is random; for a filament in the ``x-z`` plane
+with ``dx > 0`` it is the ``tilt`` above); and of the whole cloud, from the filament centres
+``c_f`` (bead means) and their mean ``C``:
+
+- ``v_mean``: mean of the filaments' ``v`` (the velocity of ``C`` along the field), positive
+  when sedimenting;
+- ``R_g``: radius of gyration of the centres, ``sqrt(mean |c_f - C|^2)`` (a uniform sphere of
+  radius ``R`` has ``sqrt(3/5) R``);
+- ``centre``: ``C`` in the laboratory frame, 3 components;
+- ``n_left``: filaments with ``|c_f - C| > LEFT_FACTOR R``, ``R`` the initial radius.
 """
 import numpy as np
 
@@ -40,7 +53,11 @@ UNITS = {
     "v_r": "L/tau_c", "v_x": "L/tau_c", "separation": "L", "com_separation": "L",
     "tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee": "L", "com": "L",
     "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
+    "v_mean": "L/tau_c", "R_g": "L", "centre": "L", "n_left": "1",
 }
+#: A cloud's filament has left it when its centre is farther than this many initial radii
+#: from the cloud's centre (``n_left``).
+LEFT_FACTOR = 2.0
 
 
 def tilt_angle(filament: np.ndarray) -> float:
@@ -113,11 +130,19 @@ def thermal_observables(system, positions: np.ndarray, origin) -> dict:
             "D_constrained": np.array(constrained) / unit_D}
 
 
-def measure(scene, system, positions: np.ndarray, velocities: np.ndarray, origin=None) -> dict:
+def elevation_angle(filaments: np.ndarray) -> np.ndarray:
+    """``atan2(dz, sqrt(dx^2 + dy^2))`` of the end-to-end vectors of filaments ``(M, N, 3)``."""
+    end_to_end = filaments[:, -1] - filaments[:, 0]
+    return np.arctan2(end_to_end[:, 2], np.hypot(end_to_end[:, 0], end_to_end[:, 1]))
+
+
+def measure(scene, system, positions: np.ndarray, velocities: np.ndarray,
+            origin=None) -> dict:
     """Every observable ``scene`` defines, at one state. Per-filament ones are arrays.
 
-    ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units; ``origin`` is the
-    frame's position (thermal runs measure the centre of mass in the laboratory frame).
+    ``positions`` and ``velocities`` are ``(n, 3)`` in simulation units; ``origin`` (3,) is
+    the integrator's moving frame (``positions + origin`` is the laboratory frame), needed
+    for a cloud's ``centre`` and the thermal runs' centre of mass ``com``.
     """
     N, unit_v, tau_c = system.N, system.velocity_unit, system.tau_c
     filaments = positions.reshape(scene.n_fil, N, 3)
@@ -132,7 +157,10 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray, origin
     if "D" in wanted:
         values["D"] = np.array([deformation_asymmetry(f, system.L) for f in filaments])
     if "tilt" in wanted:
-        values["tilt"] = np.array([tilt_angle(f) for f in filaments])
+        if scene.cloud_observables:
+            values["tilt"] = elevation_angle(filaments)
+        else:
+            values["tilt"] = np.array([tilt_angle(f) for f in filaments])
     if "omega" in wanted:
         values["omega"] = np.array([tilt_rate(f, u) * tau_c
                                     for f, u in zip(filaments, bead_velocities)])
@@ -148,7 +176,22 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray, origin
     if getattr(system, "kT", 0.0) > 0.0 or getattr(system, "no_field", False):
         values.update(thermal_observables(system, positions,
                                           np.zeros(3) if origin is None else origin))
+    if scene.cloud_observables:
+        values.update(cloud_observables(scene, system, filaments, com_velocity, origin))
     return values
+
+
+def cloud_observables(scene, system, filaments, com_velocity, origin=None) -> dict:
+    """``v_mean``, ``R_g``, ``centre`` and ``n_left`` of a cloud (module docstring) from its
+    filaments ``(M, N, 3)`` and their centre-of-mass velocities ``(M, 3)`` in ``L/tau_c``."""
+    centres = filaments.mean(axis=1)
+    centre = centres.mean(axis=0)
+    distance = np.sqrt(((centres - centre) ** 2).sum(axis=1))
+    shift = np.zeros(3) if origin is None else np.asarray(origin, dtype=float)
+    return {"v_mean": float(-com_velocity[:, 2].mean()),
+            "R_g": float(np.sqrt(np.mean(distance**2))) / system.L,
+            "centre": (centre + shift) / system.L,
+            "n_left": int(np.count_nonzero(distance > LEFT_FACTOR * scene.radius * system.L))}
 
 
 class ObservableSeries:

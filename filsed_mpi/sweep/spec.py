@@ -13,6 +13,8 @@ two-filament scenes), with common run settings and optional per-scene overrides:
     perturbations = [1e-3, 1e-2]           # L; or set perturbation in [run] (one value)
     kT = [1e-4, 1e-3, 1e-2]                # F_e L (thermal energy; or kT in [run]: one value)
     # Pe = [1e4, 1e3, 100, inf]            # or the Peclet number F_e L / kT: kT = 1/Pe, inf = 0
+    filaments = [50, 100]                  # scene "cloud" only (ignored for the others)
+    radius = [5.0, 10.0]                   # L; scene "cloud" only; or { from, to, count }
     [run]                                  # any other SimulationConfig field
     N = 30
     dt = 0.01
@@ -46,12 +48,16 @@ from ..simulation.scenes import SCENES
 logger = logging.getLogger(__name__)
 
 #: Keys of [sweep] that span the product, and the scalar ones.
-SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations", "kT", "Pe")
+SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations", "kT", "Pe",
+              "filaments", "radius")
 #: The two spellings of the thermal axis: ``kT`` (F_e L) or the Peclet number ``Pe = 1/kT``.
 THERMAL_AXES = ("kT", "Pe")
+#: Axes of scene ``cloud`` only: ignored for the other scenes, like ``d`` for one filament.
+CLOUD_AXES = ("filaments", "radius")
 SWEEP_SCALARS = ("t_end",)
 #: Config fields the [sweep] table owns; [run] may not set them.
-SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed")
+SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed", "filaments",
+                      "radius")
 CHECKPOINT_KEYS = ("every", "every_steps")
 DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: Allowed wall-clock checkpoint intervals, seconds (one day at most).
@@ -109,6 +115,10 @@ class Task:
             text += f"-p{c.perturbation:g}"
         if c.kT:
             text += f"-Pe{1.0 / c.kT:g}"
+        if c.filaments is not None:
+            text += f"-M{c.filaments}"
+        if c.radius is not None:
+            text += f"-R{c.radius:g}"
         if c.seed or c.perturbation or c.kT:
             text += f"-s{c.seed}"
         return text
@@ -178,7 +188,7 @@ def estimated_cost(config: SimulationConfig) -> float:
 
     Only the order matters: most expensive first. Runs ending early (``collide``) cost less.
     """
-    n_beads = SCENES[config.scene].n_fil * config.N
+    n_beads = config.n_filaments * config.N
     # Nominal steps: the fixed dt, else the integrator's default step (an adaptive run's step
     # count is not known in advance; only relative costs matter here).
     dt = float(config.dt) if config.dt is not None else DEFAULT_DT[config.integrator]
@@ -258,25 +268,32 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
             for scene in scenes]
     # count before building anything: a range table can describe any number of values
-    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts) * len(kTs)
-                for _, _, _, B, d, pins, _, seeds, perts, kTs in axes)
+    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts) * len(kTs) * len(Ms)
+                * len(Rs) for _, _, _, B, d, pins, _, seeds, perts, kTs, Ms, Rs in axes)
     if count > MAX_TASKS:
         raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
                                           f"split the sweep")
     tasks = {}
-    for scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs in axes:
-        for B, d, pin, seed, pert, kT in itertools.product(B_values, d_values, pins, seeds,
-                                                            perts, kTs):
+    for (scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs, Ms,
+         Rs) in axes:
+        for B, d, pin, seed, pert, kT, M, R in itertools.product(B_values, d_values, pins, seeds,
+                                                                 perts, kTs, Ms, Rs):
             values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin, t_end=t_end,
                           seed=seed)
             if pert is not None:
                 values["perturbation"] = pert
             if kT is not None:
                 # a value of the thermal axis that draws no random number (kT = 0, Pe = inf,
-                # unperturbed): the deterministic run, once (at the first seed), not per seed
-                if kT == 0.0 and not values.get("perturbation") and seed != seeds[0]:
+                # unperturbed, not a cloud, whose placement is random): the deterministic run,
+                # once (at the first seed), not per seed
+                if kT == 0.0 and not values.get("perturbation") and scene != "cloud" \
+                        and seed != seeds[0]:
                     continue
                 values["kT"] = kT
+            if M is not None:
+                values["filaments"] = M
+            if R is not None:
+                values["radius"] = R
             config = _validated(source, origin, values)
             task = Task(config, task_identity(config), estimated_cost(config))
             tasks.setdefault(task.task_id, task)  # repeated values give one task
@@ -338,6 +355,8 @@ def _scene_axes(source, scene, sweep, run_fields, override):
         if key in ("d", "pin_separation") and not two_filaments:
             raise SweepError(source, prefix, f"scene {scene!r} has one filament: it takes no "
                                              f"{key}")
+        if key in CLOUD_AXES and scene != "cloud":
+            raise SweepError(source, prefix, f"{key} is for scene 'cloud' only")
         if key in SWEEP_AXES[1:] + SWEEP_SCALARS:
             local[key] = value
         else:
@@ -364,7 +383,14 @@ def _scene_axes(source, scene, sweep, run_fields, override):
     else:
         perts = [None]
     kTs = _thermal_axis(source, scene, sweep, override, local, local_run)
-    return scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs
+    Ms, Rs = [None], [None]
+    if scene == "cloud":
+        if "filaments" in local:
+            Ms = _integers(source, origin["filaments"], local["filaments"])
+        if "radius" in local:
+            Rs = list(dict.fromkeys(_values(source, origin["radius"], local["radius"])))
+    return (scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs,
+            Ms, Rs)
 
 
 def _thermal_axis(source, scene, sweep, override, local, local_run):
@@ -415,6 +441,20 @@ def _peclets(source, key, value):
         if value_ <= 0:
             raise SweepError(source, key, f"must be > 0, got {value_!r}")
     return values
+
+
+
+
+def _integers(source, key, value):
+    """A positive integer or a non-empty list of them (the ``filaments`` axis)."""
+    values = value if isinstance(value, list) else [value]
+    if not values:
+        raise SweepError(source, key, "is an empty list: the product has no task")
+    for i, v in enumerate(values):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise SweepError(source, f"{key}[{i}]" if isinstance(value, list) else key,
+                             f"must be an integer >= 1, got {v!r}")
+    return list(dict.fromkeys(values))
 
 
 # ------------------------------------------------------------------------------------------
