@@ -137,8 +137,9 @@ def _simulate_options(p):
     n.add_argument("--integrator", default="implicit", choices=INTEGRATOR_NAMES,
                    help="implicit (overdamped, adaptive), inertial (the paper's MD scheme) or "
                         "explicit (forward Euler baseline)")
-    n.add_argument("--order", type=int, default=2, choices=(1, 2),
-                   help="order of the implicit scheme: 1 backward Euler, 2 BDF2")
+    n.add_argument("--order", type=int, default=None, choices=(1, 2),
+                   help="order of the implicit scheme: 1 backward Euler, 2 BDF2 (unset: 2, or "
+                        "1 with --kT > 0)")
     n.add_argument("--solver", default="auto", choices=("dense", "krylov", "auto"),
                    help="saddle-point solve of the implicit step: dense LU, krylov (matrix-free "
                         "GMRES, tolerance rtol/100 of |M f|), or auto (default: Krylov from "

@@ -233,6 +233,7 @@ seeds = { count = 3 }
 [run]
 N = 20
 mobility = "rpy"
+dt = 2e-3
 """
 
 

@@ -207,12 +207,23 @@ def in_run_error(values):
     return float(math.sqrt(float(e @ e)) / e.size)
 
 
+#: Numerics that differ between a noisy run and its noise-free twin by design: noisy steps are
+#: first order (``order`` 1), the twin keeps the default BDF2.
+TWIN_FREE_FIELDS = ("order",)
+
+
+def _without_twin_free(key):
+    return tuple((name, value) for name, value in key if name not in TWIN_FREE_FIELDS)
+
+
 def deterministic_key(key):
-    """The key of the same config without noise (``kT = 0``), or None for a key with none."""
+    """The key of the same config without noise (``kT = 0``; ``TWIN_FREE_FIELDS`` left out),
+    or None for a key with none."""
     config = dict(key)
     if not config.get("kT"):
         return None
-    return tuple((name, 0.0 if name == "kT" else value) for name, value in key)
+    return _without_twin_free(tuple((name, 0.0 if name == "kT" else value)
+                                    for name, value in key))
 
 
 def deterministic_values(key, rows):
@@ -223,7 +234,7 @@ def deterministic_values(key, rows):
         return {}
     twins = [r for r in rows if r.get("_path") is not None
              and r.get("outcome") not in UNUSABLE and not r.get("kT")
-             and group_key(r) == target]
+             and _without_twin_free(group_key(r)) == target]
     out = {}
     for name in _observable_names(twins):
         values = [_number(r.get(name)) for r in twins]

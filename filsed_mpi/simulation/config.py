@@ -93,9 +93,11 @@ class SimulationConfig:
     integrator : {"implicit", "inertial", "explicit"}
         docs/model.md §4 (``explicit``: forward Euler on the overdamped limit, a benchmark
         baseline).
-    order : {1, 2}
-        Order of the implicit scheme: 1 backward Euler, 2 (default) variable-step BDF2. For
-        the inertial and explicit schemes (both first order) only the default is accepted.
+    order : {1, 2} or None
+        Order of the implicit scheme: 1 backward Euler, 2 variable-step BDF2. ``None``
+        (default) is resolved when the config is made: 2, or 1 for noisy runs (``kT > 0``,
+        whose steps are first order), so a deterministic config holds 2 as before. For the
+        inertial and explicit schemes (both first order) only the default is accepted.
     dt : float or None
         Fixed time step in ``tau_c``. ``None``: the implicit scheme steps adaptively (``rtol``),
         the inertial one uses the paper's ``1e-6``.
@@ -182,7 +184,7 @@ class SimulationConfig:
     pin_separation: bool = False
     tilt: float = 0.0
     integrator: str = "implicit"
-    order: int = 2
+    order: int | None = None
     dt: float | None = None
     rtol: float | None = None
     t_end: float = 1.0
@@ -203,8 +205,13 @@ class SimulationConfig:
     initial: str | None = None
 
     def __post_init__(self):
-        if self.contact is None:  # resolved here, so every identity holds the mode it ran
+        # resolved here, so every identity holds the mode and order it ran
+        if self.contact is None:
             object.__setattr__(self, "contact", DEFAULT_CONTACT.get(self.scene, "stop"))
+        if self.order is None:
+            noisy = isinstance(self.kT, (int, float)) and not isinstance(self.kT, bool) \
+                and self.kT > 0 and self.integrator == "implicit"
+            object.__setattr__(self, "order", 1 if noisy else 2)
 
     @property
     def adaptive(self) -> bool:
@@ -271,7 +278,7 @@ class SimulationConfig:
                                         "square root is not implemented)")
         if self.order != 1:
             raise ConfigError("order", "kT > 0 takes first-order steps (BDF2 with noise is not a "
-                                       "standard scheme): give --order 1")
+                                       "standard scheme): give --order 1 or leave it unset")
         if self.dt is None:
             raise ConfigError("dt", "kT > 0 takes fixed steps (the adaptive controller assumes a "
                                     "smooth path): give --dt")
