@@ -3,8 +3,10 @@
     python -m filsed_mpi.tools.cloud_check --filaments 100 --N 8 --radius 10 --seeds 20
 
 For each seed: the ``cloud`` scene's start (``SimulationConfig(scene="cloud", ...)``), its exact
-instantaneous bead velocities (``integrators.base.overdamped_velocity``: today the dense Schur
-solve, O(n^3) time and a (3n)^2 mobility matrix, so about 3000 beads at most), the mean
+instantaneous bead velocities (the implicit integrator's ``velocities()``: with ``solver``
+``auto`` the matrix-free Krylov solve from 240 beads and 3 filaments, GMRES to ``rtol / 100``
+of ``|M f|`` at the default ``rtol = 1e-4``, so 1000 filaments are minutes; the dense Schur
+solve below), the mean
 filament velocity along the field minus an isolated horizontal filament's, and the same
 cloud's sum of point Stokeslets at the filament centres. Prints one line per seed and the
 mean and standard error of ``excess / theory``, theory ``0.8 (M - 1) L / (R ln(L/b))``
@@ -17,7 +19,7 @@ import numpy as np
 
 from ..analysis.clouds import drop_velocity, single_speed
 from ..simulation.config import SimulationConfig
-from ..simulation.integrators.base import overdamped_velocity
+from ..simulation.integrators import build_integrator
 
 
 def point_stokeslet_speed(system, positions, M, N):
@@ -43,7 +45,7 @@ def check(M, N, R, seeds, mobility="oseen", B=100.0):
         config = SimulationConfig(scene="cloud", filaments=M, radius=R, N=N, B=B,
                                   mobility=mobility, seed=seed).validate()
         system, _, positions = config.build()
-        u = overdamped_velocity(system, positions)
+        u = build_integrator(config, system, positions).velocities()
         excess = -u[:, 2].mean() / system.velocity_unit - single
         point = point_stokeslet_speed(system, positions, M, N)
         seconds = time.perf_counter() - start
