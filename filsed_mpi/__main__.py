@@ -295,12 +295,16 @@ def simulate(args) -> int:
             check_output_file(args.out, create_parents=False)
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
-    if not args.json and sys.stderr.isatty():
+    if not args.json:
         from .api import ProgressLine, kernels_cached
 
-        if not kernels_cached():
-            print("compiling numba kernels (first run only, ~15 s)", file=sys.stderr, flush=True)
-        simulation.observers.append(ProgressLine(simulation))
+        if sys.stderr.isatty():
+            if not kernels_cached():
+                print("compiling numba kernels (first run only, ~15 s)", file=sys.stderr,
+                      flush=True)
+            simulation.observers.append(ProgressLine(simulation))
+        else:  # a log file or a batch job's output: a line a minute for long runs
+            simulation.observers.append(ProgressLine(simulation, every=60.0))
     report = simulation.run()
     if args.out:
         write_run(args.out, simulation)
