@@ -217,10 +217,15 @@ def test_order_is_a_config_field_of_the_implicit_scheme_validated_once(monkeypat
     simulation = Simulation(SimulationConfig(scene="single", t_end=0.02, dt=0.01, order=1))
     assert simulation.integrator.order == simulation.shadow.integrator.order == 1
     assert simulation.order == 1 and simulation.error_denominator == 1.0
-    for bad in (0, 3, 2.0, True, None):
+    for bad in (0, 3, 2.0, True):
         with pytest.raises(ConfigError) as error:
             SimulationConfig(order=bad).validate()
         assert error.value.field == "order"
+    # unset is the default: BDF2, or first order for a noisy run (its steps are first order)
+    assert SimulationConfig(order=None).order == 2
+    assert SimulationConfig(order=None, kT=0.01, mobility="rpy", dt=1e-3).validate().order == 1
+    with pytest.raises(ConfigError, match="order: kT > 0 takes first-order steps"):
+        SimulationConfig(order=2, kT=0.01, mobility="rpy", dt=1e-3).validate()
     for integrator in ("inertial", "explicit"):
         with pytest.raises(ConfigError, match="order: is for the implicit scheme only"):
             SimulationConfig(integrator=integrator, order=1).validate()
