@@ -46,6 +46,7 @@ import numpy as np
 from ..model.brownian import projected_mobility_times
 from ..model.contacts import closest_interfilament_distance
 from ..model.mobility import mobility
+from .statistics import blocking
 
 #: Units of every observable, for result files.
 UNITS = {
@@ -225,8 +226,6 @@ class ObservableSeries:
                         for i in range(len(times))]
 
 
-#: Fewest blocks a blocking level may have to count in ``blocked_mean``.
-MIN_BLOCKS = 16
 #: Units of the entries of ``thermal_summary`` (scalars and arrays).
 THERMAL_UNITS = {"tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee2": "L^2",
                  "R_ee": "L", "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
@@ -235,20 +234,16 @@ THERMAL_UNITS = {"tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee
 
 
 def blocked_mean(x) -> tuple:
-    """``(mean, standard error)`` of a correlated series ``x`` (first axis: time) by blocking
-    (Flyvbjerg and Petersen 1989): neighbours are averaged pairwise until blocks are longer
-    than the correlation time; the error is the largest naive one over the levels that keep
-    at least ``MIN_BLOCKS`` blocks (the plateau, or an upper bound while it is not reached)."""
+    """``(mean, standard error)`` of a correlated series ``x`` (first axis: time; any further
+    axes are separate series) by blocking, ``statistics.blocking`` (Flyvbjerg and Petersen
+    1989, the Lee-Needs-Towler level choice) column by column."""
     x = np.asarray(x, dtype=float)
     mean = x.mean(axis=0)
     if len(x) < 2:
         return mean, np.full_like(mean, np.nan)
-    error = x.std(axis=0, ddof=1) / np.sqrt(len(x))
-    while len(x) >= 2 * MIN_BLOCKS:
-        half = len(x) // 2
-        x = 0.5 * (x[0:2 * half:2] + x[1:2 * half:2])
-        error = np.maximum(error, x.std(axis=0, ddof=1) / np.sqrt(len(x)))
-    return mean, error
+    columns = x.reshape(len(x), -1)
+    error = np.array([blocking(columns[:, j]).stderr for j in range(columns.shape[1])])
+    return mean, error.reshape(mean.shape) if np.ndim(mean) else float(error[0])
 
 
 def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -> dict:
