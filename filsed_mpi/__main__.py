@@ -321,6 +321,15 @@ def simulate(args) -> int:
               f"after {report.steps} steps ({report.rejected} rejected), "
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
+        thermal = simulation.thermal_summary()
+        if thermal:
+            shown = ", ".join(
+                f"{k}={_fmt(thermal[k])} +- {_fmt(thermal[k + '_error'])} "
+                f"(dt bias {_fmt(thermal[k + '_bias'])})"
+                for k in ("tangent_correlation", "R_ee2") if k in thermal)
+            print(f"time averages over t >= {thermal['t_start']:.4g} tau_c "
+                  f"({thermal['samples']} samples; +- standard error, dt bias = shadow at 2 dt "
+                  f"minus main): {shown}")
     return 0 if report.outcome in ("completed", "collide") else 1
 
 
