@@ -41,6 +41,21 @@ def max_bond_error(positions, n_fil, N, b):
 
 
 @njit(cache=True)
+def largest_bond_change(before, after, n_fil, N):
+    """``max_k |(r_{k+1} - r_k)(after) - (r_{k+1} - r_k)(before)|`` over all bonds (length)."""
+    largest = 0.0
+    for f in range(n_fil):
+        for j in range(N - 1):
+            p = f * N + j
+            s = 0.0
+            for c in range(3):
+                d = (after[p + 1, c] - after[p, c]) - (before[p + 1, c] - before[p, c])
+                s += d * d
+            largest = max(largest, s)
+    return np.sqrt(largest)
+
+
+@njit(cache=True)
 def centre_of_mass_separation(positions, N):
     """``R_2 - R_1`` of a two-filament system, shape ``(3,)``."""
     sep = np.zeros(3)

@@ -366,7 +366,10 @@ class Simulation:
             return {}
         from .observables import thermal_summary
         shadow = self.shadow.series.arrays() if self.shadow.enabled else None
-        return thermal_summary(self.series.arrays(), shadow, self.config.sampling_interval)
+        summary = thermal_summary(self.series.arrays(), shadow, self.config.sampling_interval)
+        # steps whose bond projection needed increments (BrownianIntegrator; 0: none)
+        summary["subdivided_steps"] = getattr(self.integrator, "subdivided_steps", 0)
+        return summary
 
     def final_errors(self) -> dict:
         """The error estimate at the last output (and ``position_error``), like the values."""

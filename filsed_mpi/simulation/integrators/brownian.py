@@ -32,12 +32,15 @@ the main integrator and its state part of ``state()``. The Richardson shadow (on
 ``2 dt`` per two main steps) takes the *same* Brownian path, ``xi_H = (xi_1 + xi_2)/sqrt 2`` of
 the main's last two steps, and its own RFD direction from the same generator: main minus shadow
 per sample is a strong-error estimate, the difference of their time averages the weak
-time-step bias of the main run. A step that fails numerically is not retried (fixed steps):
-the run ends ``failed``.
+time-step bias of the main run. A step that is not accurate (a bond vector turning by more than a bond,
+a singular saddle point, a projection without solution: large steps on stiff or nearly straight
+chains) is split into half steps on the same Brownian path (``_bridged_step``); one that fails
+even after ``max_split_depth`` halvings ends the run ``failed``.
 """
 import numpy as np
 
 from ...model.brownian import brownian_displacement
+from ...model.constraints import largest_bond_change
 from .base import IntegrationFailure
 from .implicit import ImplicitIntegrator
 
@@ -85,6 +88,10 @@ class BrownianIntegrator(ImplicitIntegrator):
     order = 1
     #: RFD step, in bonds.
     rfd_delta = 1e-4
+    #: A step changing a bond vector by more than this many bonds is split (``_bridged_step``).
+    max_bond_change = 1.0
+    #: Most halvings of one step (2^8 = 256 sub-steps).
+    max_split_depth = 8
 
     def __init__(self, system, positions, rng=None, partner=None, theta=0.5, drift=True,
                  metric=True, hessian=True):
@@ -99,6 +106,7 @@ class BrownianIntegrator(ImplicitIntegrator):
         self.hessian = hessian
         self.kT = system.thermal_energy
         self.recent_noise = []  # the last two xi (main only), for the shadow
+        self.subdivided_steps = 0  # steps split on a Brownian bridge (_bridged_step)
 
     @property
     def generator(self):
@@ -115,33 +123,66 @@ class BrownianIntegrator(ImplicitIntegrator):
         return self.generator.standard_normal(size)  # (no pair yet: an independent draw)
 
     def step(self, dt: float) -> None:
-        m, r = self.system, self.positions
-        n3 = 3 * m.n_beads
+        n3 = 3 * self.system.n_beads
         xi = self._noise(n3)
-        W = self.generator.standard_normal(n3)
-        try:
-            displacement = brownian_displacement(
-                r, np.ascontiguousarray(m.forces_without_bending(r), dtype=float), xi, W, dt,
-                self.theta, self.kT, m.kappa / m.b**3, m.n_fil, m.N, m.gamma0, m.a,
-                m.mobility_kind, self.rfd_delta * m.b, self.metric, self.drift, self.hessian)
-        except np.linalg.LinAlgError as error:
-            raise IntegrationFailure(f"Brownian step failed: {error}") from error
-        new_positions = r + displacement
-        try:
-            self._project(new_positions)
-        except IntegrationFailure as failure:
-            ratio = dt * self.kT / (m.gamma0 * m.b**2)
-            raise IntegrationFailure(
-                f"{failure}: the Brownian step is too large for the bonds (dt / tau_b = "
-                f"{ratio:.3g}, N dt / tau_b = {m.N * ratio:.3g}, tau_b = gamma0 b^2 / kT); "
-                f"nearly straight chains need N dt / tau_b below about 0.05 "
-                f"(docs/thermal.md)") from failure
+        new_positions = self._bridged_step(self.positions, dt, xi, 0)
         self.local_error = float("nan")
         self._accept(new_positions, dt)
         self._velocity_cache = None
 
+    def _bridged_step(self, r, dt, xi, depth):
+        """One step of ``dt`` from ``r`` with the standard normal ``xi`` (the step's Wiener
+        increment is ``sqrt(dt) xi``); returns the projected positions.
+
+        A step that is not accurate, i.e. whose displacement changes a bond vector by more
+        than ``max_bond_change`` bonds, whose saddle point is singular or whose bond
+        projection does not converge, is split into two half steps on the **same Brownian
+        path** (a Brownian bridge): with ``z ~ N(0, I)`` from the generator, the halves get
+        ``xi_1 = (xi + z)/sqrt 2`` and ``xi_2 = (xi - z)/sqrt 2``, independent standard
+        normals whose increments ``sqrt(dt/2) xi_h`` sum to the step's. Halves are split
+        again, to ``max_split_depth`` levels. The step stays a step of ``dt`` for the run and
+        the shadow (which pairs the main's whole-step ``xi``); only the path inside is
+        resolved finer. Steps that pass the test (all of them at ``dt <~ 0.01 tau_b``) are
+        computed exactly as before, with the same draws. Counted in ``subdivided_steps``."""
+        m = self.system
+        W = self.generator.standard_normal(xi.shape[0])
+        external = np.ascontiguousarray(m.forces_without_bending(r), dtype=float)
+        try:
+            return self._try_step(r, external, xi, W, dt)
+        except IntegrationFailure as failure:
+            first = failure
+        if depth >= self.max_split_depth:
+            ratio = dt * self.kT / (m.gamma0 * m.b**2)
+            raise IntegrationFailure(
+                f"{first}, also after {depth} halvings of the step (Brownian bridge; "
+                f"dt / tau_b = {ratio:.3g}, tau_b = gamma0 b^2 / kT; docs/thermal.md)")
+        if depth == 0:
+            self.subdivided_steps += 1
+        z = self.generator.standard_normal(xi.shape[0])
+        half = 0.5 * dt
+        middle = self._bridged_step(r, half, (xi + z) / np.sqrt(2.0), depth + 1)
+        return self._bridged_step(middle, half, (xi - z) / np.sqrt(2.0), depth + 1)
+
+    def _try_step(self, r, external, xi, W, dt):
+        """The step's projected positions, or ``IntegrationFailure`` if it is not accurate."""
+        m = self.system
+        try:
+            displacement = brownian_displacement(
+                r, external, xi, W, dt, self.theta, self.kT, m.kappa / m.b**3, m.n_fil, m.N,
+                m.gamma0, m.a, m.mobility_kind, self.rfd_delta * m.b, self.metric, self.drift,
+                self.hessian)
+        except np.linalg.LinAlgError as error:
+            raise IntegrationFailure(f"Brownian step failed: {error}") from error
+        new_positions = r + displacement
+        change = largest_bond_change(r, new_positions, m.n_fil, m.N) / m.b
+        if not change <= self.max_bond_change:  # (NaN too)
+            raise IntegrationFailure(f"a bond vector changes by {change:.3g} b in one step")
+        self._project(new_positions)
+        return new_positions
+
     def state(self) -> dict:
         state = super().state()
+        state["thermal_subdivided_steps"] = self.subdivided_steps
         if self.partner is None:
             state["thermal_generator"] = generator_state(self.rng)
             noise = np.full((2, 3 * self.system.n_beads), np.nan)
@@ -153,6 +194,7 @@ class BrownianIntegrator(ImplicitIntegrator):
 
     def load_state(self, state: dict) -> None:
         super().load_state(state)
+        self.subdivided_steps = int(state.get("thermal_subdivided_steps", 0))
         if self.partner is None:
             set_generator_state(self.rng, state["thermal_generator"])
             count = int(state["thermal_recent_count"])
