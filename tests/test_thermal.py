@@ -315,3 +315,55 @@ def test_free_chain_bond_correlations_and_end_to_end_distance():
     exact = np.array([c, c**2, end_to_end_squared(2.0, 5)])
     assert np.all(error < np.array([0.015, 0.04, 0.015]) * exact)
     assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)
+
+
+# ----------------------------------------------------------------------------- large steps
+STIFF = dict(scene="single", N=20, B=10.0, kT=0.1, mobility="rpy", order=1, dt=2e-3,
+             t_end=0.012, output_interval=0.004, contact="ignore")
+
+
+def test_an_inaccurate_step_is_split_on_its_own_brownian_path(tmp_path):
+    """Pe = 10, B = 10, N = 20 from straight at dt = 0.62 tau_b: the first steps failed before
+    the bridge (bond projection without solution, then displacements of 10 b from the
+    indefinite manifold Hessian). Now the run completes with exact bonds, splits counted,
+    reproducible and resumable bitwise across split steps."""
+    config = SimulationConfig(**STIFF)
+    first = Simulation(config)
+    assert first.run().outcome == "completed"
+    assert first.integrator.subdivided_steps > 0
+    assert first.integrator.max_bond_error < 1e-12
+    assert first.thermal_summary()["subdivided_steps"] == first.integrator.subdivided_steps
+    stopped = Simulation(config, stop_iteration=3)
+    assert stopped.run().outcome == "stopped"
+    from filsed_mpi.store.checkpoint import load_checkpoint, write_checkpoint
+    path = str(tmp_path / "stiff.ckpt.h5")
+    write_checkpoint(path, stopped.state(), "task", config.as_dict())
+    resumed = Simulation(config)
+    resumed.load_state(load_checkpoint(path, "task"))
+    resumed.run()
+    np.testing.assert_array_equal(resumed.integrator.positions, first.integrator.positions)
+    assert resumed.integrator.subdivided_steps == first.integrator.subdivided_steps
+
+
+def test_the_halves_of_a_split_step_sum_to_its_wiener_increment():
+    """Force two levels of splitting: the accepted sub-steps' ``sqrt(dt_h) xi_h`` sum to the
+    step's ``sqrt(dt) xi`` and their ``dt_h`` to ``dt`` (the path is kept, not redrawn)."""
+    config = SimulationConfig(**{**THERMAL, "t_end": 1.0})
+    simulation = Simulation(config)
+    integrator = simulation.integrator
+    taken, original = [], integrator._try_step
+    from filsed_mpi.simulation.integrators import IntegrationFailure
+
+    def try_step(r, external, xi, W, dt):
+        if dt > 0.3 * config.dt:  # the whole step and its halves fail: quarters
+            raise IntegrationFailure("forced")
+        taken.append((dt, xi.copy()))
+        return original(r, external, xi, W, dt)
+
+    integrator._try_step = try_step
+    xi = np.random.default_rng(3).standard_normal(3 * config.N)
+    integrator._bridged_step(integrator.positions, config.dt, xi, 0)
+    assert [dt for dt, _ in taken] == [config.dt / 4] * 4
+    total = sum(np.sqrt(dt) * x for dt, x in taken)
+    np.testing.assert_allclose(total, np.sqrt(config.dt) * xi, rtol=0, atol=1e-14)
+    assert integrator.subdivided_steps == 1

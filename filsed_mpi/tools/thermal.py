@@ -98,7 +98,8 @@ def direct_run(N, K, mobility, dt_over_tau_b, steps, every=5, seed=5, **options)
     parts = [f"{name} {100 * (m / e - 1):+.2f} +- {100 * s / e:.2f} %"
              for name, m, s, e in zip(("c", "c_2", "R2"), mean, error, exact)]
     return (f"N = {N}, K = {K:g}, {mobility}, dt/tau_b = {dt_over_tau_b:g}, {options or ''} "
-            f"{steps} steps, {wall:.1f} s: " + ", ".join(parts))
+            f"{steps} steps ({getattr(integrator, 'subdivided_steps', 0)} split), {wall:.1f} s: "
+            + ", ".join(parts))
 
 
 def main(argv=None) -> int:
