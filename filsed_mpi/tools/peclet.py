@@ -1,0 +1,67 @@
+"""Cost and time-step figures of a noisy sweep, per (Pe, B) (docs/ensembles.md, "The Peclet sweep").
+
+``python -m filsed_mpi.tools.peclet DIR`` reads the run summaries ``DIR/tasks/*.json`` of a
+sweep directory and prints, for every (Pe, B): members, failed members, the mean wall time per
+task (s), the mean fraction of steps split on their Brownian bridge (``thermal/
+subdivided_steps`` over ``steps``), and the seed means of the Richardson shadow's time-step bias (shadow at ``2 dt`` minus main, over the
+second half of each run) of the tangent correlation and of ``R_ee`` (L), with the standard
+error of those means over seeds. Then the total CPU time of the tasks.
+"""
+import glob
+import json
+import math
+import os
+import sys
+from collections import defaultdict
+
+
+def _mean_se(values):
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return math.nan, math.nan
+    mean = sum(values) / len(values)
+    if len(values) < 2:
+        return mean, math.nan
+    var = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
+    return mean, math.sqrt(var / len(values))
+
+
+def summarise(directory):
+    groups = defaultdict(list)
+    for path in sorted(glob.glob(os.path.join(directory, "tasks", "*.json"))):
+        with open(path) as handle:
+            summary = json.load(handle)
+        p = summary["parameters"]
+        kT = p.get("kT") or 0.0
+        groups[(1.0 / kT if kT > 0 else math.inf, p["B"])].append(summary)
+    lines = ["Pe B members failed wall_s_per_task split_fraction "
+             "tangent_correlation_bias (1) R_ee_bias (L)"]
+    total = 0.0
+    for (Pe, B), members in sorted(groups.items()):
+        wall = [m["wall_time_s"] for m in members]
+        total += sum(wall)
+        failed = sum(m["outcome"] != "completed" for m in members)
+        kT = members[0]["parameters"].get("kT") or 0.0
+        thermal = [m.get("thermal", {}) for m in members]
+        split = _mean_se([t.get("subdivided_steps", 0) / max(m["steps"], 1)
+                          for t, m in zip(thermal, members)])[0] if kT > 0 else 0.0
+        c_bias = _mean_se([t.get("tangent_correlation_bias") for t in thermal])
+        r_bias = _mean_se([t.get("R_ee_bias") for t in thermal])
+        lines.append(f"{Pe:g} {B:g} {len(members)} {failed} {sum(wall) / len(wall):.2f} "
+                     f"{split:.3f} {c_bias[0]:+.4f} +- {c_bias[1]:.4f} "
+                     f"{r_bias[0]:+.4f} +- {r_bias[1]:.4f}")
+    lines.append(f"total task wall time {total:.0f} s over {sum(map(len, groups.values()))} tasks")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    args = argv if argv is not None else sys.argv[1:]
+    if len(args) != 1:
+        print("usage: python -m filsed_mpi.tools.peclet SWEEP_DIR", file=sys.stderr)
+        return 2
+    print(summarise(args[0]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
