@@ -170,7 +170,9 @@ def wilson_interval(k, n, confidence=CONFIDENCE):
     p = k / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return p, max(0.0, centre - half), min(1.0, centre + half)
+    # the interval contains p; at k = 0 or n round-off can put a bound a few ulp past it
+    # (a negative error bar, which matplotlib refuses)
+    return p, max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 _CONFIG_FIELDS = frozenset(SimulationConfig.field_names())
