@@ -142,10 +142,10 @@ def _cells(positions, cell):
 
 
 @njit(cache=True)
-def _neighbour_pairs(positions, n_fil, N, cutoff, interfilament_only):
-    """Every pair ``i < j`` closer than ``cutoff`` that is not bonded (and, with
-    ``interfilament_only``, not on one filament): ``(i, j, r)`` arrays, by a cell list of cell
-    size ``cutoff`` (pairs closer than it lie in adjacent cells)."""
+def _neighbour_pairs(positions, n_fil, N, cutoff, interfilament_only, skip_bonded=True):
+    """Every pair ``i < j`` closer than ``cutoff`` that is not bonded (unless ``skip_bonded``
+    is False; and, with ``interfilament_only``, not on one filament): ``(i, j, r)`` arrays, by
+    a cell list of cell size ``cutoff`` (pairs closer than it lie in adjacent cells)."""
     n = n_fil * N
     index, sorted_keys, order, dims = _cells(positions, cutoff)
     capacity = 16 + 4 * n
@@ -175,7 +175,8 @@ def _neighbour_pairs(positions, n_fil, N, cutoff, interfilament_only):
                         p += 1
                         if j <= i:
                             continue
-                        if j // N == fi and (interfilament_only or j == i + 1):
+                        if j // N == fi and (interfilament_only
+                                             or (skip_bonded and j == i + 1)):
                             continue
                         dx = positions[i, 0] - positions[j, 0]
                         dy = positions[i, 1] - positions[j, 1]
@@ -262,6 +263,23 @@ def closest_interfilament_pair(positions, n_fil, N):
                 best_i = i
                 best_j = j
     return np.sqrt(best), best_i, best_j
+
+
+@njit(cache=True)
+def near_pairs(positions, cutoff):
+    """Every pair ``(i, j)``, ``i < j``, of beads closer than ``cutoff`` (``r < cutoff``),
+    bonded or not, as an ``(m, 2)`` int64 array sorted by ``i`` then ``j``: the cell list above
+    (``model.summation`` corrects RPY's overlapping pairs with it)."""
+    n = positions.shape[0]
+    if n < 2:
+        return np.empty((0, 2), dtype=np.int64)
+    first, second, _ = _neighbour_pairs(positions, 1, n, cutoff, False, False)
+    pairs = np.empty((first.shape[0], 2), dtype=np.int64)
+    sort = np.argsort(first * n + second)
+    for k in range(first.shape[0]):
+        pairs[k, 0] = first[sort[k]]
+        pairs[k, 1] = second[sort[k]]
+    return pairs
 
 
 def closest_pair(positions, n_fil, N, cutoff, interfilament_only=False):

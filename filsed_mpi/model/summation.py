@@ -31,6 +31,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from .contacts import near_pairs  # noqa: F401  (the cell list of the overlap correction)
 from .mobility import FREE_DRAINING, OSEEN, RPY
 
 METHODS = ("direct", "fmm", "auto")
@@ -178,92 +179,6 @@ def direct_product(positions, forces, gamma0, a, kind, out):
         out[i, 0] = fx[i] * inv_gamma0 + ux
         out[i, 1] = fy[i] * inv_gamma0 + uy
         out[i, 2] = fz[i] * inv_gamma0 + uz
-
-
-# ------------------------------------------------------------------------------ cell list --
-
-@njit(cache=True)
-def _cell_keys(positions, cutoff):
-    """Integer cell coordinates ``(n, 3)``, their grid extents (with one spare cell each way)
-    and each bead's linear cell key (int64). The cell side is ``cutoff``, or wider where the
-    beads spread over more than 2e5 cutoffs (so the keys cannot overflow; wider cells still
-    hold every pair closer than ``cutoff`` in neighbouring cells)."""
-    n = positions.shape[0]
-    low = np.empty(3)
-    span = 0.0
-    for c in range(3):
-        low[c] = positions[0, c]
-        high = positions[0, c]
-        for i in range(n):
-            low[c] = min(low[c], positions[i, c])
-            high = max(high, positions[i, c])
-        span = max(span, high - low[c])
-    side = max(cutoff, span / 2e5)
-    cells = np.empty((n, 3), dtype=np.int64)
-    extent = np.zeros(3, dtype=np.int64)
-    for i in range(n):
-        for c in range(3):
-            cells[i, c] = np.int64((positions[i, c] - low[c]) / side) + 1
-            extent[c] = max(extent[c], cells[i, c] + 2)
-    keys = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        keys[i] = (cells[i, 0] * extent[1] + cells[i, 1]) * extent[2] + cells[i, 2]
-    return cells, extent, keys
-
-
-@njit(cache=True)
-def _neighbours(i, positions, cells, extent, order, sorted_keys, cutoff, pairs, row):
-    """Visit the beads ``j > i`` closer than ``cutoff`` in the 27 cells around bead ``i``;
-    write them to ``pairs[row:]`` when ``pairs`` has rows; return how many."""
-    n = positions.shape[0]
-    found = 0
-    write = pairs.shape[0] > 0
-    for ox in range(-1, 2):
-        for oy in range(-1, 2):
-            for oz in range(-1, 2):
-                key = ((cells[i, 0] + ox) * extent[1] + cells[i, 1] + oy) * extent[2] \
-                    + cells[i, 2] + oz
-                k = np.searchsorted(sorted_keys, key)
-                while k < n and sorted_keys[k] == key:
-                    j = order[k]
-                    k += 1
-                    if j <= i:
-                        continue
-                    dx = positions[i, 0] - positions[j, 0]
-                    dy = positions[i, 1] - positions[j, 1]
-                    dz = positions[i, 2] - positions[j, 2]
-                    if np.sqrt(dx * dx + dy * dy + dz * dz) < cutoff:
-                        if write:
-                            pairs[row + found, 0] = i
-                            pairs[row + found, 1] = j
-                        found += 1
-    return found
-
-
-@njit(cache=True)
-def near_pairs(positions, cutoff):
-    """Every pair ``(i, j)``, ``i < j``, of beads closer than ``cutoff`` (``r < cutoff``), as an
-    ``(m, 2)`` int64 array sorted by ``i`` then ``j``: a cell list of side ``cutoff`` whose
-    occupied cells are found by binary search in the sorted cell keys (no grid array, so a
-    sparse cloud costs no memory), then the 27 neighbouring cells of each bead: ``O(n log n)``
-    with a small constant, never all pairs."""
-    n = positions.shape[0]
-    none = np.empty((0, 2), dtype=np.int64)
-    if n < 2:
-        return none
-    cells, extent, keys = _cell_keys(positions, cutoff)
-    order = np.argsort(keys, kind="mergesort")
-    sorted_keys = keys[order]
-    starts = np.empty(n + 1, dtype=np.int64)
-    starts[0] = 0
-    for i in range(n):  # count, then fill
-        starts[i + 1] = starts[i] + _neighbours(i, positions, cells, extent, order,
-                                                sorted_keys, cutoff, none, 0)
-    pairs = np.empty((starts[n], 2), dtype=np.int64)
-    for i in range(n):
-        _neighbours(i, positions, cells, extent, order, sorted_keys, cutoff, pairs, starts[i])
-        pairs[starts[i]:starts[i + 1], 1].sort()  # the j came in cell order
-    return pairs
 
 
 @njit(cache=True)
