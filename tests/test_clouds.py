@@ -4,6 +4,8 @@ cloud observables, summaries, and the drop-like settling speed (issue 12, valida
 Budget: under 60 s together (measured ~25 s on the shared 2-core machine, numba warm).
 """
 import json
+import subprocess
+import sys
 
 import h5py
 import numpy as np
@@ -312,7 +314,10 @@ def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
     path = tmp_path / "cloud.toml"
     path.write_text(CLOUD_SWEEP)
     out = tmp_path / "sweep"
-    assert main(["run", str(path), "--out", str(out)]) == 0
+    # `run` in a subprocess: mpi4py initialised in this process would leave the singleton's
+    # environment to every later mpirun test (they then fail to start, silently)
+    subprocess.run([sys.executable, "-m", "filsed_mpi", "run", str(path), "--out", str(out)],
+                   check=True, capture_output=True, timeout=600)
     assert main(["gather", str(out)]) == 0
     capsys.readouterr()
     rows = list(__import__("csv").DictReader(open(out / "clouds.csv")))
