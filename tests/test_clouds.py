@@ -315,7 +315,7 @@ def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
     path.write_text(CLOUD_SWEEP)
     out = tmp_path / "sweep"
     # `run` in a subprocess: mpi4py initialised in this process would leave the singleton's
-    # environment to every later mpirun test (they then fail to start, silently)
+    # environment to every later test that launches MPI jobs (they then fail to start, silently)
     subprocess.run([sys.executable, "-m", "filsed_mpi", "run", str(path), "--out", str(out)],
                    check=True, capture_output=True, timeout=600)
     assert main(["gather", str(out)]) == 0
