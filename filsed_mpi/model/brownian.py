@@ -253,39 +253,18 @@ def brownian_velocity(positions, h, bending_scale, force, hessian, M, n_fil, N):
 def tangent_projection(positions, v, n_fil, N):
     """``Pi v = v - G^T H^-1 G v`` (Euclidean projection onto the tangent space of the bond
     manifold at ``positions``); ``v`` and the result flat ``(3n,)``."""
+    mu = metric_solve(positions, v, n_fil, N)
     t = unit_bond_vectors(positions, n_fil, N)
     nb1 = N - 1
     out = v.copy()
-    rhs = np.empty(nb1)
-    diag = np.empty(nb1)
-    off = np.empty(nb1)
     for f in range(n_fil):
-        k0 = f * nb1
-        for j in range(nb1):
-            p = f * N + j
-            k = k0 + j
-            rhs[j] = (t[k, 0] * (v[3 * (p + 1)] - v[3 * p])
-                      + t[k, 1] * (v[3 * (p + 1) + 1] - v[3 * p + 1])
-                      + t[k, 2] * (v[3 * (p + 1) + 2] - v[3 * p + 2]))
-            diag[j] = 2.0
-            off[j] = 0.0
-            if j < nb1 - 1:
-                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
-        # Thomas algorithm on the symmetric tridiagonal H (diag 2, off-diagonal off)
-        for j in range(1, nb1):
-            w = off[j - 1] / diag[j - 1]
-            diag[j] -= w * off[j - 1]
-            rhs[j] -= w * rhs[j - 1]
-        rhs[nb1 - 1] /= diag[nb1 - 1]
-        for j in range(nb1 - 2, -1, -1):
-            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
         # out -= G^T mu: bond j pushes +t on bead j+1 and -t on bead j
         for j in range(nb1):
             p = f * N + j
-            k = k0 + j
+            k = f * nb1 + j
             for c in range(3):
-                out[3 * (p + 1) + c] -= rhs[j] * t[k, c]
-                out[3 * p + c] += rhs[j] * t[k, c]
+                out[3 * (p + 1) + c] -= mu[k] * t[k, c]
+                out[3 * p + c] += mu[k] * t[k, c]
     return out
 
 

@@ -96,27 +96,12 @@ def filament_blocks(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_k
     -M_ff G_f^T; G_f, 0]`` with ``M_ff`` its self-mobility; unknowns ordered ``(u_f, lambda_f)``.
     """
     n3 = 3 * N
-    size = n3 + N - 1
-    blocks = np.zeros((n_fil, size, size))
-    M = np.empty((n3, n3))
-    column = np.empty(N)
-    second_difference = np.empty(N - 2)
+    A, W, G = filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind)
+    blocks = np.zeros((n_fil, n3 + N - 1, n3 + N - 1))
     for f in range(n_fil):
-        r = np.ascontiguousarray(positions[f * N:(f + 1) * N])
-        mobility_matrix(r, gamma0, a, mobility_kind, M)
-        W = times_constraint_transpose(M, r, 1, N, False)
-        G = constraint_jacobian(r, 1, N, False)
-        S = blocks[f]
-        for row in range(n3):
-            S[row, row] = 1.0
-        if h != 0.0:
-            for row in range(n3):
-                for c in range(3):
-                    for k in range(N):
-                        column[k] = M[row, 3 * k + c]
-                    _apply_stiffness(column, second_difference, h * bending_scale, S[row], c)
-        S[:n3, n3:] = -W
-        S[n3:, :n3] = G
+        blocks[f, :n3, :n3] = A[f]
+        blocks[f, :n3, n3:] = -W[f]
+        blocks[f, n3:, :n3] = G[f]
     return blocks
 
 
