@@ -83,8 +83,9 @@ def physics_options(p, *, scene="single", B=100.0, t_end=1.0, t_end_help=""):
                    help="distance of the closest beads of the two filaments at t=0, in L; "
                         "> 2a = L/(N-1); two-filament scenes only")
     g.add_argument("--N", type=int, default=30, help="beads per filament, 3..1000")
-    g.add_argument("--mobility", default="oseen", choices=tuple(MOBILITY_KINDS),
-                   help="hydrodynamic interaction (docs/model.md §2)")
+    g.add_argument("--mobility", default=None, choices=tuple(MOBILITY_KINDS),
+                   help="hydrodynamic interaction (docs/model.md §2); unset: oseen (the "
+                        "paper's), rpy for scene cloud (touching beads)")
     g.add_argument("--t-end", type=float, default=t_end, help="simulated time in tau_c, > 0"
                    + t_end_help)
     return g
@@ -120,6 +121,11 @@ def _simulate_options(p):
     g.add_argument("--steric-strength", type=float, default=100.0,
                    help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one "
                         "bead's weight overlaps two beads by 1%% of a radius)")
+    g.add_argument("--repulsion", default=None, choices=("explicit", "implicit"),
+                   help="how the implicit scheme takes that repulsion: explicit (at the "
+                        "extrapolated state; steps below about gamma0/k once beads touch) or "
+                        "implicit (its stiffness inside the step's solve); unset: implicit for "
+                        "a deterministic cloud, explicit otherwise (docs/numerics.md)")
     g.add_argument("--perturbation", type=float, default=0.0,
                    help="rms amplitude in L of a random transverse displacement of the initial "
                         "beads, projected onto the bonds, in [0, 0.1] (0: straight, no random "
@@ -154,7 +160,8 @@ def _simulate_options(p):
                         f"for explicit)")
     n.add_argument("--rtol", type=float, default=None,
                    help=f"local error tolerance of the adaptive implicit scheme, in "
-                        f"[1e-10, 0.1] (unset: {DEFAULT_RTOL:g}); not with --dt")
+                        f"[1e-10, 0.1] (unset: {DEFAULT_RTOL:g}, 1e-3 for scene cloud); not "
+                        f"with --dt")
     n.add_argument("--output-interval", type=float, default=None,
                    help="sampling interval in tau_c, in [dt, t_end] (unset: t_end/100)")
     n.add_argument("--bead-mass", type=float, default=None,

@@ -308,7 +308,9 @@ def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
     sweep = parse_sweep(CLOUD_SWEEP)
     assert sorted((t.config.B, t.config.filaments, t.config.radius) for t in sweep.tasks) == \
         [(10.0, 3, 1.5), (10.0, 6, 1.5), (1000.0, 3, 1.5), (1000.0, 6, 1.5)]
-    assert all(t.config.contact == "repel" and "-M" in t.name for t in sweep.tasks)
+    # a cloud's unset contact and mobility resolve to repel and rpy (touching beads)
+    assert all(t.config.contact == "repel" and t.config.mobility == "rpy" and "-M" in t.name
+               for t in sweep.tasks)
     with pytest.raises(SweepError):
         parse_sweep(CLOUD_SWEEP.replace("filaments = [3, 6]", "filaments = [3.5]"))
     path = tmp_path / "cloud.toml"
@@ -325,7 +327,8 @@ def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
     for row in rows:
         M, N, B = int(row["filaments"]), int(row["N"]), float(row["B"])
         assert float(row["theory"]) == pytest.approx(drop_velocity(M, 1.5, N), rel=1e-5)
-        assert float(row["v_single"]) == pytest.approx(single_speed(N, B, "oseen"), rel=1e-5)
+        assert row["mobility"] == "rpy"
+        assert float(row["v_single"]) == pytest.approx(single_speed(N, B, "rpy"), rel=1e-5)
         assert float(row["excess"]) > 0  # a cloud settles faster than one filament
         assert 0.0 <= float(row["left_fraction"]) <= 1.0
     for stem in ("cloud_velocity", "cloud_leakage"):

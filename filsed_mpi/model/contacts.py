@@ -300,3 +300,88 @@ def add_steric_force(positions, n_fil, N, a, stiffness, out):
     if n_fil * N <= CELL_LIST_MIN_BEADS:
         return steric_force(positions, n_fil, N, a, stiffness, out)
     return steric_force_cells(positions, n_fil, N, a, stiffness, out)
+
+
+# --------------------------------------------------------------------------------------------
+# The repulsion inside an implicit step: its radial stiffness between beads in contact
+
+@njit(cache=True)
+def steric_contacts(positions, n_fil, N, a):
+    """``(first, second, normals)``: the non-bonded pairs in contact (``r < 2a``, cell list)
+    and their unit normals ``(r_i - r_j) / r`` ``(m, 3)``, where ``steric_force`` acts."""
+    first, second, distance = _neighbour_pairs(positions, n_fil, N, 2.0 * a, False)
+    normals = np.empty((first.shape[0], 3))
+    for k in range(first.shape[0]):
+        for c in range(3):
+            normals[k, c] = (positions[first[k], c] - positions[second[k], c]) / distance[k]
+    return first, second, normals
+
+
+@njit(cache=True)
+def contact_stiffness_times(first, second, normals, stiffness, u):
+    """``C u`` for ``u`` flattened ``(3n,)``: ``C = k sum_pairs (n n^T) (e_i - e_j)(e_i - e_j)^T``,
+    the radial part of the Hessian of ``steric_energy`` at the pairs in contact.
+
+    The full Hessian adds ``-k (2a - r) / r (I - n n^T)`` per pair, a softening across the
+    normal that is not stiff; ``C`` is positive semi-definite and carries all the stiffness
+    (``k`` along the line of centres), which is what an implicit step must take implicitly.
+    """
+    out = np.zeros(u.shape[0])
+    for p in range(first.shape[0]):
+        i = 3 * first[p]
+        j = 3 * second[p]
+        s = 0.0
+        for c in range(3):
+            s += normals[p, c] * (u[i + c] - u[j + c])
+        s *= stiffness
+        for c in range(3):
+            out[i + c] += s * normals[p, c]
+            out[j + c] -= s * normals[p, c]
+    return out
+
+
+@njit(cache=True)
+def contact_stiffness_matrix(first, second, normals, stiffness, n):
+    """``C`` of ``contact_stiffness_times`` as a dense ``(3n, 3n)`` matrix (the dense solver)."""
+    C = np.zeros((3 * n, 3 * n))
+    for p in range(first.shape[0]):
+        i = 3 * first[p]
+        j = 3 * second[p]
+        for c in range(3):
+            for d in range(3):
+                value = stiffness * normals[p, c] * normals[p, d]
+                C[i + c, i + d] += value
+                C[j + c, j + d] += value
+                C[i + c, j + d] -= value
+                C[j + c, i + d] -= value
+    return C
+
+
+@njit(cache=True)
+def contact_filament_blocks(first, second, normals, stiffness, n_fil, N):
+    """``C`` seen by each filament alone, for the Krylov preconditioner: ``(filaments, blocks)``,
+    the filaments touching anything and their ``(3N, 3N)`` blocks. A pair on one filament enters
+    whole; a pair of two filaments gives each bead ``k n n^T`` (its partner held fixed)."""
+    touched = np.zeros(n_fil, dtype=np.int64)
+    for p in range(first.shape[0]):
+        touched[first[p] // N] = 1
+        touched[second[p] // N] = 1
+    filaments = np.nonzero(touched)[0]
+    slot = -np.ones(n_fil, dtype=np.int64)
+    for s in range(filaments.shape[0]):
+        slot[filaments[s]] = s
+    blocks = np.zeros((filaments.shape[0], 3 * N, 3 * N))
+    for p in range(first.shape[0]):
+        fi = first[p] // N
+        fj = second[p] // N
+        i = 3 * (first[p] - fi * N)
+        j = 3 * (second[p] - fj * N)
+        for c in range(3):
+            for d in range(3):
+                value = stiffness * normals[p, c] * normals[p, d]
+                blocks[slot[fi], i + c, i + d] += value
+                blocks[slot[fj], j + c, j + d] += value
+                if fi == fj:
+                    blocks[slot[fi], i + c, j + d] -= value
+                    blocks[slot[fi], j + c, i + d] -= value
+    return filaments, blocks

@@ -28,6 +28,7 @@ from numba import njit
 
 from .constraints import constraint_count, constraint_jacobian, times_constraint_transpose, \
     unit_bond_vectors
+from .contacts import contact_filament_blocks, contact_stiffness_times
 from .mobility import mobility_matrix, mobility_times
 from .velocity import _apply_stiffness, _force_on_manifold
 
@@ -139,13 +140,23 @@ class FilamentPreconditioner:
     Factorised once through the Schur complement of the tensions: ``A_f^-1`` (``3N`` square;
     the identity when ``h = 0``) and ``S_f^-1 = (G_f A_f^-1 W_f)^-1`` (``N - 1`` square), 2.2 x
     cheaper than inverting the ``4N - 1`` block (measured, N = 30) at the same cost per
-    ``apply``; the pinned multipliers (if any) pass through unchanged.
+    ``apply``; the pinned multipliers (if any) pass through unchanged. With ``contacts``
+    (``(first, second, normals, stiffness)`` of ``model.contacts.steric_contacts``) ``A_f`` is
+    ``I + h M_ff (K + C_f)``, ``C_f`` the steric stiffness filament ``f`` sees alone.
     """
 
     def __init__(self, positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind,
-                 pin_separation):
+                 pin_separation, contacts=None):
         A, W, G = filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a,
                                  mobility_kind)
+        if contacts is not None and h != 0.0:
+            # the steric stiffness each filament sees alone (``contact_filament_blocks``)
+            filaments, blocks = contact_filament_blocks(*contacts, n_fil, N)
+            M = np.empty((3 * N, 3 * N))
+            for f, block in zip(filaments, blocks):
+                mobility_matrix(np.ascontiguousarray(positions[f * N:(f + 1) * N]), gamma0, a,
+                                mobility_kind, M)
+                A[f] += h * (M @ block)
         self.A_inverse = None if h == 0.0 else np.linalg.inv(A)
         self.Y = W if self.A_inverse is None else np.matmul(self.A_inverse, W)
         self.S_inverse = np.linalg.inv(np.matmul(G, self.Y))
@@ -169,25 +180,35 @@ class FilamentPreconditioner:
 
 
 def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iterations=2000,
-          x0=None):
+          x0=None, residual_of=None, reference=None):
     """Solve ``A x = b`` by restarted, right-preconditioned GMRES(``restart``).
 
-    Stops when the residual ``|b - A x|`` (2-norm) is at most ``tol |b|``: right
-    preconditioning makes the residual GMRES minimises (its Givens estimate) the true one, so
-    a cycle that converges costs no further operator application; a cycle that does not
-    recomputes the true residual before it restarts. Returns ``(x, iterations,
-    relative_residual)``; ``iterations`` counts the Krylov vectors, the operator applications
-    besides the one per restart. Raises ``np.linalg.LinAlgError`` when ``max_iterations`` pass
-    without convergence or the iteration breaks down.
+    Stops when the residual ``|b - A x|`` (2-norm) is at most ``tol |b|`` (``tol reference``
+    when ``reference`` is given): right preconditioning makes the residual GMRES minimises (its
+    Givens estimate) the true one, so a cycle that converges costs no further operator
+    application; a cycle that does not recomputes the true residual before it restarts.
+    ``residual_of(x) -> b - A x``, if given, computes residuals instead of ``b - apply_operator(x)``
+    (then ``b`` may be ``None``): a caller that can form the residual in one operator-like
+    application saves one. Returns ``(x, iterations, relative_residual)``; ``iterations``
+    counts the Krylov vectors, the operator applications besides the one per restart. Raises
+    ``np.linalg.LinAlgError`` when ``max_iterations`` pass without convergence or the iteration
+    breaks down.
     """
-    size = b.shape[0]
-    b_norm = float(np.linalg.norm(b))
-    x = np.zeros(size) if x0 is None else np.array(x0, dtype=float)
+    if residual_of is None:
+        def residual_of(x):
+            return b - apply_operator(x)
+    b_norm = float(np.linalg.norm(b)) if reference is None else float(reference)
+    if x0 is None:
+        x = np.zeros(b.shape[0])
+        residual = b.copy()
+    else:
+        x = np.array(x0, dtype=float)
+        residual = residual_of(x)
+    size = x.shape[0]
     if b_norm == 0.0:
         return x, 0, 0.0
     target = tol * b_norm
     iterations = 0
-    residual = b - apply_operator(x) if x0 is not None else b.copy()
     beta = float(np.linalg.norm(residual))
     while True:
         if beta <= target:
@@ -240,18 +261,23 @@ def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iteratio
         x = x + apply_preconditioner(y @ V[:k])
         if abs(g[k]) <= target:
             return x, iterations, abs(g[k]) / b_norm
-        residual = b - apply_operator(x)
+        residual = residual_of(x)
         beta = float(np.linalg.norm(residual))
         if not np.isfinite(beta):
             raise np.linalg.LinAlgError("GMRES breakdown: non-finite residual")
 
 
 class SaddlePointOperator:
-    """``x = (u, lambda) -> (u + M (h K u - G^T lambda), G u)`` at ``positions`` (flattened)."""
+    """``x = (u, lambda) -> (u + M (h K u + h C u - G^T lambda), G u)`` at ``positions``
+    (flattened); ``C`` the steric stiffness of ``contacts`` (``(first, second, normals,
+    stiffness)``, ``model.contacts.steric_contacts``), if any."""
 
-    def __init__(self, positions, h, bending_scale, n_fil, N, pin_separation, apply_mobility):
+    def __init__(self, positions, h, bending_scale, n_fil, N, pin_separation, apply_mobility,
+                 contacts=None):
         self.t = unit_bond_vectors(positions, n_fil, N)
+        self.h = h
         self.scale = h * bending_scale
+        self.contacts = contacts if h != 0.0 else None
         self.n_fil, self.N, self.pin = n_fil, N, pin_separation
         self.n3 = 3 * n_fil * N
         self.apply_mobility = apply_mobility
@@ -261,45 +287,74 @@ class SaddlePointOperator:
         self.products += 1
         return np.asarray(self.apply_mobility(force.reshape(-1, 3)), dtype=float).reshape(-1)
 
-    def __call__(self, x):
-        n3 = self.n3
-        u, lam = x[:n3], x[n3:]
+    def force(self, x):
+        """``h K u + h C u - G^T lambda``: the force the operator's mobility product acts on."""
+        u, lam = x[:self.n3], x[self.n3:]
         force = -constraint_transpose_times(self.t, lam, self.n_fil, self.N, self.pin)
         if self.scale != 0.0:
             force += stiffness_times(u, self.scale, self.n_fil, self.N)
+        if self.contacts is not None:
+            first, second, normals, stiffness = self.contacts
+            force += contact_stiffness_times(first, second, normals, self.h * stiffness, u)
+        return force
+
+    def __call__(self, x):
+        n3 = self.n3
         out = np.empty_like(x)
-        out[:n3] = u + self.mobility(force)
-        out[n3:] = constraint_times(self.t, u, self.n_fil, self.N, self.pin)
+        out[:n3] = x[:n3] + self.mobility(self.force(x))
+        out[n3:] = constraint_times(self.t, x[:n3], self.n_fil, self.N, self.pin)
+        return out
+
+    def residual(self, x, force):
+        """``b - A x`` with ``b = (M force, 0)``, in ONE mobility product (of ``force - ...``)."""
+        n3 = self.n3
+        out = np.empty_like(x)
+        out[:n3] = self.mobility(force - self.force(x)) - x[:n3]
+        out[n3:] = -constraint_times(self.t, x[:n3], self.n_fil, self.N, self.pin)
         return out
 
 
 def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
                                 mobility_kind, pin_separation, apply_mobility, tol,
-                                restart=40, max_iterations=2000, x0=None, preconditioner=None):
+                                restart=40, max_iterations=2000, x0=None, preconditioner=None,
+                                contacts=None):
     """``constrained_velocity`` (same arguments, same results to ``tol``) matrix-free.
 
-    ``apply_mobility(forces (n, 3)) -> velocities (n, 3)`` is ``M(r_star)`` applied to a force;
-    ``tol`` bounds the residual relative to ``|M f|``. ``x0`` is an optional starting guess
-    ``(u flattened, tensions)``; ``preconditioner`` a ``FilamentPreconditioner`` to use instead
-    of building one at ``(r_star, h)`` (one built at a nearby state and step still converges to
-    ``tol``, in more iterations). Returns ``(u (n, 3), tensions, info)``, ``info`` a dict with
-    ``iterations``, ``products`` (mobility products: one per iteration, one for the
-    right-hand side, one per restart) and ``residual`` (relative).
+    ``apply_mobility(forces (n, 3)) -> velocities (n, 3)`` is ``M(r_star)`` applied to a force.
+    ``tol`` bounds the residual relative to ``|M f|``, or, given a starting guess ``x0``
+    (``(u flattened, tensions)``, e.g. extrapolated from earlier steps), relative to the
+    guess's ``|u|``: with a guess the right-hand side ``M f`` is never formed, the first
+    residual ``(M (f - h K u0 - h C u0 + G^T lambda0) - u0, -G u0)`` costs one product, and a
+    guess already within ``tol`` costs nothing more. ``preconditioner``: a
+    ``FilamentPreconditioner`` to use instead of building one at ``(r_star, h)`` (one built at
+    a nearby state and step still converges to ``tol``, in more iterations). ``contacts``
+    (``(first, second, normals, stiffness)``, ``model.contacts.steric_contacts``): the steric
+    stiffness ``C`` taken implicitly, as ``constrained_velocity``'s ``contact_matrix``. Returns
+    ``(u (n, 3), tensions, info)``, ``info`` a dict with ``iterations``, ``products`` (mobility
+    products: one per iteration, one for the right-hand side or the guess's residual, one per
+    restart) and ``residual`` (relative).
     """
     n = n_fil * N
     n3 = 3 * n
     r_star = np.ascontiguousarray(r_star, dtype=float)
     operator = SaddlePointOperator(r_star, h, bending_scale, n_fil, N, pin_separation,
-                                   apply_mobility)
+                                   apply_mobility, contacts)
     force = _force_on_manifold(np.ascontiguousarray(psi, dtype=float), bending_scale,
                                np.ascontiguousarray(external, dtype=float), n_fil, N)
-    b = np.zeros(n3 + constraint_count(n_fil, N, pin_separation))
-    b[:n3] = operator.mobility(force)
+    size = n3 + constraint_count(n_fil, N, pin_separation)
     if preconditioner is None:
         preconditioner = FilamentPreconditioner(r_star, h, bending_scale, n_fil, N, gamma0, a,
-                                                mobility_kind, pin_separation)
-    x, iterations, residual = gmres(operator, b, preconditioner.apply, tol, restart,
-                                    max_iterations, x0)
+                                                mobility_kind, pin_separation, contacts)
+    reference = None if x0 is None else float(np.linalg.norm(x0[:n3]))
+    if reference is None or reference == 0.0:
+        b = np.zeros(size)
+        b[:n3] = operator.mobility(force)
+        x, iterations, residual = gmres(operator, b, preconditioner.apply, tol, restart,
+                                        max_iterations)
+    else:
+        x, iterations, residual = gmres(operator, None, preconditioner.apply, tol, restart,
+                                        max_iterations, x0=x0, reference=reference,
+                                        residual_of=lambda x: operator.residual(x, force))
     info = {"iterations": iterations, "products": operator.products, "residual": residual}
     return x[:n3].reshape((n, 3)), x[n3:], info
 

@@ -52,10 +52,13 @@ def _force_on_manifold(positions, bending_scale, external, n_fil, N):
 
 @njit(cache=True)
 def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
-                         mobility_kind, pin_separation):
+                         mobility_kind, pin_separation, contact_matrix=None):
     """Solve the saddle-point system of the module docstring.
 
-    ``bending_scale`` is ``kappa / b^3``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
+    ``bending_scale`` is ``kappa / b^3``. ``contact_matrix`` (optional, ``(3n, 3n)``) is a
+    stiffness taken implicitly beside ``K`` (the steric repulsion's ``C`` of
+    ``model.contacts.contact_stiffness_times``): ``I + h M* (K + C)``; the caller puts its
+    linearisation ``-C (psi - r*)`` into ``external``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
     (simulation units) and the constraint multipliers (bond tensions in force units, then the
     pinning force if any).
     """
@@ -82,6 +85,8 @@ def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamm
                         column[k] = M[row, 3 * (f * N + k) + c]
                     _apply_stiffness(column, second_difference, h * bending_scale,
                                      S[row], 3 * f * N + c)
+        if contact_matrix is not None:
+            S[:n3, :n3] += h * (M @ contact_matrix)
     S[:n3, n3:] = -W
     S[n3:, :n3] = G
 

@@ -38,6 +38,16 @@ RADIUS_RANGE = (1e-3, 1e4)
 INITIAL_BOND_RTOL = 1e-8
 #: ``contact`` when left unset (``None``): a cloud's filaments are expected to touch.
 DEFAULT_CONTACT = {"cloud": "repel"}
+#: ``mobility`` when left unset: the paper's Oseen tensor, RPY for a cloud, whose beads touch
+#: (Oseen is indefinite at contact and its tensions diverge there, docs/model.md §2; measured:
+#: the 300-filament cloud failed at t = 1.46 tau_c with it, docs/clouds.md).
+DEFAULT_MOBILITY = {"cloud": "rpy"}
+#: How the steric repulsion enters the implicit step (``SimulationConfig.repulsion``).
+REPULSION_MODES = ("explicit", "implicit")
+#: ``rtol`` of an adaptive cloud left unset: a cloud is chaotic (its positions decorrelate
+#: within a few tau_c whatever the tolerance, docs/clouds.md), and the issue's budget is
+#: stated at it.
+DEFAULT_CLOUD_RTOL = 1e-3
 
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
@@ -83,8 +93,12 @@ class SimulationConfig:
         Flexibility ``F_e L^2 / kappa``, > 0.
     d : float or None
         Starting distance of the closest beads of the two filaments (two-filament scenes only).
-    N, L, gamma0, force, mobility, bead_mass
+    N, L, gamma0, force, bead_mass
         See ``system.FilamentSystem``.
+    mobility : {"oseen", "rpy", "none"} or None
+        See ``system.FilamentSystem``. ``None`` (default) is resolved when the config is made:
+        ``oseen`` (the paper's) for every scene but ``cloud``, ``rpy`` for a cloud
+        (``DEFAULT_MOBILITY``), whose touching beads Oseen cannot hold.
     pin_separation : bool
         Hold the centre-of-mass separation at its initial value (two-filament scenes only).
     tilt : float
@@ -102,8 +116,9 @@ class SimulationConfig:
         Fixed time step in ``tau_c``. ``None``: the implicit scheme steps adaptively (``rtol``),
         the inertial one uses the paper's ``1e-6``.
     rtol : float or None
-        Local error tolerance of the adaptive implicit scheme (``None``: ``DEFAULT_RTOL``).
-        Not with ``dt``, nor with the inertial scheme (fixed steps only).
+        Local error tolerance of the adaptive implicit scheme (``None``: ``DEFAULT_RTOL``; an
+        adaptive deterministic cloud resolves it to ``DEFAULT_CLOUD_RTOL`` when the config is
+        made). Not with ``dt``, nor with the inertial scheme (fixed steps only).
     t_end : float
         Simulated time in ``tau_c``.
     output_interval : float or None
@@ -121,6 +136,15 @@ class SimulationConfig:
         Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
         the external force pushes two beads into each other by ``a / steric_strength``
         (default 100: 1% of a radius).
+    repulsion : {"explicit", "implicit"} or None
+        How the implicit scheme treats that repulsion: ``explicit`` evaluates it at the
+        extrapolated state (stable only for steps below about ``gamma0 / k``, which crowds of
+        touching beads then take); ``implicit`` takes the radial stiffness of the pairs in
+        contact into the step's saddle point (``ImplicitIntegrator``'s
+        ``implicit_repulsion``). ``None`` (default) is resolved when the config is made:
+        ``implicit`` for a deterministic cloud with ``repel`` on the implicit scheme,
+        ``explicit`` otherwise (so the paper scenes with ``repel`` hold ``explicit`` as
+        before).
     error_estimate : bool
         Run the shadow trajectory that gives every result its error (``stepping``). Only
         benchmarks of the fixed-step baselines switch it off; adaptive steps need it.
@@ -180,7 +204,7 @@ class SimulationConfig:
     L: float = 1.0
     gamma0: float = 5.0
     force: float | None = None
-    mobility: str = "oseen"
+    mobility: str | None = None
     pin_separation: bool = False
     tilt: float = 0.0
     integrator: str = "implicit"
@@ -203,15 +227,25 @@ class SimulationConfig:
     filaments: int | None = None
     radius: float | None = None
     initial: str | None = None
+    repulsion: str | None = None
 
     def __post_init__(self):
         # resolved here, so every identity holds the mode and order it ran
         if self.contact is None:
             object.__setattr__(self, "contact", DEFAULT_CONTACT.get(self.scene, "stop"))
+        if self.mobility is None:
+            object.__setattr__(self, "mobility", DEFAULT_MOBILITY.get(self.scene, "oseen"))
+        noisy = isinstance(self.kT, (int, float)) and not isinstance(self.kT, bool) \
+            and self.kT > 0
         if self.order is None:
-            noisy = isinstance(self.kT, (int, float)) and not isinstance(self.kT, bool) \
-                and self.kT > 0 and self.integrator == "implicit"
-            object.__setattr__(self, "order", 1 if noisy else 2)
+            object.__setattr__(self, "order",
+                               1 if noisy and self.integrator == "implicit" else 2)
+        cloud_step = self.scene == "cloud" and self.integrator == "implicit" and not noisy
+        if self.repulsion is None:
+            object.__setattr__(self, "repulsion", "implicit" if cloud_step
+                               and self.contact == "repel" else "explicit")
+        if self.rtol is None and self.dt is None and cloud_step:
+            object.__setattr__(self, "rtol", DEFAULT_CLOUD_RTOL)
 
     @property
     def adaptive(self) -> bool:
@@ -253,8 +287,19 @@ class SimulationConfig:
         self._validate_scene()
         self._validate_randomness()
         self._validate_thermal()
+        self._validate_repulsion()
         self._validate_cloud()
         return self
+
+    def _validate_repulsion(self) -> None:
+        if self.repulsion != "implicit":
+            return
+        if self.contact != "repel":
+            raise ConfigError("repulsion", f"implicit is for contact 'repel' (got contact "
+                                           f"{self.contact!r})")
+        if self.integrator != "implicit" or self.kT > 0:
+            raise ConfigError("repulsion", "implicit is for the deterministic implicit scheme "
+                                           f"(got integrator {self.integrator!r}, kT {self.kT:g})")
 
     def _validate_thermal(self) -> None:
         if not isinstance(self.no_field, bool):
@@ -385,6 +430,7 @@ class SimulationConfig:
         _choice("trajectory", self.trajectory, TRAJECTORY_MODES)
         _choice("solver", self.solver, SOLVERS)
         _choice("summation", self.summation, SUMMATIONS)
+        _choice("repulsion", self.repulsion, REPULSION_MODES)
         if self.summation == "fmm":
             from ..model.summation import FMM_MISSING, fmm_available
             if self.solver == "dense":

@@ -7,4 +7,4 @@ generator's key (``randomness.parameter_key``), so adding a field changes neithe
 IDENTITY_OPTIONAL = {"order": 2, "trajectory": "every", "perturbation": 0.0, "seed": 0,
                      "kT": 0.0, "no_field": False, "solver": "auto",
                      "summation": "auto", "filaments": None, "radius": None,
-                     "initial": None}
+                     "initial": None, "repulsion": "explicit"}

@@ -48,7 +48,8 @@ def build_integrator(config, system, positions, partner=None) -> Integrator:
         return ImplicitIntegrator(system, positions, order=config.order, solver=solver,
                                   krylov_tol=tolerance,
                                   mobility_product=summed_mobility(system, config.summation,
-                                                                   tolerance))
+                                                                   tolerance),
+                                  implicit_repulsion=config.repulsion == "implicit")
     return INTEGRATORS[config.integrator](system, positions)
 
 

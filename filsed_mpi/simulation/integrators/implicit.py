@@ -16,6 +16,7 @@ from scipy.linalg import solveh_banded
 
 from ...model.bending import bending_stiffness
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
+from ...model.contacts import contact_stiffness_matrix, contact_stiffness_times, steric_contacts
 from ...model.krylov import (direct_mobility, krylov_constrained_velocity,
                              krylov_instantaneous_velocity)
 from ...model.mobility import mobility
@@ -34,6 +35,9 @@ KRYLOV_MIN_FILAMENTS = 3
 #: (floored at ``KRYLOV_TOLERANCE_FLOOR``): docs/numerics.md states the error budget.
 KRYLOV_TOLERANCE_FACTOR = 0.01
 KRYLOV_TOLERANCE_FLOOR = 1e-12
+#: The Krylov path starts GMRES from the solutions of this many earlier steps, extrapolated
+#: (polynomial in time) to the new one: docs/numerics.md "Starting guesses".
+GUESS_HISTORY = 3
 
 
 def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
@@ -81,6 +85,14 @@ class ImplicitIntegrator(Integrator):
         See ``Integrator``.
     order : {1, 2}
         1: backward Euler. 2 (default): variable-step BDF2, started by one BDF1 step.
+    implicit_repulsion : bool
+        Take the steric repulsion's stiffness into the step (``repulsion = "implicit"``):
+        ``F_s(r_new) ~ F_s(r*) - C (r_new - r*)``, ``C`` the radial stiffness of the pairs in
+        contact at ``r*`` (``model.contacts.contact_stiffness_times``), solved with the bending
+        in the same saddle point. Any bounded ``C`` keeps the order (``r_new - r*`` is
+        ``O(h^2)`` for BDF2, ``O(h)`` for BDF1); the exact radial one removes the explicit
+        stability limit ``h ~ gamma0 / k`` of stiff contacts. False (default): the repulsion
+        is evaluated at ``r*`` only.
 
     After each step ``local_error`` holds an estimate of that step's local error (largest bead
     displacement error, length units) by Milne's device, or ``nan`` where the history is too
@@ -90,7 +102,8 @@ class ImplicitIntegrator(Integrator):
     name = "implicit"
 
     def __init__(self, system, positions, order: int = 2, solver: str = "dense",
-                 krylov_tol: float = 1e-8, mobility_product=None):
+                 krylov_tol: float = 1e-8, mobility_product=None,
+                 implicit_repulsion: bool = False):
         super().__init__(system, positions)
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")
@@ -113,25 +126,65 @@ class ImplicitIntegrator(Integrator):
         self.older_positions = None
         self.older_dt = 0.0
         self.local_error = float("nan")
+        self.implicit_repulsion = bool(implicit_repulsion) and system.steric_stiffness > 0.0
+        #: Krylov path: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
+        self._solutions = []
         self._velocity_cache = None
         self._bands = self._stiffness_bands()
 
-    def _solve(self, r_star, psi, h):
+    def _contacts(self, r_star, psi, h, external):
+        """``(contacts, external)``: the pairs in contact at ``r*`` whose stiffness the step
+        takes implicitly (``None`` when there are none or the repulsion is explicit), and the
+        force with the linearisation's ``-C (psi - r*)`` added."""
         m = self.system
+        if not self.implicit_repulsion or h == 0.0:
+            return None, external
+        first, second, normals = steric_contacts(r_star, m.n_fil, m.N, m.a)
+        if first.shape[0] == 0:
+            return None, external
+        contacts = (first, second, normals, m.steric_stiffness)
+        shift = contact_stiffness_times(first, second, normals, m.steric_stiffness,
+                                        (psi - r_star).reshape(-1))
+        return contacts, external - shift.reshape(-1, 3)
+
+    def _guess(self, time):
+        """The starting guess of the Krylov solve at ``time``: the earlier solutions'
+        interpolating polynomial (degree up to ``GUESS_HISTORY - 1``) there, or ``None``."""
+        if not self._solutions:
+            return None
+        times = [t for t, _ in self._solutions]
+        guess = np.zeros_like(self._solutions[0][1])
+        for k, (t_k, x_k) in enumerate(self._solutions):
+            weight = 1.0
+            for j, t_j in enumerate(times):
+                if j != k:
+                    weight *= (time - t_j) / (t_k - t_j)
+            guess += weight * x_k
+        return guess
+
+    def _solve(self, r_star, psi, h, time=None):
+        m = self.system
+        contacts, external = self._contacts(r_star, psi, h, m.forces_without_bending(r_star))
         if self.solver == "krylov":
+            guess = None if time is None else self._guess(time)
             try:
                 u, tensions, self.krylov_info = krylov_constrained_velocity(
-                    r_star, psi, h, m.kappa / m.b**3, m.forces_without_bending(r_star),
+                    r_star, psi, h, m.kappa / m.b**3, external,
                     m.n_fil, m.N, m.gamma0, m.a, m.mobility_kind, m.pin_separation,
-                    self.mobility_product(r_star), self.krylov_tol)
+                    self.mobility_product(r_star), self.krylov_tol, x0=guess,
+                    contacts=contacts)
             except np.linalg.LinAlgError as error:
                 raise IntegrationFailure(f"Krylov solve failed: {error}") from error
+            if time is not None:
+                solution = np.concatenate([u.reshape(-1), tensions])
+                self._solutions = (self._solutions + [(time, solution)])[-GUESS_HISTORY:]
             return u, tensions
+        contact_matrix = None if contacts is None else contact_stiffness_matrix(
+            *contacts[:3], contacts[3], m.n_beads)
         try:
-            return constrained_velocity(r_star, psi, h, m.kappa / m.b**3,
-                                        m.forces_without_bending(r_star),
+            return constrained_velocity(r_star, psi, h, m.kappa / m.b**3, external,
                                         m.n_fil, m.N, m.gamma0, m.a, m.mobility_kind,
-                                        m.pin_separation)
+                                        m.pin_separation, contact_matrix)
         except np.linalg.LinAlgError as error:  # singular saddle-point matrix
             raise IntegrationFailure(f"saddle-point solve failed: {error}") from error
 
@@ -146,7 +199,7 @@ class ImplicitIntegrator(Integrator):
             r_star = r + omega * (r - r_prev)
         else:
             psi, h, r_star = r, dt, r
-        u, _ = self._solve(r_star, psi, h)
+        u, _ = self._solve(r_star, psi, h, self.time + dt)
         new_positions = psi + h * u
         self._project(new_positions)
         self.local_error = self._milne_estimate(new_positions, dt, bdf2, h)
@@ -256,6 +309,11 @@ class ImplicitIntegrator(Integrator):
                                           else np.full_like(self.positions, np.nan))
             state[f"{name}_dt"] = getattr(self, f"{name}_dt")
         state["local_error"] = self.local_error
+        # the Krylov starting guesses: restarting without them would change the last digits
+        size = self._solutions[0][1].shape[0] if self._solutions else 0
+        state["guess_times"] = np.array([t for t, _ in self._solutions], dtype=float)
+        state["guess_solutions"] = (np.array([x for _, x in self._solutions])
+                                    if self._solutions else np.zeros((0, size)))
         return state
 
     def load_state(self, state: dict) -> None:
@@ -266,4 +324,7 @@ class ImplicitIntegrator(Integrator):
                     np.array(state[f"{name}_positions"], dtype=float) if present else None)
             setattr(self, f"{name}_dt", float(state[f"{name}_dt"]))
         self.local_error = float(state["local_error"])
+        times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
+        solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
+        self._solutions = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
         self._velocity_cache = None
