@@ -24,7 +24,7 @@ how strongly the filaments interact, not on their number or on the bending stiff
 problem). Arrays and callables in, arrays out; numpy and numba only.
 """
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .constraints import constraint_count, constraint_jacobian, times_constraint_transpose, \
     unit_bond_vectors
@@ -106,18 +106,19 @@ def filament_blocks(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_k
     return blocks
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind):
     """The pieces of ``filament_blocks``: ``A_f = I + h M_ff K`` ``(n_fil, 3N, 3N)``,
-    ``W_f = M_ff G_f^T`` ``(n_fil, 3N, N - 1)`` and ``G_f`` ``(n_fil, N - 1, 3N)``."""
+    ``W_f = M_ff G_f^T`` ``(n_fil, 3N, N - 1)`` and ``G_f`` ``(n_fil, N - 1, 3N)``; parallel
+    over filaments."""
     n3 = 3 * N
     A = np.zeros((n_fil, n3, n3))
     W = np.empty((n_fil, n3, N - 1))
     G = np.empty((n_fil, N - 1, n3))
-    M = np.empty((n3, n3))
-    column = np.empty(N)
-    second_difference = np.empty(N - 2)
-    for f in range(n_fil):
+    for f in prange(n_fil):
+        M = np.empty((n3, n3))
+        column = np.empty(N)
+        second_difference = np.empty(N - 2)
         r = np.ascontiguousarray(positions[f * N:(f + 1) * N])
         mobility_matrix(r, gamma0, a, mobility_kind, M)
         W[f] = times_constraint_transpose(M, r, 1, N, False)
@@ -132,6 +133,24 @@ def filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_ki
                     _apply_stiffness(column, second_difference, h * bending_scale, A[f, row],
                                      c)
     return A, W, G
+
+
+@njit(cache=True, parallel=True)
+def _factorise(A, W, G, identity):
+    """``(A^-1, Y = A^-1 W, S^-1 = (G Y)^-1)`` per filament, parallel over filaments (with
+    ``identity``, ``A`` is taken as the identity and ``A^-1`` returned empty)."""
+    n_fil, n3, nb = W.shape
+    A_inverse = np.empty((0 if identity else n_fil, n3, n3))
+    Y = np.empty((n_fil, n3, nb))
+    S_inverse = np.empty((n_fil, nb, nb))
+    for f in prange(n_fil):
+        if identity:
+            Y[f] = W[f]
+        else:
+            A_inverse[f] = np.linalg.inv(A[f])
+            Y[f] = A_inverse[f] @ W[f]
+        S_inverse[f] = np.linalg.inv(G[f] @ Y[f])
+    return A_inverse, Y, S_inverse
 
 
 class FilamentPreconditioner:
@@ -157,9 +176,8 @@ class FilamentPreconditioner:
                 mobility_matrix(np.ascontiguousarray(positions[f * N:(f + 1) * N]), gamma0, a,
                                 mobility_kind, M)
                 A[f] += h * (M @ block)
-        self.A_inverse = None if h == 0.0 else np.linalg.inv(A)
-        self.Y = W if self.A_inverse is None else np.matmul(self.A_inverse, W)
-        self.S_inverse = np.linalg.inv(np.matmul(G, self.Y))
+        A_inverse, self.Y, self.S_inverse = _factorise(A, W, G, h == 0.0)
+        self.A_inverse = None if h == 0.0 else A_inverse
         self.G = G
         self.n_fil, self.N = n_fil, N
         self.n3 = 3 * n_fil * N

@@ -129,6 +129,9 @@ class ImplicitIntegrator(Integrator):
         self.implicit_repulsion = bool(implicit_repulsion) and system.steric_stiffness > 0.0
         #: Krylov path: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
         self._solutions = []
+        #: the contacts the last step took implicitly (``_contacts``), for the error filter
+        self._step_contacts = None
+        self._sparse_stiffness = None
         self._velocity_cache = None
         self._bands = self._stiffness_bands()
 
@@ -165,6 +168,7 @@ class ImplicitIntegrator(Integrator):
     def _solve(self, r_star, psi, h, time=None):
         m = self.system
         contacts, external = self._contacts(r_star, psi, h, m.forces_without_bending(r_star))
+        self._step_contacts = contacts
         if self.solver == "krylov":
             guess = None if time is None else self._guess(time)
             try:
@@ -236,11 +240,46 @@ class ImplicitIntegrator(Integrator):
         """
         m = self.system
         scale = h * m.kappa / (m.b**3 * m.gamma0)
+        if self._step_contacts is not None:
+            return self._filter_stiff_with_contacts(error, h, scale)
         banded = self._bands * scale
         banded[2] += 1.0
         columns = error.reshape(m.n_fil, m.N, 3).transpose(1, 0, 2).reshape(m.N, -1)
         solved = solveh_banded(banded, columns, check_finite=False)
         return solved.reshape(m.N, m.n_fil, 3).transpose(1, 0, 2).reshape(-1, 3)
+
+    def _filter_stiff_with_contacts(self, error, h, scale):
+        """``(I + h (K + C) / gamma0)^-1 error`` with the steric stiffness ``C`` of the step's
+        contacts (``implicit_repulsion``): the implicit step damps a stiff contact's mode by
+        ``1 / (1 + h k mobility)`` just as a bending mode, so its error estimate is filtered
+        alike. One sparse solve (bending bands of every filament plus the contact blocks)."""
+        from scipy.sparse import coo_matrix, identity
+        from scipy.sparse.linalg import spsolve
+
+        m = self.system
+        n3 = 3 * m.n_beads
+        if self._sparse_stiffness is None:
+            DtD = coo_matrix(bending_stiffness(m.N, 1.0, 1.0))
+            rows, cols, values = [], [], []
+            for f in range(m.n_fil):
+                for c in range(3):
+                    rows.append(3 * (f * m.N + DtD.row) + c)
+                    cols.append(3 * (f * m.N + DtD.col) + c)
+                    values.append(DtD.data)
+            self._sparse_stiffness = coo_matrix(
+                (np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))),
+                shape=(n3, n3)).tocsc()
+        first, second, normals, stiffness = self._step_contacts
+        blocks = stiffness * normals[:, :, None] * normals[:, None, :]  # (pairs, 3, 3)
+        ii = 3 * first[:, None] + np.arange(3)
+        jj = 3 * second[:, None] + np.arange(3)
+        rows = np.concatenate([np.repeat(x, 3, axis=1).ravel() for x in (ii, jj, ii, jj)])
+        cols = np.concatenate([np.tile(x, (1, 3)).ravel() for x in (ii, jj, jj, ii)])
+        values = np.concatenate([blocks.ravel(), blocks.ravel(), -blocks.ravel(),
+                                 -blocks.ravel()])
+        contact = coo_matrix((values * (h / m.gamma0), (rows, cols)), shape=(n3, n3)).tocsc()
+        matrix = identity(n3, format="csc") + scale * self._sparse_stiffness + contact
+        return spsolve(matrix, error.reshape(-1)).reshape(-1, 3)
 
     def _stiffness_bands(self):
         """Upper banded form (3 x N) of ``D^T D`` (the bending stencil without its scale)."""
