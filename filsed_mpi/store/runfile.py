@@ -69,7 +69,7 @@ PARAMETER_UNITS = {
     "mobility": "", "pin_separation": "", "tilt": "rad", "integrator": "", "order": "1",
     "dt": "tau_c", "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "bead_mass": "sim",
     "contact": "", "steric_strength": "1", "error_estimate": "", "trajectory": "",
-    "filaments": "1", "radius": "L", "initial": "",
+    "filaments": "1", "radius": "L", "initial": "", "repulsion": "",
 }
 #: HDF5 file format of run files: 1.8's compact groups take ~13 kB less than the earliest
 #: format for the many small groups of H5MD (every HDF5 from 1.8, 2008, reads them).
