@@ -8,6 +8,7 @@ step's starting guesses.
 - a stiff contact that the explicit repulsion cannot step over (``h k / gamma0 >> 1``) relaxes
   monotonically with it;
 - a guess costs one mobility product for its residual, and an exact guess nothing more;
+- the Krylov residuals' share of the position error is reported with it;
 - the config resolves ``repulsion``, ``mobility`` and ``rtol`` of a cloud, and refuses
   ``implicit`` where it does not apply, in one line.
 Budget: about 20 s.
@@ -202,3 +203,29 @@ def test_cloud_defaults_and_refusals():
         assert error.value.field == "repulsion" and "\n" not in str(error.value)
     noisy = SimulationConfig(scene="cloud", filaments=5, radius=3.0, kT=0.01, dt=1e-3)
     assert noisy.repulsion == "explicit"
+
+
+def test_the_krylov_residuals_enter_the_position_error():
+    """The Krylov path's ``solver_error`` (residual x gain x fastest displacement, summed) is
+    part of the reported position error; the dense path has none."""
+    from filsed_mpi.simulation.integrators.implicit import KRYLOV_ERROR_GAIN
+    from filsed_mpi.simulation.solver import Simulation
+
+    runs = {}
+    for solver in ("dense", "krylov"):
+        simulation = Simulation(SimulationConfig(scene="cloud", filaments=4, N=8, radius=1.0,
+                                                 t_end=0.02, solver=solver))
+        assert simulation.run().outcome == "completed"
+        runs[solver] = simulation
+    assert runs["dense"].integrator.solver_error == 0.0
+    krylov = runs["krylov"]
+    bound = krylov.integrator.solver_error
+    assert 0.0 < bound < KRYLOV_ERROR_GAIN * 1e-5 * 0.02 * 20  # tol 1e-5, <= 20 L/tau_c
+    gap = krylov.integrator.absolute_positions - krylov.shadow.integrator.absolute_positions
+    richardson = np.sqrt((gap**2).sum(axis=1)).max() / 3.0  # BDF2: 2^2 - 1
+    assert krylov.errors()["position_error"][-1] == pytest.approx(richardson + bound,
+                                                                  rel=1e-12)
+    # the two solvers agree within the Krylov run's own position error
+    difference = np.abs(krylov.integrator.absolute_positions
+                        - runs["dense"].integrator.absolute_positions).max()
+    assert difference <= krylov.errors()["position_error"][-1]

@@ -350,7 +350,7 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
     stiffness ``C`` taken implicitly, as ``constrained_velocity``'s ``contact_matrix``. Returns
     ``(u (n, 3), tensions, info)``, ``info`` a dict with ``iterations``, ``products`` (mobility
     products: one per iteration, one for the right-hand side or the guess's residual, one per
-    restart) and ``residual`` (relative).
+    restart), ``residual`` (relative) and ``reference`` (the norm it is relative to).
     """
     n = n_fil * N
     n3 = 3 * n
@@ -373,7 +373,10 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
         x, iterations, residual = gmres(operator, None, preconditioner.apply, tol, restart,
                                         max_iterations, x0=x0, reference=reference,
                                         residual_of=lambda x: operator.residual(x, force))
-    info = {"iterations": iterations, "products": operator.products, "residual": residual}
+    if reference is None or reference == 0.0:
+        reference = float(np.linalg.norm(b))
+    info = {"iterations": iterations, "products": operator.products, "residual": residual,
+            "reference": reference}
     return x[:n3].reshape((n, 3)), x[n3:], info
 
 

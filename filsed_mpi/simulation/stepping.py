@@ -238,8 +238,10 @@ class RichardsonShadow:
         shadow = self.integrator
         self.series.sample(time, shadow.positions, shadow.velocities(), shadow.origin)
         difference = main.absolute_positions - shadow.absolute_positions
+        # plus the Krylov solver's bound (0 on the dense path), which main and shadow share
         self.position_errors.append(
-            largest_bead_norm(difference) / self.error_denominator / self.system.L)
+            (largest_bead_norm(difference) / self.error_denominator
+             + getattr(main, "solver_error", 0.0)) / self.system.L)
 
     def errors(self, main_series: ObservableSeries) -> dict:
         """Richardson error estimate of every observable at every output, ``NAME_error``."""

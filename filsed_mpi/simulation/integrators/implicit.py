@@ -38,6 +38,11 @@ KRYLOV_TOLERANCE_FLOOR = 1e-12
 #: The Krylov path starts GMRES from the solutions of this many earlier steps, extrapolated
 #: (polynomial in time) to the new one: docs/numerics.md "Starting guesses".
 GUESS_HISTORY = 3
+#: Largest ratio of a Krylov solution's relative velocity error to its relative residual,
+#: measured on seven configurations (0.3-5, docs/numerics.md "Error budget"): the solver's
+#: share of the position error is estimated as this times the residual times the fastest
+#: bead's displacement, summed over the steps (successive solves err alike).
+KRYLOV_ERROR_GAIN = 5.0
 
 
 def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
@@ -96,7 +101,11 @@ class ImplicitIntegrator(Integrator):
 
     After each step ``local_error`` holds an estimate of that step's local error (largest bead
     displacement error, length units) by Milne's device, or ``nan`` where the history is too
-    short (the first step of BDF1, the first two of BDF2).
+    short (the first step of BDF1, the first two of BDF2). ``solver_error`` (length units)
+    estimates what the Krylov residuals have moved the beads, summed over the steps:
+    ``KRYLOV_ERROR_GAIN x relative residual x h max|u|`` each (0 on the dense path). The
+    Richardson estimate does not see it (main and shadow err alike), so the shadow adds it to
+    the position error.
     """
 
     name = "implicit"
@@ -129,6 +138,7 @@ class ImplicitIntegrator(Integrator):
         self.implicit_repulsion = bool(implicit_repulsion) and system.steric_stiffness > 0.0
         #: Krylov path: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
         self._solutions = []
+        self.solver_error = 0.0
         #: the contacts the last step took implicitly (``_contacts``), for the error filter
         self._step_contacts = None
         self._sparse_stiffness = None
@@ -204,6 +214,11 @@ class ImplicitIntegrator(Integrator):
         else:
             psi, h, r_star = r, dt, r
         u, _ = self._solve(r_star, psi, h, self.time + dt)
+        if self.solver == "krylov":
+            # the relative residual, as a relative velocity error (KRYLOV_ERROR_GAIN), on the
+            # fastest bead, for the step
+            self.solver_error += (KRYLOV_ERROR_GAIN * h * self.krylov_info["residual"]
+                                  * largest_bead_norm(u))
         new_positions = psi + h * u
         self._project(new_positions)
         self.local_error = self._milne_estimate(new_positions, dt, bdf2, h)
@@ -348,6 +363,7 @@ class ImplicitIntegrator(Integrator):
                                           else np.full_like(self.positions, np.nan))
             state[f"{name}_dt"] = getattr(self, f"{name}_dt")
         state["local_error"] = self.local_error
+        state["solver_error"] = self.solver_error
         # the Krylov starting guesses: restarting without them would change the last digits
         size = self._solutions[0][1].shape[0] if self._solutions else 0
         state["guess_times"] = np.array([t for t, _ in self._solutions], dtype=float)
@@ -363,6 +379,7 @@ class ImplicitIntegrator(Integrator):
                     np.array(state[f"{name}_positions"], dtype=float) if present else None)
             setattr(self, f"{name}_dt", float(state[f"{name}_dt"]))
         self.local_error = float(state["local_error"])
+        self.solver_error = float(state.get("solver_error", 0.0))
         times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
         solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
         self._solutions = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
