@@ -33,6 +33,20 @@ THERMAL = dict(scene="single", N=6, B=10.0, kT=0.25, no_field=True, mobility="no
                dt=1e-3, t_end=0.02, contact="ignore")
 
 
+def resumed_through_a_checkpoint(config, stop_iteration, path):
+    """A run stopped after ``stop_iteration`` steps, written to a checkpoint file at ``path``,
+    read back into a fresh ``Simulation`` and run to its end (returned)."""
+    from filsed_mpi.store.checkpoint import load_checkpoint, write_checkpoint
+
+    stopped = Simulation(config, stop_iteration=stop_iteration)
+    assert stopped.run().outcome == "stopped"
+    write_checkpoint(str(path), stopped.state(), "task", config.as_dict())
+    resumed = Simulation(config)
+    resumed.load_state(load_checkpoint(str(path), "task"))
+    resumed.run()
+    return resumed
+
+
 @pytest.mark.parametrize("change, field", [
     (dict(mobility="oseen"), "kT"), (dict(kT=-1.0), "kT"), (dict(kT=float("nan")), "kT"),
     (dict(kT=1e4), "kT"), (dict(order=2), "order"), (dict(dt=None), "dt"),
@@ -151,14 +165,7 @@ def test_a_seed_reproduces_and_a_resumed_run_is_the_uninterrupted_one_bitwise(tm
                                            "output_interval": 0.004, "seed": 1}))
     other.run()
     assert np.abs(other.integrator.positions - first.integrator.positions).max() > 1e-3
-    stopped = Simulation(config, stop_iteration=11)
-    assert stopped.run().outcome == "stopped"
-    from filsed_mpi.store.checkpoint import load_checkpoint, write_checkpoint
-    path = str(tmp_path / "thermal.ckpt.h5")
-    write_checkpoint(path, stopped.state(), "task", config.as_dict())
-    resumed = Simulation(config)
-    resumed.load_state(load_checkpoint(path, "task"))
-    resumed.run()
+    resumed = resumed_through_a_checkpoint(config, 11, tmp_path / "thermal.ckpt.h5")
     np.testing.assert_array_equal(resumed.integrator.positions, first.integrator.positions)
     np.testing.assert_array_equal(resumed.shadow.integrator.positions,
                                   first.shadow.integrator.positions)
@@ -333,14 +340,7 @@ def test_an_inaccurate_step_is_split_on_its_own_brownian_path(tmp_path):
     assert first.integrator.subdivided_steps > 0
     assert first.integrator.max_bond_error < 1e-12
     assert first.thermal_summary()["subdivided_steps"] == first.integrator.subdivided_steps
-    stopped = Simulation(config, stop_iteration=3)
-    assert stopped.run().outcome == "stopped"
-    from filsed_mpi.store.checkpoint import load_checkpoint, write_checkpoint
-    path = str(tmp_path / "stiff.ckpt.h5")
-    write_checkpoint(path, stopped.state(), "task", config.as_dict())
-    resumed = Simulation(config)
-    resumed.load_state(load_checkpoint(path, "task"))
-    resumed.run()
+    resumed = resumed_through_a_checkpoint(config, 3, tmp_path / "stiff.ckpt.h5")
     np.testing.assert_array_equal(resumed.integrator.positions, first.integrator.positions)
     assert resumed.integrator.subdivided_steps == first.integrator.subdivided_steps
 

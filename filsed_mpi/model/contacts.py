@@ -341,19 +341,37 @@ def contact_stiffness_times(first, second, normals, stiffness, u):
 
 
 @njit(cache=True)
+def contact_stiffness_entries(first, second, normals, stiffness):
+    """``C`` of ``contact_stiffness_times`` as coordinate entries ``(rows, cols, values)``
+    (36 a pair, duplicates to be summed): the one assembly of ``C`` that the dense matrix and
+    the sparse error filter of the implicit step both take."""
+    m = first.shape[0]
+    rows = np.empty(36 * m, dtype=np.int64)
+    cols = np.empty(36 * m, dtype=np.int64)
+    values = np.empty(36 * m)
+    k = 0
+    # the (i, i) blocks of every pair, then (j, j), (i, j), (j, i): the order the sums go in
+    for placement in range(4):
+        sign = 1.0 if placement < 2 else -1.0
+        for p in range(m):
+            i = 3 * (first[p] if placement in (0, 2) else second[p])
+            j = 3 * (first[p] if placement in (0, 3) else second[p])
+            for c in range(3):
+                for d in range(3):
+                    rows[k] = i + c
+                    cols[k] = j + d
+                    values[k] = sign * stiffness * normals[p, c] * normals[p, d]
+                    k += 1
+    return rows, cols, values
+
+
+@njit(cache=True)
 def contact_stiffness_matrix(first, second, normals, stiffness, n):
     """``C`` of ``contact_stiffness_times`` as a dense ``(3n, 3n)`` matrix (the dense solver)."""
+    rows, cols, values = contact_stiffness_entries(first, second, normals, stiffness)
     C = np.zeros((3 * n, 3 * n))
-    for p in range(first.shape[0]):
-        i = 3 * first[p]
-        j = 3 * second[p]
-        for c in range(3):
-            for d in range(3):
-                value = stiffness * normals[p, c] * normals[p, d]
-                C[i + c, i + d] += value
-                C[j + c, j + d] += value
-                C[i + c, j + d] -= value
-                C[j + c, i + d] -= value
+    for k in range(rows.shape[0]):
+        C[rows[k], cols[k]] += values[k]
     return C
 
 

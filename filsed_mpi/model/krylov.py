@@ -363,18 +363,17 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
     if preconditioner is None:
         preconditioner = FilamentPreconditioner(r_star, h, bending_scale, n_fil, N, gamma0, a,
                                                 mobility_kind, pin_separation, contacts)
-    reference = None if x0 is None else float(np.linalg.norm(x0[:n3]))
-    if reference is None or reference == 0.0:
+    reference = 0.0 if x0 is None else float(np.linalg.norm(x0[:n3]))
+    if reference == 0.0:  # cold: the right-hand side M f, and the tolerance relative to it
         b = np.zeros(size)
         b[:n3] = operator.mobility(force)
+        reference = float(np.linalg.norm(b))
         x, iterations, residual = gmres(operator, b, preconditioner.apply, tol, restart,
                                         max_iterations)
     else:
         x, iterations, residual = gmres(operator, None, preconditioner.apply, tol, restart,
                                         max_iterations, x0=x0, reference=reference,
                                         residual_of=lambda x: operator.residual(x, force))
-    if reference is None or reference == 0.0:
-        reference = float(np.linalg.norm(b))
     info = {"iterations": iterations, "products": operator.products, "residual": residual,
             "reference": reference}
     return x[:n3].reshape((n, 3)), x[n3:], info

@@ -13,10 +13,13 @@ them to round-off. ``velocities()`` reports the exact instantaneous velocity of 
 """
 import numpy as np
 from scipy.linalg import solveh_banded
+from scipy.sparse import coo_matrix, identity
+from scipy.sparse.linalg import spsolve
 
 from ...model.bending import bending_stiffness
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
-from ...model.contacts import contact_stiffness_matrix, contact_stiffness_times, steric_contacts
+from ...model.contacts import (contact_stiffness_entries, contact_stiffness_matrix,
+                               contact_stiffness_times, steric_contacts)
 from ...model.krylov import (direct_mobility, krylov_constrained_velocity,
                              krylov_instantaneous_velocity)
 from ...model.mobility import mobility
@@ -175,12 +178,12 @@ class ImplicitIntegrator(Integrator):
             guess += weight * x_k
         return guess
 
-    def _solve(self, r_star, psi, h, time=None):
+    def _solve(self, r_star, psi, h, time):
         m = self.system
         contacts, external = self._contacts(r_star, psi, h, m.forces_without_bending(r_star))
         self._step_contacts = contacts
         if self.solver == "krylov":
-            guess = None if time is None else self._guess(time)
+            guess = self._guess(time)
             try:
                 u, tensions, self.krylov_info = krylov_constrained_velocity(
                     r_star, psi, h, m.kappa / m.b**3, external,
@@ -189,9 +192,8 @@ class ImplicitIntegrator(Integrator):
                     contacts=contacts)
             except np.linalg.LinAlgError as error:
                 raise IntegrationFailure(f"Krylov solve failed: {error}") from error
-            if time is not None:
-                solution = np.concatenate([u.reshape(-1), tensions])
-                self._solutions = (self._solutions + [(time, solution)])[-GUESS_HISTORY:]
+            solution = np.concatenate([u.reshape(-1), tensions])
+            self._solutions = (self._solutions + [(time, solution)])[-GUESS_HISTORY:]
             return u, tensions
         contact_matrix = None if contacts is None else contact_stiffness_matrix(
             *contacts[:3], contacts[3], m.n_beads)
@@ -268,9 +270,6 @@ class ImplicitIntegrator(Integrator):
         contacts (``implicit_repulsion``): the implicit step damps a stiff contact's mode by
         ``1 / (1 + h k mobility)`` just as a bending mode, so its error estimate is filtered
         alike. One sparse solve (bending bands of every filament plus the contact blocks)."""
-        from scipy.sparse import coo_matrix, identity
-        from scipy.sparse.linalg import spsolve
-
         m = self.system
         n3 = 3 * m.n_beads
         if self._sparse_stiffness is None:
@@ -284,14 +283,7 @@ class ImplicitIntegrator(Integrator):
             self._sparse_stiffness = coo_matrix(
                 (np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))),
                 shape=(n3, n3)).tocsc()
-        first, second, normals, stiffness = self._step_contacts
-        blocks = stiffness * normals[:, :, None] * normals[:, None, :]  # (pairs, 3, 3)
-        ii = 3 * first[:, None] + np.arange(3)
-        jj = 3 * second[:, None] + np.arange(3)
-        rows = np.concatenate([np.repeat(x, 3, axis=1).ravel() for x in (ii, jj, ii, jj)])
-        cols = np.concatenate([np.tile(x, (1, 3)).ravel() for x in (ii, jj, jj, ii)])
-        values = np.concatenate([blocks.ravel(), blocks.ravel(), -blocks.ravel(),
-                                 -blocks.ravel()])
+        rows, cols, values = contact_stiffness_entries(*self._step_contacts)
         contact = coo_matrix((values * (h / m.gamma0), (rows, cols)), shape=(n3, n3)).tocsc()
         matrix = identity(n3, format="csc") + scale * self._sparse_stiffness + contact
         return spsolve(matrix, error.reshape(-1)).reshape(-1, 3)
