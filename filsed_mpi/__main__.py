@@ -210,6 +210,32 @@ def _bench_options(p):
                         "default 1e-3")
 
 
+def _thermal_options(p):
+    from .tools.thermal import CASES
+
+    p.add_argument("cases", nargs="*", metavar="CASE",
+                   help=f"equilibrium cases through Simulation, of {', '.join(CASES)} (default: all)")
+    p.add_argument("--direct", nargs=5, default=None,
+                   metavar=("N", "K", "MOBILITY", "DT_OVER_TAU_B", "STEPS"),
+                   help="run the Brownian integrator alone (the tables of docs/thermal.md)")
+    p.add_argument("--option", action="append", default=[], metavar="NAME=0|1",
+                   help="an integrator flag of --direct (metric, hessian, drift); repeatable")
+    p.add_argument("--bench", action="store_true",
+                   help="time the Brownian step against the deterministic one")
+
+
+def _peclet_options(p):
+    _directory_option(p)
+
+
+def _cloud_check_options(p):
+    p.add_argument("--filaments", type=int, default=100)
+    p.add_argument("--N", type=int, default=8)
+    p.add_argument("--radius", type=float, default=10.0, help="in L")
+    p.add_argument("--seeds", type=int, default=10, help="seeds 0 .. SEEDS-1")
+    p.add_argument("--mobility", default="oseen", choices=("oseen", "rpy"))
+
+
 def _threads_option(p):
     p.add_argument("--threads", type=int, default=None, metavar="T",
                    help="kernel threads per rank, >= 1 (default: the rank's cores over the "
@@ -313,22 +339,23 @@ def simulate(args) -> int:
         else:  # a log file or a batch job's output: a line a minute for long runs
             simulation.observers.append(ProgressLine(simulation, every=60.0))
     report = simulation.run()
+    record = simulation.record()
     if args.out:
-        write_run(args.out, simulation)
+        write_run(args.out, record)
     if args.json:
-        print(json.dumps(run_summary(simulation)))
+        print(json.dumps(run_summary(record)))
     else:
         from .store.runfile import condensed
 
-        final, errors = condensed(simulation.final_observables(), simulation.final_errors(),
-                                  simulation.system.n_fil)
+        final, errors = condensed(record.final_observables(), record.final_errors(),
+                                  record.n_fil)
         shown = ", ".join(f"{k}={_fmt(v)} +- {_fmt(errors[k + '_error'])}"
                           for k, v in final.items())
         print(f"{config.scene} B={config.B:g}: {report.outcome} at t={report.t_final:.4g} tau_c "
               f"after {report.steps} steps ({report.rejected} rejected), "
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
-        thermal = simulation.thermal_summary()
+        thermal = record.thermal
         if thermal:
             shown = ", ".join(
                 f"{k}={_fmt(thermal[k])} +- {_fmt(thermal[k + '_error'])} "
@@ -413,6 +440,38 @@ def bench(args) -> int:
     out = args.out or "bench/bench.json"
     run_all(out_path=out)
     print(f"wrote {out}")
+    return 0
+
+
+def thermal(args) -> int:
+    from .tools.thermal import CASES, run_checks
+
+    unknown = [name for name in args.cases if name not in CASES]
+    if unknown:
+        return _error("thermal", f"unknown case(s) {', '.join(unknown)}; known: "
+                                 f"{', '.join(CASES)}")
+    try:
+        options = {key: value == "1" for key, value in (f.split("=", 1) for f in args.option)}
+    except ValueError:
+        return _error("thermal", "--option takes NAME=0 or NAME=1")
+    return run_checks(args.cases, direct=args.direct, options=options, bench=args.bench)
+
+
+def peclet(args) -> int:
+    from .store.sweepdir import SweepDirectory
+    from .tools.peclet import summarise
+
+    folder = SweepDirectory(args.directory)
+    if not os.path.isdir(folder.file("tasks")):
+        return _error("peclet", f"{args.directory}: not a sweep directory (no tasks/)")
+    print(summarise(folder.read_summaries()))
+    return 0
+
+
+def cloud_check(args) -> int:
+    from .tools.cloud_check import check
+
+    check(args.filaments, args.N, args.radius, range(args.seeds), args.mobility)
     return 0
 
 
@@ -576,6 +635,19 @@ COMMANDS = {
                   "Run the stability suite (filsed_mpi/tools/stability.py) into a CSV table."),
     "bench": (_bench_options, bench, "performance benchmarks (make bench)",
               "Time steps, mobility products and whole runs (filsed_mpi/tools/bench.py)."),
+    "thermal": (_thermal_options, thermal, "equilibrium checks of the Brownian dynamics",
+                "Free chains without field against the exact worm-like chain (docs/thermal.md; "
+                "filsed_mpi/tools/thermal.py): cases through Simulation, --direct the "
+                "integrator alone, --bench the step cost."),
+    "peclet": (_peclet_options, peclet, "cost and time-step bias per (Pe, B) of a noisy sweep",
+               "Per (Pe, B) of the sweep in DIR: members, failures, wall time per task, split "
+               "fraction, shadow biases (docs/ensembles.md, 'The Peclet sweep'; "
+               "filsed_mpi/tools/peclet.py)."),
+    "cloud-check": (_cloud_check_options, cloud_check,
+                    "a cloud's settling speed against the drop theory, over seeds",
+                    "Exact instantaneous velocities of cloud starts, the excess over an "
+                    "isolated filament against 0.8 (M-1) L/(R ln(L/b)) (docs/clouds.md; "
+                    "filsed_mpi/tools/cloud_check.py)."),
 }
 
 

@@ -3,8 +3,10 @@
 ``simulate`` runs one ``SimulationConfig`` (its fields are the keyword arguments, times in
 ``tau_c``, lengths in ``L``) and returns a ``SimulationResult``: the observable series, their
 error estimates, the final state, the trajectory, the report, ``write(path)`` (the run file of
-``store.runfile``) and ``to_xarray()``. Everything it returns is read back from the run file's
-own bytes, built in memory, so the API and ``simulate --out`` files cannot disagree.
+``store.runfile``) and ``to_xarray()``. A result wraps the run's frozen ``RunRecord``
+(``Simulation.record()``; ``SimulationResult.read(path)`` wraps the one of a run file);
+everything it returns is read back from the run file's own bytes, built in memory from that
+record, so the API and ``simulate --out`` files cannot disagree.
 
 ``observer`` is ``Simulation``'s sampling hook: a callable ``observer(time, positions,
 observables)`` called at every sample (time in ``tau_c``, read-only positions ``(n_beads, 3)``
@@ -25,7 +27,7 @@ import numpy as np
 from .simulation.config import SimulationConfig
 from .simulation.observables import UNITS
 from .simulation.solver import Simulation
-from .store.runfile import (read_final_positions, read_series, read_trajectory,
+from .store.runfile import (read_final_positions, read_record, read_series, read_trajectory,
                             run_file_image, run_summary)
 from .store.atomic import write_bytes
 
@@ -41,7 +43,7 @@ def simulate(observer=None, **params) -> "SimulationResult":
         simulation.observers.extend(observer if isinstance(observer, (list, tuple))
                                     else [observer])
     simulation.run()
-    return SimulationResult(simulation)
+    return SimulationResult(simulation.record(), simulation)
 
 
 class SimulationResult:
@@ -51,23 +53,29 @@ class SimulationResult:
     ``summary`` (the ``--json`` object), ``series`` (``{"t": (samples,) tau_c, NAME: (samples,)
     or (samples, n_filaments)}``), ``errors`` (``{NAME_error: ..., "position_error": ...}``),
     ``final`` (``{"positions": (n_beads, 3) L, "velocities": (n_beads, 3) L/tau_c}``),
-    ``trajectory`` (``store.runfile.read_trajectory``'s dict), ``simulation`` (the
-    ``Simulation`` itself, to continue or inspect).
+    ``trajectory`` (``store.runfile.read_trajectory``'s dict), ``record`` (the frozen
+    ``simulation.record.RunRecord`` all of this is read from), ``simulation`` (the
+    ``Simulation`` itself, to continue or inspect; None for a result read from a file).
     """
 
-    def __init__(self, simulation):
+    def __init__(self, record, simulation=None):
+        self.record = record
         self.simulation = simulation
-        self.config = simulation.config
-        self.report = simulation.report
-        self.summary = run_summary(simulation)
-        self.image = run_file_image(simulation)
+        self.config = record.config
+        self.report = record.report
+        self.summary = run_summary(record)
+        self.image = run_file_image(record)
         everything = read_series(io.BytesIO(self.image))
         self.series = {k: v for k, v in everything.items() if not k.endswith("_error")}
         self.errors = {k: v for k, v in everything.items() if k.endswith("_error")}
         self.trajectory = read_trajectory(io.BytesIO(self.image))
         self.final = {"positions": read_final_positions(io.BytesIO(self.image)),
-                      "velocities": simulation.integrator.velocities()
-                      / simulation.system.velocity_unit}
+                      "velocities": np.array(record.final_velocities)}
+
+    @classmethod
+    def read(cls, path) -> "SimulationResult":
+        """The result of a run file (``store.runfile.read_record``)."""
+        return cls(read_record(path))
 
     def __repr__(self):
         return (f"<SimulationResult {self.config.scene} B={self.config.B:g}: "

@@ -302,7 +302,8 @@ dt = 0.02
 
 
 def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
-    from filsed_mpi.analysis.clouds import drop_velocity, single_speed
+    from filsed_mpi.analysis.clouds import drop_velocity
+    from filsed_mpi.simulation.record import isolated_speed as single_speed
     from filsed_mpi.sweep.spec import SweepError, parse_sweep
 
     sweep = parse_sweep(CLOUD_SWEEP)

@@ -32,7 +32,7 @@ def pair_files(tmp_path_factory):
         simulation = Simulation(SimulationConfig(**PAIR, trajectory=mode))
         simulation.run()
         paths[mode] = str(folder / f"{mode}.h5")
-        write_run(paths[mode], simulation)
+        write_run(paths[mode], simulation.record())
     return paths
 
 
@@ -152,7 +152,8 @@ def test_trajectory_restarts_bitwise_from_the_state(mode):
     resumed = Simulation(config)
     resumed.load_state(state)
     resumed.run()
-    a, b = _contents(run_file_image(whole)), _contents(run_file_image(resumed))
+    a, b = (_contents(run_file_image(whole.record())),
+            _contents(run_file_image(resumed.record())))
     assert sorted(a) == sorted(b)
     for key, value in a.items():
         if isinstance(value, h5py.Empty):

@@ -4,7 +4,8 @@ drop theory, and the leakage against B.
 Per finished ``cloud`` task (``cloud_rows``): ``M``, ``R`` (L), ``N``, ``B``, mobility, seed;
 ``v_cloud`` = ``v_mean`` at ``t = 0`` (the exact instantaneous velocity of the start, L/tau_c)
 and its error estimate; ``v_single``, an isolated horizontal filament's speed of the same
-``N``, ``B`` and mobility (computed here, exactly, by ``overdamped_velocity``); the excess
+``N``, ``B`` and mobility (computed by the run, ``simulation.record.isolated_speed``, and read
+from its run file's ``extra_v_single``; analysis solves nothing); the excess
 ``v_cloud - v_single``; the drop theory ``0.8 (M - 1) L / (R ln(L/b))`` (Hadamard-Rybczynski
 at viscosity ratio 1, the factor ``(M - 1)/M`` because a filament does not push itself:
 docs/clouds.md); their ratio; ``left_fraction`` = ``n_left / M`` at the end (``n_left``:
@@ -14,16 +15,13 @@ filaments farther than ``observables.LEFT_FACTOR R`` from the cloud's centre) an
 ``cloud_velocity_figure``: ``(v_cloud - v_single) ln(L/b)`` against ``(M - 1) L / R`` with the
 theory line of slope 0.8; ``leakage_figure``: ``left_fraction`` against ``B``.
 """
-import functools
 import math
 
 import numpy as np
 
 from . import plots
-from ..simulation.config import SimulationConfig
-from ..simulation.integrators.base import overdamped_velocity
 from ..simulation.observables import LEFT_FACTOR
-from ..store.runfile import read_series
+from ..store.runfile import read_extras, read_series
 
 COLUMNS = ("name", "filaments", "radius", "N", "B", "mobility", "seed", "t_end", "outcome",
            "v_cloud", "v_cloud_error", "v_single", "excess", "theory", "ratio",
@@ -38,13 +36,16 @@ def drop_velocity(M, R, N):
     return 0.8 * (M - 1) / (R * math.log(N - 1))
 
 
-@functools.lru_cache(maxsize=None)
-def single_speed(N, B, mobility, L=1.0, gamma0=5.0):
-    """Settling speed of one straight horizontal filament, L/tau_c (exact, instantaneous)."""
-    config = SimulationConfig(scene="cloud", filaments=1, radius=1e-3, N=int(N), B=float(B),
-                              mobility=mobility, L=float(L), gamma0=float(gamma0))
-    system, _, positions = config.validate().build()
-    return float(-overdamped_velocity(system, positions)[:, 2].mean() / system.velocity_unit)
+def single_speed(row) -> float:
+    """The isolated filament's settling speed (L/tau_c) a cloud task's run computed
+    (``RunRecord.extras["v_single"]``, in its run file)."""
+    extras = read_extras(row["_path"])
+    if "v_single" in extras:
+        return float(extras["v_single"])
+    # a run file written before the run carried it: the simulation layer's same computation
+    from ..simulation.record import isolated_speed
+    return isolated_speed(int(row["N"]), float(row["B"]), row.get("mobility", "oseen"),
+                          float(row.get("L", 1.0)), float(row.get("gamma0", 5.0)))
 
 
 def cloud_rows(rows):
@@ -58,8 +59,7 @@ def cloud_rows(rows):
         R = float(row.get("radius") or math.nan)
         N = int(row["N"])
         v_cloud = float(series["v_mean"][0])
-        v_single = single_speed(N, float(row["B"]), row.get("mobility", "oseen"),
-                                float(row.get("L", 1.0)), float(row.get("gamma0", 5.0)))
+        v_single = single_speed(row)
         theory = drop_velocity(M, R, N)
         left = np.asarray(series["n_left"])
         first = np.flatnonzero(left > 0)

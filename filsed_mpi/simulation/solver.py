@@ -5,7 +5,10 @@
 or a stop was requested (``request_stop``), and ``run()`` drives both. The loop advances in
 macro steps; how long they are, whether one is accepted (``stepping.StepController``), the
 error estimate (``stepping.RichardsonShadow``) and the contact checks are its collaborators in
-``stepping``. Output stays outside the loop (``store.runfile.write_run``).
+``stepping``. What a run gives is handed out once, frozen: ``record()`` returns a
+``record.RunRecord`` (series, errors, final state and velocities, the thermal summary, extras),
+and every reader (the run file, ``api.SimulationResult``, the CLI) reads that, never the live
+loop; output stays outside the loop (``store.runfile.write_run(path, record)``).
 
 Outcomes (``RunReport.outcome``): ``completed`` (reached ``t_end``), ``collide`` (first contact
 of non-bonded beads, docs/model.md §2, with its time), ``failed`` (numerical failure, with the
@@ -17,13 +20,13 @@ import logging
 import os
 import time as wallclock
 import traceback
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from .config import SimulationConfig
 from .integrators import IntegrationFailure, build_integrator
 from .observables import ObservableSeries
+from .record import RunReport  # noqa: F401 (solver.RunReport: its historical home)
 from .trajectory import Trajectory
 from .stepping import (RichardsonShadow, StepController, check_repulsion, first_contact,
                        section)
@@ -37,47 +40,6 @@ NUMERICAL_ERRORS = (np.linalg.LinAlgError, ArithmeticError, ValueError)
 #: An adaptive run whose final error estimate of A or v exceeds this many times its tolerance
 #: (relative) ends ``inaccurate``, not ``completed``: its numbers are not what was asked for.
 INACCURATE_FACTOR = 100.0
-
-
-@dataclass
-class RunReport:
-    """How a run ended and what it cost. Times in ``tau_c``, wall time in seconds.
-
-    ``steps`` counts accepted steps of the main integrator, ``rejected`` the macro steps that
-    were retried, ``solves`` all integrator steps including the shadow's and rejected ones.
-    """
-
-    outcome: str = "running"
-    reason: str = ""
-    t_final: float = 0.0
-    steps: int = 0
-    rejected: int = 0
-    solves: int = 0
-    wall_time: float = 0.0
-    max_bond_error: float = 0.0
-    contact_time: float = float("nan")
-    contact_beads: tuple = (-1, -1)
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-    def state(self) -> dict:
-        """``report_NAME`` entries of ``Simulation.state()`` (the bead pair as an array)."""
-        return {f"report_{key}": (np.asarray(value) if key == "contact_beads" else value)
-                for key, value in self.as_dict().items()}
-
-    def load_state(self, state: dict) -> None:
-        """Restore what ``state()`` gave, its keys without the ``report_`` prefix."""
-        for key, value in state.items():
-            if key == "contact_beads":
-                value = tuple(int(x) for x in np.asarray(value))
-            elif key in ("outcome", "reason"):
-                value = value.decode() if isinstance(value, bytes) else str(value)
-            elif key in ("steps", "rejected", "solves"):
-                value = int(value)
-            else:
-                value = float(value)
-            setattr(self, key, value)
 
 
 class Simulation:
@@ -343,6 +305,24 @@ class Simulation:
                 return
 
     # ------------------------------------------------------------------ results
+    def record(self):
+        """The frozen ``RunRecord`` of the run so far (call after ``run()``). Computes the
+        final velocities (the one velocity solve of the run's output; an integrator's cached
+        velocity when it has one) and, for a cloud, the isolated filament's speed."""
+        from .record import RunRecord, cloud_extras, derived_units, error_method
+
+        system = self.system
+        return RunRecord.make(
+            config=self.config, units=derived_units(system), report=self.report,
+            series=self.series.arrays(), errors=self.errors(),
+            sample_steps=np.asarray(self.sample_steps, dtype=np.int64),
+            frames=self.trajectory.frames(),
+            final_positions=self.integrator.absolute_positions / system.L,
+            final_velocities=self.integrator.velocities() / system.velocity_unit,
+            n_fil=system.n_fil, N=system.N,
+            error_method=error_method(self.order, self.error_denominator),
+            thermal=self.thermal_summary(), extras=cloud_extras(self.config))
+
     def errors(self) -> dict:
         """Richardson error estimate of every observable at every output, ``NAME_error``."""
         return self.shadow.errors(self.series)

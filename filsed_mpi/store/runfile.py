@@ -5,7 +5,8 @@ groups below)::
 
     /                 attrs: format_version, code_version, created (UTC), scene, outcome,
                       reason, steps, wall_time_s, max_bond_error, t_final_tau_c, contact_time,
-                      every SimulationConfig field (prefix "param_"), derived units ("unit_")
+                      contact_beads, every SimulationConfig field (prefix "param_"), derived
+                      units ("unit_"), the run's extras ("extra_": a cloud's v_single, L/tau_c)
     /timeseries/t     time in tau_c
     /timeseries/NAME  one dataset per observable of the scene; attrs: units; per-filament
                       observables have shape (n_times, n_fil)
@@ -47,8 +48,11 @@ The filament index is a dataset of its own, ``filament``, not H5MD's ``species``
 the same kind of particle, and readers map a species to a particle type. Run files use HDF5
 1.8's file format (``LIBVER``: compact groups, 13 kB less for the many small H5MD groups).
 
-Files are written through ``store.atomic.write_hdf5``: a crash never leaves a half-written
-result under the final name.
+What is written is a ``simulation.record.RunRecord`` (``Simulation.record()``): ``write_run``,
+``run_file_image`` and ``run_summary`` read nothing of a live simulation and solve nothing (the
+final velocities are the record's); ``read_record(path)`` gives the record back. Files are
+written through ``store.atomic``: a crash never leaves a half-written result under the final
+name.
 """
 import datetime
 import json
@@ -59,6 +63,7 @@ import numpy as np
 from .. import code_version
 from .atomic import hdf5_image, write_bytes
 from ..simulation.observables import THERMAL_UNITS, UNITS
+from ..simulation.record import RunRecord, RunReport, derived_units  # noqa: F401 (derived_units: readers)
 
 #: The H5MD particles group of the filaments' beads.
 PARTICLES = "particles/filaments"
@@ -82,24 +87,17 @@ FORMAT_VERSION = 3
 SEALED_SINCE_FORMAT = 2
 
 
-def derived_units(system) -> dict:
-    """The derived constants a reader needs to convert back to simulation units."""
-    return {"tau_c": system.tau_c, "F_e": system.total_force, "kappa": system.kappa,
-            "b": system.b, "a": system.a, "eta": system.eta, "xi_perp": system.xi_perp,
-            "bead_mass": system.mass, "velocity_unit": system.velocity_unit}
-
-
-def write_run(path: str, simulation) -> bytes:
-    """Write a finished (or stopped) ``solver.Simulation`` to ``path``; returns the bytes."""
-    image = run_file_image(simulation)
+def write_run(path: str, record: RunRecord) -> bytes:
+    """Write the run file of ``record`` (``Simulation.record()``) to ``path``; returns the bytes."""
+    image = run_file_image(record)
     write_bytes(path, image)
     return image
 
 
-def run_file_image(simulation) -> bytes:
-    """The run file of ``simulation``, as bytes (built in memory, ``store.atomic``)."""
-    config, system, report = simulation.config, simulation.system, simulation.report
-    arrays = simulation.series.arrays()
+def run_file_image(record: RunRecord) -> bytes:
+    """The run file of ``record``, as bytes (built in memory, ``store.atomic``). Writes what
+    the record holds: reads no live simulation, solves nothing."""
+    config, report = record.config, record.report
 
     def write(h5):
         h5.attrs["format_version"] = FORMAT_VERSION
@@ -108,37 +106,37 @@ def run_file_image(simulation) -> bytes:
         h5.attrs["scene"] = config.scene
         for key, value in config.as_dict().items():
             h5.attrs[f"param_{key}"] = "none" if value is None else value
-        for key, value in derived_units(system).items():
+        for key, value in record.units.items():
             h5.attrs[f"unit_{key}"] = value
         h5.attrs["outcome"] = report.outcome
         h5.attrs["reason"] = report.reason
         h5.attrs["steps"] = report.steps
         h5.attrs["rejected_steps"] = report.rejected
         h5.attrs["solves"] = report.solves
-        h5.attrs["error_method"] = error_method(simulation)
+        h5.attrs["error_method"] = record.error_method
         h5.attrs["wall_time_s"] = report.wall_time
         h5.attrs["max_bond_error"] = report.max_bond_error
         h5.attrs["t_final_tau_c"] = report.t_final
         h5.attrs["contact_time_tau_c"] = report.contact_time
+        h5.attrs["contact_beads"] = np.asarray(report.contact_beads, dtype=np.int64)
+        for key, value in record.extras.items():  # e.g. a cloud's v_single, L/tau_c
+            h5.attrs[f"extra_{key}"] = value
         h5.attrs["units"] = json.dumps({"t": "tau_c", **UNITS})
         series = h5.create_group("timeseries")
-        for name, values in arrays.items():
+        for name, values in record.series.items():
             _unit(series.create_dataset(name, data=values),
                   "tau_c" if name == "t" else UNITS[name], legacy=True)
         errors = h5.create_group("errors")
-        for name, values in simulation.errors().items():
+        for name, values in record.errors.items():
             _unit(errors.create_dataset(name, data=values),
                   UNITS.get(name[:-len("_error")], "L"), legacy=True)
         final = h5.create_group("final")
-        _unit(final.create_dataset("positions",
-                                   data=simulation.integrator.absolute_positions / system.L),
-              "L", legacy=True)
-        _unit(final.create_dataset("velocities",
-                                   data=simulation.integrator.velocities() / system.velocity_unit),
-              "L/tau_c", legacy=True)
-        _write_h5md(h5, simulation)
-        if simulation.thermal:
-            _write_thermal(h5.create_group("thermal"), simulation.thermal_summary())
+        _unit(final.create_dataset("positions", data=record.final_positions), "L", legacy=True)
+        _unit(final.create_dataset("velocities", data=record.final_velocities), "L/tau_c",
+              legacy=True)
+        _write_h5md(h5, record)
+        if record.is_thermal:
+            _write_thermal(h5.create_group("thermal"), record.thermal)
 
     return hdf5_image(write, libver=LIBVER)
 
@@ -185,11 +183,11 @@ def bonds(n_fil: int, N: int) -> np.ndarray:
     return np.stack([first, first + 1], axis=1).astype(np.int32)
 
 
-def _write_h5md(h5, simulation) -> None:
+def _write_h5md(h5, record: RunRecord) -> None:
     """The H5MD 1.1 groups of a run file (module docstring)."""
     import getpass
 
-    config, system = simulation.config, simulation.system
+    config = record.config
     meta = h5.create_group("h5md")
     meta.attrs["version"] = np.array([1, 1], dtype=np.int32)
     try:
@@ -201,7 +199,7 @@ def _write_h5md(h5, simulation) -> None:
     creator.attrs["name"] = _fixed("filsed_mpi")
     creator.attrs["version"] = _fixed(code_version())
 
-    steps = np.asarray(simulation.sample_steps, dtype=np.int64)
+    steps = np.asarray(record.sample_steps, dtype=np.int64)
     time = h5["timeseries/t"]
     observables = h5.create_group("observables")
     step = None
@@ -216,20 +214,19 @@ def _write_h5md(h5, simulation) -> None:
         else:
             group["step"] = step
 
-    trajectory = simulation.trajectory
-    if trajectory.mode != "none":
+    if record.trajectory_mode != "none":
         particles = h5.create_group(PARTICLES)
         box = particles.create_group("box")
         box.attrs["dimension"] = np.int32(3)
         box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S4")
         position = particles.create_group("position")
-        frames = trajectory.frames()
+        frames = record.frames
         _unit(position.create_dataset(
             "value", data=frames, chunks=(min(len(frames), 64) or 1,) + frames.shape[1:],
             compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True), "L")
         error = particles.create_group("position_error")
         errors = h5["errors/position_error"]
-        if trajectory.mode == "every":
+        if record.trajectory_mode == "every":
             position["step"], position["time"] = step, time
             error["value"] = errors
         else:  # "final": the last sample
@@ -238,10 +235,10 @@ def _write_h5md(h5, simulation) -> None:
             _unit(position.create_dataset("time", data=time[last]), "tau_c")
             _unit(error.create_dataset("value", data=errors[last]), "L")
         error["step"], error["time"] = position["step"], position["time"]
-        filament = np.repeat(np.arange(system.n_fil, dtype=np.int32), system.N)
+        filament = np.repeat(np.arange(record.n_fil, dtype=np.int32), record.N)
         _unit(particles.create_dataset("filament", data=filament), "1")
         connectivity = h5.create_group("connectivity")
-        bond = _unit(connectivity.create_dataset("bonds", data=bonds(system.n_fil, system.N)),
+        bond = _unit(connectivity.create_dataset("bonds", data=bonds(record.n_fil, record.N)),
                      "1")
         bond.attrs["particles_group"] = particles.ref
 
@@ -306,15 +303,73 @@ def read_series(path: str) -> dict:
     return out
 
 
+def read_extras(path) -> dict:
+    """The extras a run computed for its readers (``RunRecord.extras``: a cloud's
+    ``v_single``, L/tau_c); empty for a file written before extras."""
+    with h5py.File(path, "r") as h5:
+        return {key[len("extra_"):]: _scalar(value) for key, value in h5.attrs.items()
+                if key.startswith("extra_")}
+
+
 def read_final_positions(path: str) -> np.ndarray:
     """``/final/positions`` of a run file: the bead positions ``(n_beads, 3)`` at the end, in L."""
     with h5py.File(path, "r") as h5:
         return h5["final/positions"][:]
 
 
-def error_method(simulation) -> str:
-    return (f"Richardson against a shadow run at twice the step, scheme order "
-            f"{simulation.order}: error = |main - shadow| / {simulation.error_denominator:g}")
+def _scalar(value):
+    """An HDF5 scalar as Python: text decoded, numpy scalars as Python numbers, None if empty."""
+    if isinstance(value, h5py.Empty):
+        return None
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def read_record(path) -> RunRecord:
+    """The ``RunRecord`` a run file was written from (``write_run``): the same config, report,
+    series, errors, sample steps, frames, final state, thermal summary and extras (format 3;
+    a run file written before this reader has no ``contact_beads``: ``(-1, -1)``)."""
+    from ..simulation.config import SimulationConfig
+
+    with h5py.File(path, "r") as h5:
+        names = SimulationConfig.field_names()
+        parameters = {key: _scalar(h5["parameters"][key][()]) for key in h5["parameters"]
+                      if key in names}
+        config = SimulationConfig(**parameters)
+        attrs = h5.attrs
+        report = RunReport(
+            outcome=_scalar(attrs["outcome"]), reason=_scalar(attrs["reason"]),
+            t_final=float(attrs["t_final_tau_c"]), steps=int(attrs["steps"]),
+            rejected=int(attrs["rejected_steps"]), solves=int(attrs["solves"]),
+            wall_time=float(attrs["wall_time_s"]), max_bond_error=float(attrs["max_bond_error"]),
+            contact_time=float(attrs["contact_time_tau_c"]),
+            contact_beads=tuple(int(x) for x in attrs.get("contact_beads", (-1, -1))))
+        units = {key[len("unit_"):]: _scalar(value) for key, value in attrs.items()
+                 if key.startswith("unit_")}
+        extras = {key[len("extra_"):]: _scalar(value) for key, value in attrs.items()
+                  if key.startswith("extra_")}
+        series = {name: h5["timeseries"][name][:] for name in h5["timeseries"]}
+        errors = {name: h5["errors"][name][:] for name in h5["errors"]}
+        observables = [name for name in h5["observables"]]
+        steps = (h5["observables"][observables[0]]["step"][:] if observables
+                 else np.zeros(0, dtype=np.int64))
+        positions = h5["final/positions"][:]
+        if PARTICLES in h5:
+            frames = h5[PARTICLES]["position/value"][:]
+        else:
+            frames = np.zeros((0,) + positions.shape)
+        thermal = {}
+        if "thermal" in h5:
+            thermal = {name: h5["thermal"][name][()] for name in h5["thermal"]}
+        N = int(config.N)
+        return RunRecord.make(
+            config=config, units=units, report=report, series=series, errors=errors,
+            sample_steps=steps, frames=frames, final_positions=positions,
+            final_velocities=h5["final/velocities"][:], n_fil=positions.shape[0] // N, N=N,
+            error_method=_scalar(attrs["error_method"]), thermal=thermal, extras=extras)
 
 
 #: A summary lists per-filament values for at most this many filaments; beyond, their
@@ -346,21 +401,22 @@ def condensed(observables: dict, errors: dict, n_fil: int) -> tuple:
     return values, uncertainties
 
 
-def run_summary(simulation) -> dict:
-    """JSON-ready summary: parameters, final observables, cost and outcome (CLI ``--json``).
+def run_summary(record: RunRecord) -> dict:
+    """JSON-ready summary of a ``RunRecord``: parameters, final observables, cost and outcome
+    (CLI ``--json``, a sweep task's ``tasks/NAME.json``).
 
     Per-filament values of more than ``SUMMARY_MAX_FILAMENTS`` filaments are condensed to
     their statistics (``condensed``; ``per_filament`` says which form it is)."""
-    report = simulation.report
-    n_fil = simulation.system.n_fil
-    observables, errors = condensed(simulation.final_observables(),
-                                    simulation.final_errors(), n_fil)
+    report = record.report
+    n_fil = record.n_fil
+    final = record.final_observables()
+    observables, errors = condensed(final, record.final_errors(), n_fil)
     summary = {
-        "parameters": simulation.config.as_dict(),
+        "parameters": record.config.as_dict(),
         "observables": observables,
         "errors": errors,
-        "error_method": error_method(simulation),
-        "units": {k: UNITS[k] for k in simulation.final_observables()},
+        "error_method": record.error_method,
+        "units": {k: UNITS[k] for k in final},
         "t_final": report.t_final,
         "steps": report.steps,
         "rejected_steps": report.rejected,
@@ -371,11 +427,9 @@ def run_summary(simulation) -> dict:
         "reason": report.reason,
         "contact_time": None if np.isnan(report.contact_time) else report.contact_time,
         "code_version": code_version(),
-        **({"thermal": {name: _json_ready(value)
-                        for name, value in simulation.thermal_summary().items()},
-            "thermal_units": {name: _thermal_unit(name)
-                              for name in simulation.thermal_summary()}}
-           if simulation.thermal else {}),
+        **({"thermal": {name: _json_ready(value) for name, value in record.thermal.items()},
+            "thermal_units": {name: _thermal_unit(name) for name in record.thermal}}
+           if record.is_thermal else {}),
     }
     if n_fil > SUMMARY_MAX_FILAMENTS:
         summary["per_filament"] = (f"statistics over the {n_fil} filaments (mean, std, min, "

@@ -187,6 +187,18 @@ class SweepDirectory:
         with open(self.summary_path(name)) as handle:
             return json.load(handle)
 
+    def summary_names(self) -> list:
+        """Sorted names of the tasks that have a summary (``tasks/NAME.json``) on disk."""
+        folder = self.file("tasks")
+        if not os.path.isdir(folder):
+            return []
+        return sorted(name[:-len(".json")] for name in os.listdir(folder)
+                      if name.endswith(".json"))
+
+    def read_summaries(self) -> list:
+        """The summaries of ``summary_names()``, in that order."""
+        return [self.read_summary(name) for name in self.summary_names()]
+
     def damaged(self, names) -> dict:
         """``{name: reason}`` of the tasks whose files exist but do not verify."""
         out = {}

@@ -86,8 +86,9 @@ class SimulationJob:
         The summary carries the run file's SHA-256 (``store.integrity``), so either file
         damaged or missing later makes the task unfinished again, never silently different.
         """
-        image = run_file_image(self.simulation)
-        summary = dict(run_summary(self.simulation), task_id=self.task.task_id,
+        record = self.simulation.record()
+        image = run_file_image(record)
+        summary = dict(run_summary(record), task_id=self.task.task_id,
                        name=self.task.name)
         summary = seal(strict_document(json.loads(json.dumps(summary, default=_jsonable))),
                        image)

@@ -1,6 +1,6 @@
 """The drop-like settling speed of a cloud, over seeds (docs/clouds.md, issue 12 item 4(b)).
 
-    python -m filsed_mpi.tools.cloud_check --filaments 100 --N 8 --radius 10 --seeds 20
+    python -m filsed_mpi cloud-check --filaments 100 --N 8 --radius 10 --seeds 20
 
 For each seed: the ``cloud`` scene's start (``SimulationConfig(scene="cloud", ...)``), its exact
 instantaneous bead velocities (the implicit integrator's ``velocities()``: with ``solver``
@@ -12,12 +12,12 @@ cloud's sum of point Stokeslets at the filament centres. Prints one line per see
 mean and standard error of ``excess / theory``, theory ``0.8 (M - 1) L / (R ln(L/b))``
 (``analysis.clouds.drop_velocity``), with the wall time.
 """
-import argparse
 import time
 
 import numpy as np
 
-from ..analysis.clouds import drop_velocity, single_speed
+from ..analysis.clouds import drop_velocity
+from ..simulation.record import isolated_speed as single_speed
 from ..simulation.config import SimulationConfig
 from ..simulation.integrators import build_integrator
 
@@ -60,19 +60,3 @@ def check(M, N, R, seeds, mobility="oseen", B=100.0):
           f"(standard error, {len(ratio)} seeds); excess/point-sum {to_point.mean():.4f}; "
           f"{sum(r[3] for r in rows):.3g} s")
     return rows
-
-
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--filaments", type=int, default=100)
-    p.add_argument("--N", type=int, default=8)
-    p.add_argument("--radius", type=float, default=10.0, help="in L")
-    p.add_argument("--seeds", type=int, default=10, help="seeds 0 .. SEEDS-1")
-    p.add_argument("--mobility", default="oseen", choices=("oseen", "rpy"))
-    args = p.parse_args(argv)
-    check(args.filaments, args.N, args.radius, range(args.seeds), args.mobility)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

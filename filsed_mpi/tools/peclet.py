@@ -1,17 +1,13 @@
 """Cost and time-step figures of a noisy sweep, per (Pe, B) (docs/ensembles.md, "The Peclet sweep").
 
-``python -m filsed_mpi.tools.peclet DIR`` reads the run summaries ``DIR/tasks/*.json`` of a
-sweep directory and prints, for every (Pe, B): members, failed members, the mean wall time per
+``python -m filsed_mpi peclet DIR``: the command reads the run summaries of a sweep directory
+(``store.sweepdir.SweepDirectory.read_summaries``) and ``summarise`` prints, for every (Pe, B): members, failed members, the mean wall time per
 task (s), the mean fraction of steps split on their Brownian bridge (``thermal/
 subdivided_steps`` over ``steps``), and the seed means of the Richardson shadow's time-step bias (shadow at ``2 dt`` minus main, over the
 second half of each run) of the tangent correlation and of ``R_ee`` (L), with the standard
 error of those means over seeds. Then the total CPU time of the tasks.
 """
-import glob
-import json
 import math
-import os
-import sys
 from collections import defaultdict
 
 
@@ -26,11 +22,10 @@ def _mean_se(values):
     return mean, math.sqrt(var / len(values))
 
 
-def summarise(directory):
+def summarise(summaries) -> str:
+    """The table of the module docstring from a sweep's run summaries (dicts)."""
     groups = defaultdict(list)
-    for path in sorted(glob.glob(os.path.join(directory, "tasks", "*.json"))):
-        with open(path) as handle:
-            summary = json.load(handle)
+    for summary in summaries:
         p = summary["parameters"]
         kT = p.get("kT") or 0.0
         groups[(1.0 / kT if kT > 0 else math.inf, p["B"])].append(summary)
@@ -52,16 +47,3 @@ def summarise(directory):
                      f"{r_bias[0]:+.4f} +- {r_bias[1]:.4f}")
     lines.append(f"total task wall time {total:.0f} s over {sum(map(len, groups.values()))} tasks")
     return "\n".join(lines)
-
-
-def main(argv=None) -> int:
-    args = argv if argv is not None else sys.argv[1:]
-    if len(args) != 1:
-        print("usage: python -m filsed_mpi.tools.peclet SWEEP_DIR", file=sys.stderr)
-        return 2
-    print(summarise(args[0]))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,9 +1,9 @@
 """Equilibrium checks of the Brownian dynamics (docs/thermal.md): free chains, no field.
 
-``python -m filsed_mpi.tools.thermal --direct N K MOBILITY DT_OVER_TAU_B STEPS [metric=0]
-[hessian=0] [drift=0]`` runs the integrator alone (the tables of docs/thermal.md);
-``--bench`` times the Brownian against the deterministic step;
-``python -m filsed_mpi.tools.thermal [CASE ...]`` runs each case through ``Simulation`` (main
+``python -m filsed_mpi thermal --direct N K MOBILITY DT_OVER_TAU_B STEPS [--option metric=0]
+[--option hessian=0] [--option drift=0]`` runs the integrator alone (the tables of
+docs/thermal.md); ``--bench`` times the Brownian against the deterministic step;
+``python -m filsed_mpi thermal [CASE ...]`` runs each case through ``Simulation`` (main
 at ``dt``, Richardson shadow at ``2 dt`` on the same Brownian path) and prints, per case, the
 consecutive-bond correlation with its statistical error, its time-step bias (shadow - main)
 and the bias-corrected value ``main - bias = 2 main - shadow`` against the exact ``coth K - 1/K``
@@ -11,7 +11,6 @@ and the bias-corrected value ``main - bias = 2 main - shadow`` against the exact
 chain, the centre-of-mass diffusion (short- and long-time from the MSD, the configuration
 averages of the Kirkwood and the constrained short-time expressions) and the wall time.
 """
-import sys
 import time as wallclock
 
 import numpy as np
@@ -102,14 +101,16 @@ def direct_run(N, K, mobility, dt_over_tau_b, steps, every=5, seed=5, **options)
             + ", ".join(parts))
 
 
-def main(argv=None) -> int:
-    names = (argv if argv is not None else sys.argv[1:]) or list(CASES)
-    if names[0] == "--direct":  # --direct N K MOBILITY DT_OVER_TAU_B STEPS [flag=0|1 ...]
-        N, K, mobility, fraction, steps = names[1:6]
-        flags = {key: value == "1" for key, value in (f.split("=") for f in names[6:])}
-        print(direct_run(int(N), float(K), mobility, float(fraction), int(steps), **flags))
+def run_checks(cases=(), direct=None, options=None, bench=False) -> int:
+    """What the ``thermal`` command prints: ``direct`` (``(N, K, MOBILITY, DT_OVER_TAU_B,
+    STEPS)`` as text) runs ``direct_run`` with ``options`` (``{"metric": bool, ...}``);
+    ``bench`` the step costs; else each named case of ``CASES`` (all when none)."""
+    if direct is not None:
+        N, K, mobility, fraction, steps = direct
+        print(direct_run(int(N), float(K), mobility, float(fraction), int(steps),
+                         **(options or {})))
         return 0
-    if names[0] == "--bench":
+    if bench:
         for N, dt in ((10, 1e-4), (30, 1e-4), (60, 1e-5)):
             cost = step_cost(N, dt=dt)
             ratio = cost["brownian"] / min(cost["deterministic"], cost["deterministic again"])
@@ -117,14 +118,14 @@ def main(argv=None) -> int:
                   f"(again {1e6 * cost['deterministic again']:.0f}), Brownian step "
                   f"{1e6 * cost['brownian']:.0f} us: {ratio:.2f} x", flush=True)
         return 0
-    for name in names:
+    for name in cases or list(CASES):
         print(line(name, run_case(*CASES[name])), flush=True)
     return 0
 
 
 def step_cost(N=30, mobility="rpy", repeats=200, dt=1e-4) -> dict:
     """Wall time per step (s) of the Brownian and the deterministic BDF1 step at the same
-    ``n``, measured side by side (``python -m filsed_mpi.tools.thermal --bench``)."""
+    ``n``, measured side by side (``python -m filsed_mpi thermal --bench``)."""
     from ..simulation.integrators import BrownianIntegrator, ImplicitIntegrator
     from ..simulation.randomness import generator
     config = SimulationConfig(scene="single", N=N, B=100.0, kT=1e-3, mobility=mobility,
@@ -141,7 +142,3 @@ def step_cost(N=30, mobility="rpy", repeats=200, dt=1e-4) -> dict:
             integrator.step(dt)
         out[name] = (wallclock.perf_counter() - begin) / repeats
     return out
-
-
-if __name__ == "__main__":
-    sys.exit(main())
