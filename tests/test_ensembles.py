@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from filsed_mpi.analysis import ensembles, measure, report
+from filsed_mpi.analysis import ensemble_figures, ensembles, measure, report
 from filsed_mpi.store.integrity import seal
 from filsed_mpi.sweep.spec import SweepError, load_sweep, parse_sweep
 
@@ -332,7 +332,7 @@ def test_distributions_take_one_panel_per_B_when_Pe_varies_with_it(tmp_path, gat
             for seed in range(2):
                 tree.add("single", B, seed, kT=kT, A=0.001 * B * (1 + seed))
     rows = measure.collect(str(tmp_path / "grid"), write_table=False)
-    figures = {stem: fig for stem, fig, _ in ensembles.distribution_figures(rows)}
+    figures = {stem: fig for stem, fig, _ in ensemble_figures.distribution_figures(rows)}
     axes = figures["ensemble_single_A_1"].axes
     assert [ax.get_title() for ax in axes] == ["B=10", "B=100"]
     assert [t.get_text() for t in axes[1].get_xticklabels()] == ["Pe=100", "Pe=10"]

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from filsed_mpi.analysis.fits import (FitError, asymptotic_window, deviation, fit_deviation,
-                                      fit_power_law)
+from filsed_mpi.analysis.deviation import deviation, fit_deviation
+from filsed_mpi.analysis.fits import FitError, asymptotic_window, fit_power_law
 
 
 def noisy_power_law(x, exponent, sigma, rng, prefactor=2.0):

@@ -8,7 +8,7 @@ import pytest
 
 from filsed_mpi.__main__ import main
 from filsed_mpi.analysis import movie
-from filsed_mpi.analysis.trajectory import load_trajectory
+from filsed_mpi.analysis.frames import load_trajectory
 
 
 def _trajectory(frames=6, N=8):

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from filsed_mpi.analysis.fits import fit_deviation, fit_power_law
+from filsed_mpi.analysis.deviation import fit_deviation
+from filsed_mpi.analysis.fits import fit_power_law
 from filsed_mpi.analysis.plots import (LABELS, amplitude_vs_B, deviation_figure, phase_diagram,
                                        power_law_figure, save_figure, time_series_figure)
 

@@ -284,7 +284,7 @@ def test_out_of_range_rule():
 
 
 def test_large_B_extremum_needs_the_tail_spread():
-    from filsed_mpi.analysis.laws import _interior_extrema, _minimum_rule, _settling_rule
+    from filsed_mpi.analysis.claims import _interior_extrema, _minimum_rule, _settling_rule
     rows = [(1e3, 0.02, 0.001), (3e3, 0.005, 0.001), (1e4, 0.03, 0.001)]
     assert _interior_extrema(rows, 1, 2) == [3e3]
     noisy = [(1e3, 0.02, 0.01), (3e3, 0.005, 0.01), (1e4, 0.03, 0.01)]

@@ -1,6 +1,6 @@
 """A movie of one run file: ``python -m filsed_mpi movie RUN.h5 --out RUN.mp4``.
 
-Every frame of the run's trajectory (``analysis.trajectory.load_trajectory``) is drawn in the
+Every frame of the run's trajectory (``analysis.frames.load_trajectory``) is drawn in the
 plane of motion, ``x-z`` (the field points along ``-z``; scene I's filaments, offset in ``y``,
 are projected onto it and told apart by colour, as every pair is: filament 1 blue, filament 2
 orange), with equal axes, the time in tau_c in the top-left corner and an arrow for the field
@@ -23,7 +23,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from .trajectory import describe, load_trajectory
+from ..store.atomic import atomic_write
+from .frames import describe, load_trajectory
 
 logger = logging.getLogger(__name__)
 
@@ -133,20 +134,25 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
 
 
 def make_movie(path, out, **options):
-    """The movie of the run file ``path``; returns ``(frames, trajectory)``. Written under a
-    temporary name beside ``out`` and renamed: a failed render leaves no half movie."""
+    """The movie of the run file ``path``; returns ``(frames, trajectory)``. Written through
+    ``store.atomic.atomic_write`` (a temporary beside ``out``, fsynced, renamed): a failed
+    render leaves no half movie."""
     trajectory = load_trajectory(path)
     out = os.path.abspath(str(out))
-    folder, name = os.path.split(out)
-    os.makedirs(folder, exist_ok=True)
-    partial = os.path.join(folder, f".{name}.partial{os.path.splitext(name)[1]}")
-    try:
-        frames = render(trajectory, partial, **options)
-        os.replace(partial, out)
-    finally:
-        if os.path.exists(partial):
-            os.unlink(partial)
-    return frames, trajectory
+    suffix = os.path.splitext(out)[1]
+    frames = []
+
+    def write(temporary):
+        partial = temporary + suffix  # the writers choose the container by the suffix
+        try:
+            frames.append(render(trajectory, partial, **options))
+            os.replace(partial, temporary)
+        finally:
+            if os.path.exists(partial):
+                os.unlink(partial)
+
+    atomic_write(out, write)
+    return frames[0], trajectory
 
 
 def default_output(path, fmt):
