@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 
 from filsed_mpi.model.constraints import constraint_count, constraint_jacobian
-from filsed_mpi.model.krylov import (FilamentPreconditioner, direct_mobility, filament_blocks,
+from filsed_mpi.model.krylov import (FilamentPreconditioner, filament_blocks,
                                      gmres, krylov_constrained_velocity,
                                      krylov_instantaneous_velocity)
-from filsed_mpi.model.mobility import mobility
 from filsed_mpi.model.velocity import (_force_on_manifold, constrained_velocity,
                                        instantaneous_velocity)
 from filsed_mpi.simulation.config import DEFAULT_RTOL, ConfigError, SimulationConfig
@@ -52,16 +51,16 @@ def _scene(scene, **changes):
     return system, positions
 
 
-def _many(M=10, mobility_kind="oseen"):
+def _many(M=10, kind="oseen"):
     rng = np.random.default_rng(12)
-    system = FilamentSystem(n_fil=M, N=30, B=100.0, mobility=mobility_kind)
+    system = FilamentSystem(n_fil=M, N=30, B=100.0, mobility=kind)
     return system, random_filaments(M, 30, 1.0, 2.0, rng)
 
 
 def _dense_saddle(system, r_star, h):
     """The dense matrix of ``constrained_velocity`` built from numpy algebra."""
     n3 = 3 * system.n_beads
-    M = mobility(r_star, system.gamma0, system.a, system.mobility_kind)
+    M = system.hydrodynamics.matrix(r_star)
     G = constraint_jacobian(r_star, system.n_fil, system.N, system.pin_separation)
     K = np.kron(np.eye(system.n_fil), np.kron(system.stiffness, np.eye(3)))
     nc = G.shape[0]
@@ -101,11 +100,9 @@ def test_krylov_step_matches_dense_step(name, system, r_star, psi, h):
     external = np.array(m.forces_without_bending(r_star))
     tol = krylov_tolerance(1e-4)
     u_d, lam_d = constrained_velocity(r_star, psi, h, bending_scale, external, m.n_fil, m.N,
-                                      m.gamma0, m.a, m.mobility_kind, m.pin_separation)
-    u_k, lam_k, info = krylov_constrained_velocity(
-        r_star, psi, h, bending_scale, external, m.n_fil, m.N, m.gamma0, m.a,
-        m.mobility_kind, m.pin_separation,
-        direct_mobility(r_star, m.gamma0, m.a, m.mobility_kind), tol)
+                                      m.hydrodynamics.matrix(r_star), m.pin_separation)
+    u_k, lam_k, info = krylov_constrained_velocity(r_star, psi, h, external, m.filaments,
+                                                   m.hydrodynamics, tol)
     S, M = _dense_saddle(m, r_star, h)
     force = _force_on_manifold(psi, bending_scale, external, m.n_fil, m.N)
     rhs = np.concatenate((M @ force, np.zeros(S.shape[0] - 3 * m.n_beads)))
@@ -132,11 +129,10 @@ def test_krylov_converges_to_round_off(name, system, r_star, psi, h):
     m = system
     bending_scale = m.kappa / m.b**3
     external = np.array(m.forces_without_bending(r_star))
-    args = (r_star, psi, h, bending_scale, external, m.n_fil, m.N, m.gamma0, m.a,
-            m.mobility_kind, m.pin_separation)
-    u_d, lam_d = constrained_velocity(*args)
-    u_k, lam_k, info = krylov_constrained_velocity(
-        *args, direct_mobility(r_star, m.gamma0, m.a, m.mobility_kind), 1e-12)
+    u_d, lam_d = constrained_velocity(r_star, psi, h, bending_scale, external, m.n_fil, m.N,
+                                      m.hydrodynamics.matrix(r_star), m.pin_separation)
+    u_k, lam_k, info = krylov_constrained_velocity(r_star, psi, h, external, m.filaments,
+                                                   m.hydrodynamics, 1e-12)
     assert np.abs(u_k - u_d).max() <= 1e-9 * np.abs(u_d).max(), info
     assert np.abs(lam_k - lam_d).max() <= 1e-9 * np.abs(lam_d).max(), info
 
@@ -144,11 +140,11 @@ def test_krylov_converges_to_round_off(name, system, r_star, psi, h):
 def test_instantaneous_velocity_matches_schur_complement():
     system, r = _many()
     m = system
-    args = (r, m.kappa / m.b**3, np.array(m.external_forces), m.n_fil, m.N, m.gamma0, m.a,
-            m.mobility_kind, False)
-    u_d, lam_d = instantaneous_velocity(*args)
-    u_k, lam_k, _ = krylov_instantaneous_velocity(
-        *args, direct_mobility(r, m.gamma0, m.a, m.mobility_kind), 1e-12)
+    external = np.array(m.external_forces)
+    u_d, lam_d = instantaneous_velocity(r, m.kappa / m.b**3, external, m.n_fil, m.N,
+                                        m.hydrodynamics.matrix(r), False)
+    u_k, lam_k, _ = krylov_instantaneous_velocity(r, external, m.filaments, m.hydrodynamics,
+                                                  1e-12)
     assert np.abs(u_k - u_d).max() <= 1e-9 * np.abs(u_d).max()
     assert np.abs(lam_k - lam_d).max() <= 1e-9 * np.abs(lam_d).max()
 
@@ -157,15 +153,14 @@ def test_preconditioner_is_exact_for_one_filament_and_free_draining():
     """One filament (or no hydrodynamic coupling): the block preconditioner is the whole
     matrix, GMRES converges in one iteration."""
     system, r = _scene("single")
-    blocks = filament_blocks(r, 0.02, system.kappa / system.b**3, 1, system.N, system.gamma0,
-                             system.a, system.mobility_kind)
+    blocks = filament_blocks(r, 0.02, system.kappa / system.b**3, 1, system.N,
+                             system.hydrodynamics.self_blocks(r, 1, system.N))
     S, _ = _dense_saddle(system, r, 0.02)
     assert np.allclose(blocks[0], S, rtol=0, atol=1e-14 * np.abs(S).max())
-    many, r = _many(mobility_kind="none")
+    many, r = _many(kind="none")
     m = many
-    _, _, info = krylov_constrained_velocity(
-        r, r, 0.02, m.kappa / m.b**3, np.array(m.external_forces), m.n_fil, m.N, m.gamma0, m.a,
-        m.mobility_kind, False, direct_mobility(r, m.gamma0, m.a, m.mobility_kind), 1e-12)
+    _, _, info = krylov_constrained_velocity(r, r, 0.02, np.array(m.external_forces),
+                                             m.filaments, m.hydrodynamics, 1e-12)
     assert info["iterations"] == 1
 
 
@@ -276,10 +271,9 @@ def test_preconditioner_inverts_the_filament_blocks(h):
     """The Schur-complement factorisation applies exactly the inverse of each block."""
     system, r = _many(M=3)
     m = system
-    blocks = filament_blocks(r, h, m.kappa / m.b**3, m.n_fil, m.N, m.gamma0, m.a,
-                             m.mobility_kind)
-    preconditioner = FilamentPreconditioner(r, h, m.kappa / m.b**3, m.n_fil, m.N, m.gamma0,
-                                            m.a, m.mobility_kind, False)
+    self_blocks = m.hydrodynamics.self_blocks(r, m.n_fil, m.N)
+    blocks = filament_blocks(r, h, m.kappa / m.b**3, m.n_fil, m.N, self_blocks)
+    preconditioner = FilamentPreconditioner(r, h, m.kappa / m.b**3, m.n_fil, m.N, self_blocks)
     x = np.random.default_rng(1).standard_normal(3 * m.n_beads + m.n_fil * (m.N - 1))
     y = preconditioner.apply(x)
     n3, N = 3 * m.n_beads, m.N

@@ -65,8 +65,8 @@ def test_quadratic_energy_equals_cosine_energy_on_the_manifold():
     assert quadratic == pytest.approx(bending_energy(r, 1, N, kappa, b), rel=1e-12)
 
 
-@pytest.mark.parametrize("mobility", [FREE_DRAINING, OSEEN, RPY])
-def test_cosine_and_quadratic_bending_give_the_same_constrained_motion(mobility):
+@pytest.mark.parametrize("kind", [FREE_DRAINING, OSEEN, RPY])
+def test_cosine_and_quadratic_bending_give_the_same_constrained_motion(kind):
     """The tensions absorb the difference of the two forces (system/bending.py docstring)."""
     rng = np.random.default_rng(3)
     n_fil, N, kappa, b, gamma0 = 2, 10, 0.9, 0.1, 5.0
@@ -74,12 +74,11 @@ def test_cosine_and_quadratic_bending_give_the_same_constrained_motion(mobility)
     r = random_chain(rng, n_fil, N, b, bend=0.5)
     external = np.zeros_like(r)
     external[:, 2] = -1.0
-    u_quadratic, _ = constrained_velocity(r, r, 0.0, kappa / b**3, external, n_fil, N,
-                                          gamma0, a, mobility, False)
+    M = mobility(r, gamma0, a, kind)
+    u_quadratic, _ = constrained_velocity(r, r, 0.0, kappa / b**3, external, n_fil, N, M, False)
     # same solve with the exact cosine force passed as the "external" force and no K
     cosine_force = bending_force(r, n_fil, N, kappa, b, external.copy())
-    u_cosine, _ = constrained_velocity(r, r, 0.0, 0.0, cosine_force, n_fil, N, gamma0, a,
-                                       mobility, False)
+    u_cosine, _ = constrained_velocity(r, r, 0.0, 0.0, cosine_force, n_fil, N, M, False)
     scale = np.abs(u_cosine).max()
     np.testing.assert_allclose(u_quadratic, u_cosine, rtol=0, atol=1e-9 * scale)
     # and the forces themselves do differ (the test is not trivially true)
@@ -185,8 +184,9 @@ def test_instantaneous_velocity_equals_the_full_saddle_point_solve_at_h0(pin):
     r = random_chain(rng, n_fil, N, b, bend=0.4)
     external = np.zeros_like(r)
     external[:, 2] = -1.0
-    full = constrained_velocity(r, r, 0.0, scale, external, n_fil, N, gamma0, b / 2, OSEEN, pin)
-    schur = instantaneous_velocity(r, scale, external, n_fil, N, gamma0, b / 2, OSEEN, pin)
+    M = mobility(r, gamma0, b / 2, OSEEN)
+    full = constrained_velocity(r, r, 0.0, scale, external, n_fil, N, M, pin)
+    schur = instantaneous_velocity(r, scale, external, n_fil, N, M, pin)
     np.testing.assert_allclose(schur[0], full[0], rtol=0, atol=1e-11 * np.abs(full[0]).max())
     np.testing.assert_allclose(schur[1], full[1], rtol=0, atol=1e-10 * np.abs(full[1]).max())
     # the motion is tangent to the constraints

@@ -19,7 +19,7 @@ import pytest
 from filsed_mpi.model.contacts import (closest_pair, contact_filament_blocks,
                                        contact_stiffness_matrix, contact_stiffness_times,
                                        steric_contacts, steric_force)
-from filsed_mpi.model.krylov import direct_mobility, krylov_constrained_velocity
+from filsed_mpi.model.krylov import krylov_constrained_velocity
 from filsed_mpi.simulation.config import DEFAULT_CLOUD_RTOL, ConfigError, SimulationConfig
 from filsed_mpi.simulation.integrators import ImplicitIntegrator, build_integrator
 from filsed_mpi.simulation.system import FilamentSystem
@@ -151,9 +151,7 @@ def test_a_guess_costs_one_product_and_an_exact_one_nothing_more():
     system = _system(4)
     r = stacked(system)
     m = system
-    apply = direct_mobility(r, m.gamma0, m.a, m.mobility_kind)
-    args = (r, r, 1e-3, m.kappa / m.b**3, m.forces_without_bending(r), m.n_fil, m.N, m.gamma0,
-            m.a, m.mobility_kind, False, apply)
+    args = (r, r, 1e-3, m.forces_without_bending(r), m.filaments, m.hydrodynamics)
     u, tensions, cold = krylov_constrained_velocity(*args, 1e-10)
     assert cold["products"] == cold["iterations"] + 1  # the right-hand side, then one each
     exact = np.concatenate([u.reshape(-1), tensions])
@@ -180,7 +178,7 @@ def test_krylov_guesses_follow_the_solutions_and_change_nothing_beyond_tolerance
     assert max(products[4:]) < products[0]  # measured: 4 4 4 4 3 3 3 3
     cold = ImplicitIntegrator(system, r, solver="krylov", krylov_tol=1e-8)
     for _ in range(8):
-        cold._solutions = []
+        cold.saddle_point.guesses = []
         cold.step(2e-3)
     assert np.abs(warm.positions - cold.positions).max() <= 1e-8 * system.L
 

@@ -119,7 +119,7 @@ def test_rfd_estimates_the_surface_divergence(kind):
     Pi = np.eye(3 * N) - G.T @ np.linalg.solve(G @ G.T, G)
     v = np.random.default_rng(5).normal(size=3 * N)
     np.testing.assert_allclose(tangent_projection(r, v, 1, N), Pi @ v, atol=1e-14)
-    np.testing.assert_allclose(projected_mobility_times(r, v, 1, N, gamma0, b / 2, kind),
+    np.testing.assert_allclose(projected_mobility_times(r, v, 1, N, (gamma0, b / 2, kind)),
                                _projected_mobility(r, N, gamma0, b / 2, kind) @ v, atol=1e-13)
     w, V = np.linalg.eigh(Pi)
     basis = V[:, w > 0.5]
@@ -129,7 +129,7 @@ def test_rfd_estimates_the_surface_divergence(kind):
         divergence += (_projected_mobility(r + shift, N, gamma0, b / 2, kind)
                        - _projected_mobility(r - shift, N, gamma0, b / 2, kind)) @ e / 2e-5
     samples = np.random.default_rng(6).normal(size=(4000, 3 * N))
-    drifts = np.array([rfd_drift(r, W, 1e-4 * b, 1, N, gamma0, b / 2, kind).ravel()
+    drifts = np.array([rfd_drift(r, W, 1e-4 * b, 1, N, (gamma0, b / 2, kind)).ravel()
                        for W in samples])
     mean, spread = drifts.mean(axis=0), drifts.std(axis=0) / np.sqrt(len(drifts))
     assert np.all(np.abs(mean - divergence) < 5 * spread + 1e-9)

@@ -22,12 +22,20 @@ stiff-spring / free-bond measure). This module holds:
 One filament set without pinned separation (the Brownian integrator refuses it). Arrays in,
 arrays out; nothing here knows of files, configs or MPI.
 """
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
 from .constraints import (constraint_jacobian, constraint_jacobian_times,
                           times_constraint_transpose, unit_bond_vectors)
-from .mobility import mobility_matrix
+from .mobility import record_matrix
+
+#: The physics of one Brownian step (``brownian_displacement``): the step ``dt``, the
+#: implicitness ``theta`` of bending, ``kT``, the bending scale ``kappa / b^3``, the RFD step
+#: ``delta`` (length) and the switches of the metric force, the drift and the manifold Hessian.
+BrownianStep = namedtuple("BrownianStep",
+                          "dt theta kT bending_scale delta metric drift hessian")
 
 
 @njit(cache=True)
@@ -269,11 +277,12 @@ def tangent_projection(positions, v, n_fil, N):
 
 
 @njit(cache=True)
-def projected_mobility_times(positions, v, n_fil, N, gamma0, a, kind):
-    """``M~ v = M v - M G^T (G M G^T)^-1 G M v`` at ``positions`` (``v`` flat ``(3n,)``)."""
+def projected_mobility_times(positions, v, n_fil, N, mobility):
+    """``M~ v = M v - M G^T (G M G^T)^-1 G M v`` at ``positions`` (``v`` flat ``(3n,)``);
+    ``mobility`` the record ``(gamma0, a, kind)`` (``Hydrodynamics.record``)."""
     n3 = v.shape[0]
     M = np.empty((n3, n3))
-    mobility_matrix(positions, gamma0, a, kind, M)
+    record_matrix(positions, mobility, M)
     Mv = M @ v
     W = times_constraint_transpose(M, positions, n_fil, N, False)
     GW = constraint_jacobian_times(positions, W, n_fil, N, False)
@@ -283,25 +292,27 @@ def projected_mobility_times(positions, v, n_fil, N, gamma0, a, kind):
 
 
 @njit(cache=True)
-def rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind):
+def rfd_drift(positions, W, delta, n_fil, N, mobility):
     """Random finite difference ``(1/delta) [M~(r + delta/2 W_T) - M~(r - delta/2 W_T)] W_T``
     with ``W_T = Pi W``; its mean over ``W ~ N(0, I)`` is ``div_s M~`` (module docstring).
     ``W`` flat ``(3n,)``; returns ``(n, 3)`` (velocity per energy: multiply by kT)."""
     n = positions.shape[0]
     WT = tangent_projection(positions, W, n_fil, N)
     shift = (0.5 * delta) * WT.reshape((n, 3))
-    plus = projected_mobility_times(positions + shift, WT, n_fil, N, gamma0, a, kind)
-    minus = projected_mobility_times(positions - shift, WT, n_fil, N, gamma0, a, kind)
+    plus = projected_mobility_times(positions + shift, WT, n_fil, N, mobility)
+    minus = projected_mobility_times(positions - shift, WT, n_fil, N, mobility)
     return ((plus - minus) / delta).reshape((n, 3))
 
 
 @njit(cache=True)
-def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_scale, n_fil, N,
-                          gamma0, a, kind, delta, metric, drift, hessian):
+def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility):
     """One Brownian step's displacement before the bond projection (docs/thermal.md), fused:
     metric force, Cholesky noise, the saddle point with the manifold Hessian (or ``K``)
     implicit by ``theta``, and the RFD drift. ``external`` ``(n, 3)``: forces without bending
-    and noise; ``xi``, ``W`` flat ``(3n,)`` standard normal. Returns ``(n, 3)``."""
+    and noise; ``xi``, ``W`` flat ``(3n,)`` standard normal; ``step`` a ``BrownianStep``
+    record, ``mobility`` the record ``(gamma0, a, kind)``. Returns ``(n, 3)``."""
+    dt, theta, kT, bending_scale = step.dt, step.theta, step.kT, step.bending_scale
+    delta, metric, drift, hessian = step.delta, step.metric, step.drift, step.hessian
     n = positions.shape[0]
     n3 = 3 * n
     force = external.copy()
@@ -323,7 +334,7 @@ def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_sca
     else:
         A = manifold_hessian(positions, n_fil, N, bending_scale, np.zeros(n3))
     M = np.empty((n3, n3))
-    mobility_matrix(positions, gamma0, a, kind, M)
+    record_matrix(positions, mobility, M)
     noise = brownian_force(M, xi, np.sqrt(2.0 * kT / dt)).reshape(n3)
     u = brownian_velocity(positions, theta * dt, bending_scale, flat + noise, A, M, n_fil, N)
     out = dt * u
@@ -331,7 +342,7 @@ def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_sca
         # the tangential part of div_s M~ by the RFD, the normal part exactly: the RFD's random
         # normal part grows like n and pushes the point off the bonds (N = 60: 1.3 x the
         # Brownian step), while its tangential part stays ~2 % of it
-        rfd = rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind).reshape(n3)
+        rfd = rfd_drift(positions, W, delta, n_fil, N, mobility).reshape(n3)
         tangential = tangent_projection(positions, rfd, n_fil, N).reshape((n, 3))
         out += (dt * kT) * (tangential + normal_drift(positions, M, n_fil, N))
     return out

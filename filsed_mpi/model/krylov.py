@@ -23,13 +23,19 @@ how strongly the filaments interact, not on their number or on the bending stiff
 ``h = 0`` gives the exact instantaneous velocity of a state (``instantaneous_velocity``'s
 problem). Arrays and callables in, arrays out; numpy and numba only.
 """
+from collections import namedtuple
+
 import numpy as np
 from numba import njit, prange
 
 from .constraints import constraint_count, constraint_jacobian, times_constraint_transpose, \
     unit_bond_vectors
 from .contacts import contact_filament_blocks, contact_stiffness_times
-from .mobility import mobility_matrix, mobility_times
+from .mobility import mobility_times
+
+#: The chain record the Krylov solve takes: filament count, beads per filament, the bending
+#: scale ``kappa / b^3`` and whether the centre-of-mass separation is pinned.
+Filaments = namedtuple("Filaments", "n_fil N bending_scale pin_separation")
 from .velocity import _apply_stiffness, _force_on_manifold
 
 
@@ -90,14 +96,15 @@ def constraint_times(t, u, n_fil, N, pin_separation):
 
 
 @njit(cache=True)
-def filament_blocks(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind):
+def filament_blocks(positions, h, bending_scale, n_fil, N, self_mobility):
     """The single-filament saddle-point matrices, shape ``(n_fil, 3N + N - 1, 3N + N - 1)``.
 
     Block ``f`` is ``constrained_velocity``'s matrix for filament ``f`` alone: ``[I + h M_ff K,
-    -M_ff G_f^T; G_f, 0]`` with ``M_ff`` its self-mobility; unknowns ordered ``(u_f, lambda_f)``.
+    -M_ff G_f^T; G_f, 0]`` with ``M_ff = self_mobility[f]`` its self-mobility
+    (``Hydrodynamics.self_blocks``); unknowns ordered ``(u_f, lambda_f)``.
     """
     n3 = 3 * N
-    A, W, G = filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind)
+    A, W, G = filament_parts(positions, h, bending_scale, n_fil, N, self_mobility)
     blocks = np.zeros((n_fil, n3 + N - 1, n3 + N - 1))
     for f in range(n_fil):
         blocks[f, :n3, :n3] = A[f]
@@ -107,7 +114,7 @@ def filament_blocks(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_k
 
 
 @njit(cache=True, parallel=True)
-def filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind):
+def filament_parts(positions, h, bending_scale, n_fil, N, self_mobility):
     """The pieces of ``filament_blocks``: ``A_f = I + h M_ff K`` ``(n_fil, 3N, 3N)``,
     ``W_f = M_ff G_f^T`` ``(n_fil, 3N, N - 1)`` and ``G_f`` ``(n_fil, N - 1, 3N)``; parallel
     over filaments."""
@@ -116,11 +123,10 @@ def filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a, mobility_ki
     W = np.empty((n_fil, n3, N - 1))
     G = np.empty((n_fil, N - 1, n3))
     for f in prange(n_fil):
-        M = np.empty((n3, n3))
+        M = self_mobility[f]
         column = np.empty(N)
         second_difference = np.empty(N - 2)
         r = np.ascontiguousarray(positions[f * N:(f + 1) * N])
-        mobility_matrix(r, gamma0, a, mobility_kind, M)
         W[f] = times_constraint_transpose(M, r, 1, N, False)
         G[f] = constraint_jacobian(r, 1, N, False)
         for row in range(n3):
@@ -164,18 +170,13 @@ class FilamentPreconditioner:
     ``I + h M_ff (K + C_f)``, ``C_f`` the steric stiffness filament ``f`` sees alone.
     """
 
-    def __init__(self, positions, h, bending_scale, n_fil, N, gamma0, a, mobility_kind,
-                 pin_separation, contacts=None):
-        A, W, G = filament_parts(positions, h, bending_scale, n_fil, N, gamma0, a,
-                                 mobility_kind)
+    def __init__(self, positions, h, bending_scale, n_fil, N, self_mobility, contacts=None):
+        A, W, G = filament_parts(positions, h, bending_scale, n_fil, N, self_mobility)
         if contacts is not None and h != 0.0:
             # the steric stiffness each filament sees alone (``contact_filament_blocks``)
             filaments, blocks = contact_filament_blocks(*contacts, n_fil, N)
-            M = np.empty((3 * N, 3 * N))
             for f, block in zip(filaments, blocks):
-                mobility_matrix(np.ascontiguousarray(positions[f * N:(f + 1) * N]), gamma0, a,
-                                mobility_kind, M)
-                A[f] += h * (M @ block)
+                A[f] += h * (self_mobility[f] @ block)
         A_inverse, self.Y, self.S_inverse = _factorise(A, W, G, h == 0.0)
         self.A_inverse = None if h == 0.0 else A_inverse
         self.G = G
@@ -290,8 +291,8 @@ class SaddlePointOperator:
     (flattened); ``C`` the steric stiffness of ``contacts`` (``(first, second, normals,
     stiffness)``, ``model.contacts.steric_contacts``), if any."""
 
-    def __init__(self, positions, h, bending_scale, n_fil, N, pin_separation, apply_mobility,
-                 contacts=None):
+    def __init__(self, positions, h, bending_scale, filaments, apply_mobility, contacts=None):
+        n_fil, N, _, pin_separation = filaments
         self.t = unit_bond_vectors(positions, n_fil, N)
         self.h = h
         self.scale = h * bending_scale
@@ -332,13 +333,13 @@ class SaddlePointOperator:
         return out
 
 
-def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
-                                mobility_kind, pin_separation, apply_mobility, tol,
-                                restart=40, max_iterations=2000, x0=None, preconditioner=None,
-                                contacts=None):
+def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynamics, tol,
+                                x0=None, contacts=None, **gmres_options):
     """``constrained_velocity`` (same arguments, same results to ``tol``) matrix-free.
 
-    ``apply_mobility(forces (n, 3)) -> velocities (n, 3)`` is ``M(r_star)`` applied to a force.
+    ``filaments``: the chain record ``Filaments(n_fil, N, bending_scale, pin_separation)``;
+    ``hydrodynamics``: the mobility (``model.hydrodynamics``): its ``apply(r_star)`` is
+    ``M(r_star)`` applied to a force, its ``self_blocks`` the preconditioner's ``M_ff``.
     ``tol`` bounds the residual relative to ``|M f|``, or, given a starting guess ``x0``
     (``(u flattened, tensions)``, e.g. extrapolated from earlier steps), relative to the
     guess's ``|u|``: with a guess the right-hand side ``M f`` is never formed, the first
@@ -352,17 +353,24 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
     products: one per iteration, one for the right-hand side or the guess's residual, one per
     restart), ``residual`` (relative) and ``reference`` (the norm it is relative to).
     """
+    n_fil, N, bending_scale, pin_separation = filaments
+    restart = gmres_options.pop("restart", 40)
+    max_iterations = gmres_options.pop("max_iterations", 2000)
+    preconditioner = gmres_options.pop("preconditioner", None)
+    if gmres_options:
+        raise TypeError(f"unknown options {sorted(gmres_options)}")
     n = n_fil * N
     n3 = 3 * n
     r_star = np.ascontiguousarray(r_star, dtype=float)
-    operator = SaddlePointOperator(r_star, h, bending_scale, n_fil, N, pin_separation,
-                                   apply_mobility, contacts)
+    operator = SaddlePointOperator(r_star, h, bending_scale, filaments,
+                                   hydrodynamics.apply(r_star), contacts)
     force = _force_on_manifold(np.ascontiguousarray(psi, dtype=float), bending_scale,
                                np.ascontiguousarray(external, dtype=float), n_fil, N)
     size = n3 + constraint_count(n_fil, N, pin_separation)
     if preconditioner is None:
-        preconditioner = FilamentPreconditioner(r_star, h, bending_scale, n_fil, N, gamma0, a,
-                                                mobility_kind, pin_separation, contacts)
+        preconditioner = FilamentPreconditioner(
+            r_star, h, bending_scale, n_fil, N, hydrodynamics.self_blocks(r_star, n_fil, N),
+            contacts)
     reference = 0.0 if x0 is None else float(np.linalg.norm(x0[:n3]))
     if reference == 0.0:  # cold: the right-hand side M f, and the tolerance relative to it
         b = np.zeros(size)
@@ -379,22 +387,21 @@ def krylov_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, 
     return x[:n3].reshape((n, 3)), x[n3:], info
 
 
-def krylov_instantaneous_velocity(positions, bending_scale, external, n_fil, N, gamma0, a,
-                                  mobility_kind, pin_separation, apply_mobility, tol, **options):
+def krylov_instantaneous_velocity(positions, external, filaments, hydrodynamics, tol,
+                                  **options):
     """The ``h = 0`` case: the exact instantaneous velocity of a state, matrix-free."""
-    return krylov_constrained_velocity(positions, positions, 0.0, bending_scale, external,
-                                       n_fil, N, gamma0, a, mobility_kind, pin_separation,
-                                       apply_mobility, tol, **options)
+    return krylov_constrained_velocity(positions, positions, 0.0, external, filaments,
+                                       hydrodynamics, tol, **options)
 
 
-def direct_mobility(positions, gamma0, a, mobility_kind):
+def direct_mobility(positions, gamma0, a, kind):
     """``apply_mobility`` of ``positions`` by the serial direct sum ``mobility_times``."""
     positions = np.ascontiguousarray(positions, dtype=float)
 
     def apply(forces):
         out = np.empty((positions.shape[0], 3))
-        mobility_times(positions, np.ascontiguousarray(forces, dtype=float), gamma0, a,
-                       mobility_kind, out)
+        mobility_times(positions, np.ascontiguousarray(forces, dtype=float), gamma0, a, kind,
+                       out)
         return out
 
     return apply

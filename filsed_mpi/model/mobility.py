@@ -14,10 +14,25 @@ Self terms are ``I / gamma0``; pair terms are
 Only pairs that exist are computed: one filament has no inter-filament blocks to fill.
 """
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 MOBILITY_KINDS = {"none": 0, "oseen": 1, "rpy": 2}
 FREE_DRAINING, OSEEN, RPY = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def rpy_far(c, a2r2):
+    """The one RPY far form (``r >= 2a``): ``(c (1 + 2a^2/(3r^2)), c (1 - 2a^2/r^2))``, the
+    identity and unit-dyad coefficients, from ``c = 3a / (4 gamma0 r)`` and ``a2r2 = a^2/r^2``
+    (each caller computes those two its own way; the direct sums of ``model.summation`` divide
+    the dyad by ``r^2`` after)."""
+    return c * (1.0 + 2.0 * a2r2 / 3.0), c * (1.0 - 2.0 * a2r2)
+
+
+@njit(cache=True, inline="always")
+def rpy_overlap_identity(r, a, gamma0):
+    """The identity coefficient ``(1 - 9r/(32a)) / gamma0`` of the RPY overlap form (r < 2a)."""
+    return (1.0 - 9.0 * r / (32.0 * a)) / gamma0
 
 
 @njit(cache=True, inline="always")
@@ -27,10 +42,8 @@ def _pair_coefficients(r, gamma0, a, kind):
         c_identity = 0.75 * a / (gamma0 * r)
         return c_identity, c_identity
     if r >= 2.0 * a:
-        c = 0.75 * a / (gamma0 * r)
-        a2r2 = a * a / (r * r)
-        return c * (1.0 + 2.0 * a2r2 / 3.0), c * (1.0 - 2.0 * a2r2)
-    return (1.0 - 9.0 * r / (32.0 * a)) / gamma0, (3.0 * r / (32.0 * a)) / gamma0
+        return rpy_far(0.75 * a / (gamma0 * r), a * a / (r * r))
+    return rpy_overlap_identity(r, a, gamma0), (3.0 * r / (32.0 * a)) / gamma0
 
 
 @njit(cache=True, inline="always")
@@ -154,3 +167,21 @@ def mobility_times(positions, forces, gamma0, a, kind, out):
             out[j, 0] += c_identity * forces[i, 0] + c_dyad * ex * ei_f
             out[j, 1] += c_identity * forces[i, 1] + c_dyad * ey * ei_f
             out[j, 2] += c_identity * forces[i, 2] + c_dyad * ez * ei_f
+
+
+@njit(cache=True, parallel=True)
+def self_mobility_blocks(positions, n_fil, N, gamma0, a, kind):
+    """The diagonal blocks ``M_ff`` ``(n_fil, 3N, 3N)`` of the mobility: filament ``f``'s
+    beads alone (``mobility_matrix`` of its ``N`` positions), parallel over filaments."""
+    blocks = np.empty((n_fil, 3 * N, 3 * N))
+    for f in prange(n_fil):
+        mobility_matrix(np.ascontiguousarray(positions[f * N:(f + 1) * N]), gamma0, a, kind,
+                        blocks[f])
+    return blocks
+
+
+@njit(cache=True)
+def record_matrix(positions, record, out):
+    """``mobility_matrix`` with its physics as one record ``(gamma0, a, kind)``
+    (``Hydrodynamics.record``): the form numba kernels that need ``M`` at new positions take."""
+    mobility_matrix(positions, record[0], record[1], record[2], out)

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit, prange
 
 from .contacts import near_pairs  # noqa: F401  (the cell list of the overlap correction)
-from .mobility import FREE_DRAINING, OSEEN, RPY
+from .mobility import FREE_DRAINING, OSEEN, RPY, rpy_far, rpy_overlap_identity
 
 METHODS = ("direct", "fmm", "auto")
 #: FMM precision used when none is given (relative; measured errors in docs/numerics.md).
@@ -107,6 +107,23 @@ def fmm_eps(krylov_tolerance: float) -> float:
 # ---------------------------------------------------------------------------- direct sums --
 
 @njit(cache=True, inline="always")
+def _rpy_far_d(inv_r, gamma0, a):
+    """``(c_identity, c_dd)`` of the RPY far form (``mobility.rpy_far``) for the block
+    ``c_identity I + c_dd d d^T`` (``d`` the separation vector, not unit), at ``1/r = inv_r``."""
+    inv_r2 = inv_r * inv_r
+    c_identity, c_dyad = rpy_far(0.75 * a / gamma0 * inv_r, a * a * inv_r2)
+    return c_identity, c_dyad * inv_r2
+
+
+@njit(cache=True, inline="always")
+def _rpy_overlap_d(r, gamma0, a):
+    """``(c_identity, c_dd)`` of the RPY overlap form (``r < 2a``) for ``c_identity I + c_dd d
+    d^T``: ``mobility.rpy_overlap_identity`` and ``3 / (32 a r gamma0)``, the unit-dyad
+    coefficient ``3r / (32 a gamma0)`` over ``r^2``."""
+    return rpy_overlap_identity(r, a, gamma0), (3.0 / (32.0 * a * r)) / gamma0
+
+
+@njit(cache=True, inline="always")
 def _pair_scalars(r2, gamma0, a, kind):
     """``(c_identity, c_dd)`` of the pair block ``c_identity I + c_dd d d^T`` (``d`` the
     separation vector, not unit: ``c_dd = c_dyad / r^2`` of model/mobility.py)."""
@@ -115,13 +132,8 @@ def _pair_scalars(r2, gamma0, a, kind):
         c = 0.75 * a / gamma0 * inv_r
         return c, c * inv_r * inv_r
     if r2 >= 4.0 * a * a:
-        inv_r = 1.0 / np.sqrt(r2)
-        inv_r2 = inv_r * inv_r
-        c = 0.75 * a / gamma0 * inv_r
-        a2r2 = a * a * inv_r2
-        return c * (1.0 + 2.0 * a2r2 / 3.0), c * (1.0 - 2.0 * a2r2) * inv_r2
-    r = np.sqrt(r2)
-    return (1.0 - 9.0 * r / (32.0 * a)) / gamma0, (3.0 / (32.0 * a * r)) / gamma0
+        return _rpy_far_d(1.0 / np.sqrt(r2), gamma0, a)
+    return _rpy_overlap_d(np.sqrt(r2), gamma0, a)
 
 
 #: Floating-point licences of the direct sum: reassociation and contraction let LLVM vectorise
@@ -131,8 +143,13 @@ _SUM_MATH = {"reassoc", "contract", "nsz", "arcp"}
 
 
 @njit(cache=True, inline="always", fastmath=_SUM_MATH)
-def _sum_over(xi, yi, zi, x, y, z, fx, fy, fz, j0, j1, gamma0, a, kind):
-    """Velocity at ``(xi, yi, zi)`` from the beads ``j0 <= j < j1`` (pair terms only)."""
+def _sum_over(i, x, y, z, fx, fy, fz, j0, j1, pair):
+    """Velocity at bead ``i`` from the beads ``j0 <= j < j1`` (pair terms only); ``pair`` the
+    record ``(gamma0, a, kind)``."""
+    gamma0, a, kind = pair
+    xi = x[i]
+    yi = y[i]
+    zi = z[i]
     ux = 0.0
     uy = 0.0
     uz = 0.0
@@ -165,14 +182,14 @@ def direct_product(positions, forces, gamma0, a, kind, out):
     fz = np.ascontiguousarray(forces[:, 2])
     inv_gamma0 = 1.0 / gamma0
     pairs = kind != FREE_DRAINING
+    pair = (gamma0, a, kind)
     for i in prange(n):
         ux = 0.0
         uy = 0.0
         uz = 0.0
         if pairs:
-            ax, ay, az = _sum_over(x[i], y[i], z[i], x, y, z, fx, fy, fz, 0, i, gamma0, a, kind)
-            bx, by, bz = _sum_over(x[i], y[i], z[i], x, y, z, fx, fy, fz, i + 1, n, gamma0, a,
-                                   kind)
+            ax, ay, az = _sum_over(i, x, y, z, fx, fy, fz, 0, i, pair)
+            bx, by, bz = _sum_over(i, x, y, z, fx, fy, fz, i + 1, n, pair)
             ux = ax + bx
             uy = ay + by
             uz = az + bz
@@ -191,14 +208,11 @@ def _overlap_correction(positions, forces, gamma0, a, pairs, out):
         dx = positions[i, 0] - positions[j, 0]
         dy = positions[i, 1] - positions[j, 1]
         dz = positions[i, 2] - positions[j, 2]
-        r2 = dx * dx + dy * dy + dz * dz
-        r = np.sqrt(r2)
-        inv_r = 1.0 / r
-        inv_r2 = inv_r * inv_r
-        c = 0.75 * a / gamma0 * inv_r
-        a2r2 = a * a * inv_r2
-        c_identity = (1.0 - 9.0 * r / (32.0 * a)) / gamma0 - c * (1.0 + 2.0 * a2r2 / 3.0)
-        c_dd = (3.0 / (32.0 * a * r)) / gamma0 - c * (1.0 - 2.0 * a2r2) * inv_r2
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        far_identity, far_dd = _rpy_far_d(1.0 / r, gamma0, a)
+        overlap_identity, overlap_dd = _rpy_overlap_d(r, gamma0, a)
+        c_identity = overlap_identity - far_identity
+        c_dd = overlap_dd - far_dd
         fj = dx * forces[j, 0] + dy * forces[j, 1] + dz * forces[j, 2]
         fi = dx * forces[i, 0] + dy * forces[i, 1] + dz * forces[i, 2]
         out[i, 0] += c_identity * forces[j, 0] + c_dd * fj * dx

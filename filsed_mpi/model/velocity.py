@@ -20,7 +20,6 @@ from numba import njit
 
 from .constraints import (constraint_count, constraint_jacobian, constraint_jacobian_times,
                           times_constraint_transpose)
-from .mobility import mobility_matrix
 
 
 @njit(cache=True, inline="always")
@@ -51,11 +50,12 @@ def _force_on_manifold(positions, bending_scale, external, n_fil, N):
 
 
 @njit(cache=True)
-def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamma0, a,
-                         mobility_kind, pin_separation, contact_matrix=None):
+def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, pin_separation,
+                         contact_matrix=None):
     """Solve the saddle-point system of the module docstring.
 
-    ``bending_scale`` is ``kappa / b^3``. ``contact_matrix`` (optional, ``(3n, 3n)``) is a
+    ``bending_scale`` is ``kappa / b^3``; ``M`` the dense mobility ``(3n, 3n)`` at ``r_star``
+    (``Hydrodynamics.matrix``). ``contact_matrix`` (optional, ``(3n, 3n)``) is a
     stiffness taken implicitly beside ``K`` (the steric repulsion's ``C`` of
     ``model.contacts.contact_stiffness_times``): ``I + h M* (K + C)``; the caller puts its
     linearisation ``-C (psi - r*)`` into ``external``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
@@ -65,8 +65,6 @@ def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamm
     n = n_fil * N
     n3 = 3 * n
     nc = constraint_count(n_fil, N, pin_separation)
-    M = np.empty((n3, n3))
-    mobility_matrix(r_star, gamma0, a, mobility_kind, M)
     W = times_constraint_transpose(M, r_star, n_fil, N, pin_separation)
     G = constraint_jacobian(r_star, n_fil, N, pin_separation)
 
@@ -99,17 +97,15 @@ def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, gamm
 
 
 @njit(cache=True)
-def instantaneous_velocity(positions, bending_scale, external, n_fil, N, gamma0, a,
-                           mobility_kind, pin_separation):
+def instantaneous_velocity(positions, bending_scale, external, n_fil, N, M, pin_separation):
     """The ``h = 0`` case of ``constrained_velocity`` by its Schur complement (cheaper).
 
     ``u = M f + W lambda`` with ``W = M G^T`` and ``(G W) lambda = -G M f``: one solve of the
-    size of the constraint count instead of ``3n + n_c``. Returns ``(u, tensions)``.
+    size of the constraint count instead of ``3n + n_c``; ``M`` the mobility at ``positions``.
+    Returns ``(u, tensions)``.
     """
     n = n_fil * N
     n3 = 3 * n
-    M = np.empty((n3, n3))
-    mobility_matrix(positions, gamma0, a, mobility_kind, M)
     W = times_constraint_transpose(M, positions, n_fil, N, pin_separation)
     force = _force_on_manifold(positions, bending_scale, external, n_fil, N)
     drift = M @ force

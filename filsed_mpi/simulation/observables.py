@@ -45,7 +45,6 @@ import numpy as np
 
 from ..model.brownian import projected_mobility_times
 from ..model.contacts import closest_interfilament_distance
-from ..model.mobility import mobility
 from .statistics import blocking
 
 #: Units of every observable, for result files.
@@ -113,16 +112,16 @@ def thermal_observables(system, positions: np.ndarray, origin) -> dict:
     unit_D = L**2 / system.tau_c
     kirkwood, constrained = [], []
     kT = system.thermal_energy
+    hydrodynamics = system.hydrodynamics
     for f in filaments:
-        M = mobility(f, system.gamma0, system.a, system.mobility_kind)
+        M = hydrodynamics.matrix(f)
         kirkwood.append(kT * np.trace(M.reshape(N, 3, N, 3).sum(axis=(0, 2))) / (3 * N**2))
         total = 0.0
         for c in range(3):
             ones = np.zeros(3 * N)
             ones[c::3] = 1.0
             total += ones @ projected_mobility_times(np.ascontiguousarray(f), ones, 1, N,
-                                                     system.gamma0, system.a,
-                                                     system.mobility_kind)
+                                                     hydrodynamics.record)
         constrained.append(kT * total / (3 * N**2))
     return {"tangent_correlation": float(by_k[0]), "tangent_correlation_k": by_k,
             "R_ee": np.linalg.norm(filaments[:, -1] - filaments[:, 0], axis=1) / L,

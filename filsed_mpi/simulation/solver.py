@@ -184,7 +184,7 @@ class Simulation:
         for _ in range(2):
             main.step(0.5 * H)
             self.report.solves += 1
-            local_errors.append(getattr(main, "local_error", float("nan")))
+            local_errors.append(main.local_error)
             if self._stop_at_contact:
                 beads = first_contact(main, self.system)
                 if beads is not None:
@@ -249,7 +249,7 @@ class Simulation:
 
     def _collapse(self, error: float) -> IntegrationFailure:
         main = self.integrator
-        diagnosis = main.diagnose() if hasattr(main, "diagnose") else ""
+        diagnosis = main.diagnose()
         return IntegrationFailure(
             f"step size collapsed below {self.control.min_step:g} tau_c at t = "
             f"{self.time:.6g} tau_c (local error {error:.3g} x tolerance); {diagnosis}")
@@ -368,7 +368,7 @@ class Simulation:
         shadow = self.shadow.series.arrays() if self.shadow.enabled else None
         summary = thermal_summary(self.series.arrays(), shadow, self.config.sampling_interval)
         # steps whose bond projection needed increments (BrownianIntegrator; 0: none)
-        summary["subdivided_steps"] = getattr(self.integrator, "subdivided_steps", 0)
+        summary["subdivided_steps"] = self.integrator.subdivided_steps
         return summary
 
     def final_errors(self) -> dict:

@@ -241,7 +241,7 @@ class RichardsonShadow:
         # plus the Krylov solver's bound (0 on the dense path), which main and shadow share
         self.position_errors.append(
             (largest_bead_norm(difference) / self.error_denominator
-             + getattr(main, "solver_error", 0.0)) / self.system.L)
+             + main.solver_error) / self.system.L)
 
     def errors(self, main_series: ObservableSeries) -> dict:
         """Richardson error estimate of every observable at every output, ``NAME_error``."""

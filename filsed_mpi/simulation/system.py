@@ -14,6 +14,8 @@ import numpy as np
 
 from ..model.bending import bending_stiffness
 from ..model.contacts import add_steric_force
+from ..model.hydrodynamics import FreeSpace
+from ..model.krylov import Filaments
 from ..model.mobility import MOBILITY_KINDS
 
 
@@ -120,6 +122,21 @@ class FilamentSystem:
     @property
     def mobility_kind(self) -> int:
         return MOBILITY_KINDS[self.mobility]
+
+    @property
+    def hydrodynamics(self) -> FreeSpace:
+        """The hydrodynamics of these beads (``model.hydrodynamics``): free space, the
+        ``mobility`` at ``gamma0`` and ``a``, direct summation (``build_integrator`` gives the
+        Krylov step the config's summation with ``FreeSpace.summed``). Every use of the
+        mobility goes through it."""
+        if "hydrodynamics" not in self._cache:
+            self._cache["hydrodynamics"] = FreeSpace(self.mobility_kind, self.gamma0, self.a)
+        return self._cache["hydrodynamics"]
+
+    @property
+    def filaments(self) -> Filaments:
+        """The chain record ``(n_fil, N, kappa / b^3, pin_separation)`` of the Krylov solve."""
+        return Filaments(self.n_fil, self.N, self.kappa / self.b**3, self.pin_separation)
 
     @property
     def separation(self) -> np.ndarray:

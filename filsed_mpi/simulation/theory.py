@@ -527,7 +527,8 @@ def inextensible_initial_velocities(positions, N, L, gamma0, total_force):
     n = len(positions)
     # bending forces vanish on straight chains, so the bending scale does not matter
     velocities, _ = instantaneous_velocity(positions, 0.0, _external_forces(n, N, total_force),
-                                           n // N, N, gamma0, a, OSEEN, False)
+                                           n // N, N, oseen_mobility(positions, gamma0, a),
+                                           False)
     return velocities
 
 

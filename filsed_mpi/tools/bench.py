@@ -268,15 +268,10 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int | None = No
             product_of(positions, forces)
 
     product = _best(products, 3 if n <= 7680 else 1) / loops
-    mobility_product = None
-    if solver != "dense":
-        def mobility_product(r):
-            r = np.ascontiguousarray(r)
-            return lambda f: product_of(r, f)
     integrator = ImplicitIntegrator(system, positions, order=2,
                                     solver="dense" if solver == "dense" else "krylov",
                                     krylov_tol=krylov_tolerance(rtol),
-                                    mobility_product=mobility_product)
+                                    hydrodynamics=system.hydrodynamics.summed(method, eps))
     times, iterations = [], []
     for _ in range(steps):
         start = wallclock.perf_counter()
@@ -293,7 +288,9 @@ def krylov_point(n: int, solver: str, rtol: float = 1e-3, steps: int | None = No
     if solver != "dense":
         start = wallclock.perf_counter()
         FilamentPreconditioner(integrator.positions, dt, system.kappa / system.b**3,
-                               system.n_fil, N, system.gamma0, system.a, OSEEN, False)
+                               system.n_fil, N,
+                               system.hydrodynamics.self_blocks(integrator.positions,
+                                                                system.n_fil, N))
         row["preconditioner_s"] = wallclock.perf_counter() - start
     row["peak_rss_MB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return row
@@ -312,7 +309,7 @@ def krylov_scaling(sizes=KRYLOV_SIZES, rtol: float = 1e-3, echo=print,
                    solvers=("dense", "krylov")) -> dict:
     """Dense and Krylov-direct implicit steps against the bead count (``krylov_point`` each in
     its own process), with fitted exponents. Krylov-FMM: the summation branch's
-    ``mobility_product`` goes in through ``ImplicitIntegrator(mobility_product=...)``."""
+    ``hydrodynamics`` (``FreeSpace.summed``) goes in through ``ImplicitIntegrator``."""
     rows, dense_skipped_from = [], None
     for n in sizes:
         for solver in solvers:

@@ -101,12 +101,11 @@ def explicit_stability_limit(simulation) -> float:
     bending stiffness, ``P`` the projector onto motions that keep bond lengths).
     """
     from ..model.constraints import constraint_jacobian
-    from ..model.mobility import mobility
 
     system = simulation.system
     r = simulation.integrator.positions
     n3 = 3 * system.n_beads
-    M = mobility(r, system.gamma0, system.a, system.mobility_kind)
+    M = system.hydrodynamics.matrix(r)
     G = constraint_jacobian(r, system.n_fil, system.N, system.pin_separation)
     P = np.eye(n3) - G.T @ np.linalg.solve(G @ G.T, G)
     K = np.kron(np.kron(np.eye(system.n_fil), system.stiffness), np.eye(3))

@@ -5,31 +5,16 @@
 - ``explicit``: forward Euler on the overdamped limit, the stiff baseline for benchmarks.
 - ``brownian``: the implicit scheme with thermal noise (``kT > 0``, docs/thermal.md).
 """
-import numpy as np
-
-from ...model.summation import fmm_eps, mobility_product
+from ...model.summation import fmm_eps
 from .base import Integrator, IntegrationFailure, largest_bead_norm
 from .brownian import BrownianIntegrator
 from .explicit import ExplicitIntegrator
 from .implicit import ImplicitIntegrator, choose_solver, krylov_tolerance
 from .inertial import InertialIntegrator
+from .saddle import SADDLE_POINTS, DenseSaddlePoint, KrylovSaddlePoint, build_saddle_point
 
 INTEGRATORS = {"implicit": ImplicitIntegrator, "inertial": InertialIntegrator,
                "explicit": ExplicitIntegrator}
-
-
-def summed_mobility(system, method: str, krylov_tol: float):
-    """``positions -> apply_mobility`` of the Krylov step: ``model.summation`` by ``method``
-    (``direct``, ``fmm`` or ``auto``) at the FMM precision that goes with ``krylov_tol``
-    (``summation.fmm_eps``: a tenth of it)."""
-    eps = fmm_eps(krylov_tol)
-
-    def for_positions(positions):
-        positions = np.ascontiguousarray(positions, dtype=float)
-        return lambda forces: mobility_product(positions, forces, system.gamma0, system.a,
-                                               system.mobility_kind, method, eps)
-
-    return for_positions
 
 
 def build_integrator(config, system, positions, partner=None) -> Integrator:
@@ -43,15 +28,19 @@ def build_integrator(config, system, positions, partner=None) -> Integrator:
             return BrownianIntegrator(system, positions, rng=generator(config, "thermal"))
         return BrownianIntegrator(system, positions, partner=partner)
     if config.integrator == "implicit":
-        solver = choose_solver(config.solver, system.n_beads, system.n_fil)
         tolerance = krylov_tolerance(config.tolerance)
-        return ImplicitIntegrator(system, positions, order=config.order, solver=solver,
-                                  krylov_tol=tolerance,
-                                  mobility_product=summed_mobility(system, config.summation,
-                                                                   tolerance),
+        # the products of the Krylov step by the config's summation, at the FMM precision
+        # that goes with its tolerance (``summation.fmm_eps``: a tenth of it)
+        hydrodynamics = system.hydrodynamics.summed(config.summation, fmm_eps(tolerance))
+        saddle_point = build_saddle_point(
+            choose_solver(config.solver, system.n_beads, system.n_fil), system, hydrodynamics,
+            tolerance)
+        return ImplicitIntegrator(system, positions, order=config.order,
+                                  hydrodynamics=hydrodynamics, saddle_point=saddle_point,
                                   implicit_repulsion=config.repulsion == "implicit")
     return INTEGRATORS[config.integrator](system, positions)
 
 
 __all__ = ["Integrator", "IntegrationFailure", "ImplicitIntegrator", "BrownianIntegrator", "InertialIntegrator",
-           "ExplicitIntegrator", "INTEGRATORS", "build_integrator", "largest_bead_norm"]
+           "ExplicitIntegrator", "INTEGRATORS", "build_integrator", "largest_bead_norm",
+           "SADDLE_POINTS", "DenseSaddlePoint", "KrylovSaddlePoint", "build_saddle_point"]

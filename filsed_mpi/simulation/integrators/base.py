@@ -18,12 +18,15 @@ def largest_bead_norm(vectors: np.ndarray) -> float:
     return float(np.sqrt((vectors**2).sum(axis=1)).max())
 
 
-def overdamped_velocity(system, positions) -> np.ndarray:
-    """Exact constrained bead velocities ``(n, 3)`` of the overdamped model at ``positions``."""
+def overdamped_velocity(system, positions, hydrodynamics=None) -> np.ndarray:
+    """Exact constrained bead velocities ``(n, 3)`` of the overdamped model at ``positions``
+    (the dense Schur complement of ``model.velocity.instantaneous_velocity``; the mobility
+    of ``hydrodynamics``, by default ``system.hydrodynamics``)."""
+    hydrodynamics = hydrodynamics or system.hydrodynamics
     try:
         u, _ = instantaneous_velocity(positions, system.kappa / system.b**3,
                                       system.forces_without_bending(positions), system.n_fil,
-                                      system.N, system.gamma0, system.a, system.mobility_kind,
+                                      system.N, hydrodynamics.matrix(positions),
                                       system.pin_separation)
     except np.linalg.LinAlgError as error:
         raise IntegrationFailure(f"velocity solve failed: {error}") from error
@@ -42,6 +45,12 @@ class Integrator(ABC):
     """
 
     name = "abstract"
+    #: What the loop reads of every integrator after a step (``simulation.solver``,
+    #: ``stepping``): the local error estimate (``nan``: none), the linear solver's share of
+    #: the position error (length), the steps split on a Brownian bridge.
+    local_error = float("nan")
+    solver_error = 0.0
+    subdivided_steps = 0
     #: Order ``p`` of the scheme: the error estimate divides by ``2^p - 1`` (``stepping``).
     order = 1
     #: Relative bond-length tolerance of every constraint solve (docs/model.md §1 asks below
@@ -77,6 +86,10 @@ class Integrator(ABC):
     @abstractmethod
     def load_state(self, state: dict) -> None:
         """Restore what ``state()`` returned."""
+
+    def diagnose(self) -> str:
+        """Why the dynamics may be unresolvable at this state ("" where nothing is known)."""
+        return ""
 
     @property
     def absolute_positions(self) -> np.ndarray:

@@ -39,10 +39,10 @@ even after ``max_split_depth`` halvings ends the run ``failed``.
 """
 import numpy as np
 
-from ...model.brownian import brownian_displacement
+from ...model.brownian import BrownianStep, brownian_displacement
 from ...model.constraints import largest_bond_change
-from .base import IntegrationFailure
-from .implicit import ImplicitIntegrator
+from .base import IntegrationFailure, Integrator
+from .saddle import DenseSaddlePoint
 
 #: Generator state words of ``state()`` (PCG64: 128-bit state and increment, as uint64 pairs).
 _MASK = (1 << 64) - 1
@@ -65,8 +65,14 @@ def set_generator_state(rng, words) -> None:
                                "has_uint32": w[4], "uinteger": w[5]}
 
 
-class BrownianIntegrator(ImplicitIntegrator):
+class BrownianIntegrator(Integrator):
     """The Brownian step of the module docstring.
+
+    It composes what it needs: the dense mobility and its Cholesky factor through
+    ``system.hydrodynamics`` (inside ``model.brownian``, by the mobility record), the
+    projection of ``Integrator`` and the dense saddle point (``DenseSaddlePoint``) for the
+    instantaneous velocities and ``diagnose``. Its ``state()`` keeps the keys of the implicit
+    integrator's (no multistep history, no Krylov guesses), so older checkpoints load.
 
     Parameters
     ----------
@@ -95,7 +101,7 @@ class BrownianIntegrator(ImplicitIntegrator):
 
     def __init__(self, system, positions, rng=None, partner=None, theta=0.5, drift=True,
                  metric=True, hessian=True):
-        super().__init__(system, positions, order=1)
+        super().__init__(system, positions)
         if (rng is None) == (partner is None):
             raise ValueError("give either rng (main) or partner (shadow)")
         self.rng = rng
@@ -107,6 +113,10 @@ class BrownianIntegrator(ImplicitIntegrator):
         self.kT = system.thermal_energy
         self.recent_noise = []  # the last two xi (main only), for the shadow
         self.subdivided_steps = 0  # steps split on a Brownian bridge (_bridged_step)
+        self.hydrodynamics = system.hydrodynamics
+        self.saddle_point = DenseSaddlePoint(system, self.hydrodynamics)
+        self.local_error = float("nan")
+        self._velocity_cache = None
 
     @property
     def generator(self):
@@ -167,10 +177,10 @@ class BrownianIntegrator(ImplicitIntegrator):
         """The step's projected positions, or ``IntegrationFailure`` if it is not accurate."""
         m = self.system
         try:
-            displacement = brownian_displacement(
-                r, external, xi, W, dt, self.theta, self.kT, m.kappa / m.b**3, m.n_fil, m.N,
-                m.gamma0, m.a, m.mobility_kind, self.rfd_delta * m.b, self.metric, self.drift,
-                self.hessian)
+            step = BrownianStep(dt, self.theta, self.kT, m.kappa / m.b**3, self.rfd_delta * m.b,
+                                self.metric, self.drift, self.hessian)
+            displacement = brownian_displacement(r, external, xi, W, m.n_fil, m.N, step,
+                                                 self.hydrodynamics.record)
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"Brownian step failed: {error}") from error
         new_positions = r + displacement
@@ -180,8 +190,29 @@ class BrownianIntegrator(ImplicitIntegrator):
         self._project(new_positions)
         return new_positions
 
+    def velocities(self) -> np.ndarray:
+        """The exact instantaneous (noise-free) velocity of the state (dense)."""
+        if self._velocity_cache is None:
+            self._velocity_cache = self.saddle_point.velocities(self.positions)
+        return self._velocity_cache
+
+    def diagnose(self) -> str:
+        try:
+            speed = float(np.abs(self.velocities()).max()) / self.system.velocity_unit
+        except IntegrationFailure:
+            speed = float("inf")
+        return self.saddle_point.diagnose(self.positions, speed)
+
     def state(self) -> dict:
-        state = super().state()
+        state = self._common_state()
+        # the implicit integrator's keys, as older checkpoints have them: no history
+        for name in ("previous", "older"):
+            state[f"has_{name}"] = False
+            state[f"{name}_positions"] = np.full_like(self.positions, np.nan)
+            state[f"{name}_dt"] = 0.0
+        state["local_error"] = self.local_error
+        state["solver_error"] = 0.0
+        state.update(self.saddle_point.state())  # guess_times, guess_solutions: empty
         state["thermal_subdivided_steps"] = self.subdivided_steps
         if self.partner is None:
             state["thermal_generator"] = generator_state(self.rng)
@@ -193,7 +224,9 @@ class BrownianIntegrator(ImplicitIntegrator):
         return state
 
     def load_state(self, state: dict) -> None:
-        super().load_state(state)
+        self._load_common_state(state)
+        self.local_error = float(state["local_error"])
+        self._velocity_cache = None
         self.subdivided_steps = int(state.get("thermal_subdivided_steps", 0))
         if self.partner is None:
             set_generator_state(self.rng, state["thermal_generator"])

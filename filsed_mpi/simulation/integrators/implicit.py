@@ -17,48 +17,12 @@ from scipy.sparse import coo_matrix, identity
 from scipy.sparse.linalg import spsolve
 
 from ...model.bending import bending_stiffness
-from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
-from ...model.contacts import (contact_stiffness_entries, contact_stiffness_matrix,
-                               contact_stiffness_times, steric_contacts)
-from ...model.krylov import (direct_mobility, krylov_constrained_velocity,
-                             krylov_instantaneous_velocity)
-from ...model.mobility import mobility
-from ...model.velocity import constrained_velocity
-from .base import IntegrationFailure, Integrator, largest_bead_norm, overdamped_velocity
-
-
-#: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of the
-#: dense and Krylov step times, docs/numerics.md "Many filaments: the Krylov step") and from
-#: ``KRYLOV_MIN_FILAMENTS`` filaments: every system of today's scenes (one or two filaments,
-#: any N) stays dense, so results stored under a task identity (which leaves ``solver`` out
-#: at its default) stay bit for bit. One filament's preconditioner block is the whole matrix.
-KRYLOV_CROSSOVER_BEADS = 240
-KRYLOV_MIN_FILAMENTS = 3
-#: The Krylov residual, relative to ``|M f|``, is this fraction of the step tolerance ``rtol``
-#: (floored at ``KRYLOV_TOLERANCE_FLOOR``): docs/numerics.md states the error budget.
-KRYLOV_TOLERANCE_FACTOR = 0.01
-KRYLOV_TOLERANCE_FLOOR = 1e-12
-#: The Krylov path starts GMRES from the solutions of this many earlier steps, extrapolated
-#: (polynomial in time) to the new one: docs/numerics.md "Starting guesses".
-GUESS_HISTORY = 3
-#: Largest ratio of a Krylov solution's relative velocity error to its relative residual,
-#: measured on seven configurations (0.3-5, docs/numerics.md "Error budget"): the solver's
-#: share of the position error is estimated as this times the residual times the fastest
-#: bead's displacement, summed over the steps (successive solves err alike).
-KRYLOV_ERROR_GAIN = 5.0
-
-
-def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
-    """``"dense"`` or ``"krylov"`` for a config's ``solver``, the bead and filament counts."""
-    if solver == "auto":
-        return ("krylov" if n_beads >= KRYLOV_CROSSOVER_BEADS and n_fil >= KRYLOV_MIN_FILAMENTS
-                else "dense")
-    return solver
-
-
-def krylov_tolerance(rtol: float) -> float:
-    """The GMRES tolerance (relative residual) that goes with the step tolerance ``rtol``."""
-    return max(KRYLOV_TOLERANCE_FACTOR * rtol, KRYLOV_TOLERANCE_FLOOR)
+from ...model.contacts import (contact_stiffness_entries, contact_stiffness_times,
+                               steric_contacts)
+from .base import IntegrationFailure, Integrator, largest_bead_norm
+from .saddle import (GUESS_HISTORY, KRYLOV_CROSSOVER_BEADS, KRYLOV_ERROR_GAIN,  # noqa: F401
+                     KRYLOV_MIN_FILAMENTS, KRYLOV_TOLERANCE_FACTOR, KRYLOV_TOLERANCE_FLOOR,
+                     SADDLE_POINTS, build_saddle_point, choose_solver, krylov_tolerance)
 
 
 def milne_error_factor(h0, h1, h2):
@@ -114,24 +78,20 @@ class ImplicitIntegrator(Integrator):
     name = "implicit"
 
     def __init__(self, system, positions, order: int = 2, solver: str = "dense",
-                 krylov_tol: float = 1e-8, mobility_product=None,
-                 implicit_repulsion: bool = False):
+                 krylov_tol: float = 1e-8, hydrodynamics=None,
+                 implicit_repulsion: bool = False, saddle_point=None):
         super().__init__(system, positions)
         if order not in (1, 2):
             raise ValueError("order must be 1 or 2")
-        if solver not in ("dense", "krylov"):
-            raise ValueError("solver must be 'dense' or 'krylov'")
         self.order = order
-        #: "dense": LU of the whole saddle point; "krylov": ``model.krylov`` (GMRES to
-        #: ``krylov_tol`` relative to ``|M f|``, docs/numerics.md "Many filaments").
-        self.solver = solver
-        self.krylov_tol = float(krylov_tol)
-        #: ``mobility_product(positions) -> apply_mobility``: how the Krylov path sums
-        #: ``M F`` (the serial direct sum unless a fast summation is injected).
-        self.mobility_product = mobility_product or (
-            lambda r: direct_mobility(r, system.gamma0, system.a, system.mobility_kind))
-        #: GMRES iterations and mobility products of the last Krylov solve (benchmarks)
-        self.krylov_info = None
+        #: the hydrodynamics every mobility use goes through (``model.hydrodynamics``)
+        self.hydrodynamics = hydrodynamics or system.hydrodynamics
+        #: the linear solver of each step (``saddle``: ``DenseSaddlePoint``, the LU of the
+        #: whole saddle point, or ``KrylovSaddlePoint``, GMRES to ``krylov_tol`` relative to
+        #: ``|M f|``, docs/numerics.md "Many filaments"); injected, or built by name
+        self.saddle_point = saddle_point or build_saddle_point(solver, system,
+                                                               self.hydrodynamics, krylov_tol)
+        self.solver = self.saddle_point.name
         # r_{n-1}, r_{n-2} and the steps that led from them: BDF2 needs one, Milne two
         self.previous_positions = None
         self.previous_dt = 0.0
@@ -139,14 +99,17 @@ class ImplicitIntegrator(Integrator):
         self.older_dt = 0.0
         self.local_error = float("nan")
         self.implicit_repulsion = bool(implicit_repulsion) and system.steric_stiffness > 0.0
-        #: Krylov path: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
-        self._solutions = []
         self.solver_error = 0.0
         #: the contacts the last step took implicitly (``_contacts``), for the error filter
         self._step_contacts = None
         self._sparse_stiffness = None
         self._velocity_cache = None
         self._bands = self._stiffness_bands()
+
+    @property
+    def krylov_info(self):
+        """GMRES iterations and mobility products of the last Krylov solve (``None``: dense)."""
+        return self.saddle_point.krylov_info
 
     def _contacts(self, r_star, psi, h, external):
         """``(contacts, external)``: the pairs in contact at ``r*`` whose stiffness the step
@@ -163,46 +126,11 @@ class ImplicitIntegrator(Integrator):
                                         (psi - r_star).reshape(-1))
         return contacts, external - shift.reshape(-1, 3)
 
-    def _guess(self, time):
-        """The starting guess of the Krylov solve at ``time``: the earlier solutions'
-        interpolating polynomial (degree up to ``GUESS_HISTORY - 1``) there, or ``None``."""
-        if not self._solutions:
-            return None
-        times = [t for t, _ in self._solutions]
-        guess = np.zeros_like(self._solutions[0][1])
-        for k, (t_k, x_k) in enumerate(self._solutions):
-            weight = 1.0
-            for j, t_j in enumerate(times):
-                if j != k:
-                    weight *= (time - t_j) / (t_k - t_j)
-            guess += weight * x_k
-        return guess
-
     def _solve(self, r_star, psi, h, time):
         m = self.system
         contacts, external = self._contacts(r_star, psi, h, m.forces_without_bending(r_star))
         self._step_contacts = contacts
-        if self.solver == "krylov":
-            guess = self._guess(time)
-            try:
-                u, tensions, self.krylov_info = krylov_constrained_velocity(
-                    r_star, psi, h, m.kappa / m.b**3, external,
-                    m.n_fil, m.N, m.gamma0, m.a, m.mobility_kind, m.pin_separation,
-                    self.mobility_product(r_star), self.krylov_tol, x0=guess,
-                    contacts=contacts)
-            except np.linalg.LinAlgError as error:
-                raise IntegrationFailure(f"Krylov solve failed: {error}") from error
-            solution = np.concatenate([u.reshape(-1), tensions])
-            self._solutions = (self._solutions + [(time, solution)])[-GUESS_HISTORY:]
-            return u, tensions
-        contact_matrix = None if contacts is None else contact_stiffness_matrix(
-            *contacts[:3], contacts[3], m.n_beads)
-        try:
-            return constrained_velocity(r_star, psi, h, m.kappa / m.b**3, external,
-                                        m.n_fil, m.N, m.gamma0, m.a, m.mobility_kind,
-                                        m.pin_separation, contact_matrix)
-        except np.linalg.LinAlgError as error:  # singular saddle-point matrix
-            raise IntegrationFailure(f"saddle-point solve failed: {error}") from error
+        return self.saddle_point.solve(r_star, psi, h, time, external, contacts)
 
     def step(self, dt: float) -> None:
         r = self.positions
@@ -216,11 +144,7 @@ class ImplicitIntegrator(Integrator):
         else:
             psi, h, r_star = r, dt, r
         u, _ = self._solve(r_star, psi, h, self.time + dt)
-        if self.solver == "krylov":
-            # the relative residual, as a relative velocity error (KRYLOV_ERROR_GAIN), on the
-            # fastest bead, for the step
-            self.solver_error += (KRYLOV_ERROR_GAIN * h * self.krylov_info["residual"]
-                                  * largest_bead_norm(u))
+        self.solver_error += self.saddle_point.step_error(h, u)
         new_positions = psi + h * u
         self._project(new_positions)
         self.local_error = self._milne_estimate(new_positions, dt, bdf2, h)
@@ -297,34 +221,13 @@ class ImplicitIntegrator(Integrator):
         return bands
 
     def diagnose(self) -> str:
-        """Why the dynamics may be unresolvable here: bead speeds and the tension problem.
-
-        With an indefinite mobility (Oseen, docs/model.md §2) the tension matrix ``G M G^T`` is
-        indefinite too; where an eigenvalue crosses zero the tensions, and with them the bead
-        speeds, diverge in finite time, and no step size follows the motion. The Krylov path
-        forms no ``n x n`` matrix, so it reports the bead speeds and the mobility only.
-        """
-        m = self.system
-        if self.solver == "krylov":
-            try:
-                speed = float(np.abs(self.velocities()).max()) / m.velocity_unit
-            except IntegrationFailure:
-                speed = float("inf")
-            return (f"largest bead speed {speed:.3g} L/tau_c (Krylov solver: the tension "
-                    f"matrix is not formed; mobility {m.mobility})")
-        M = mobility(self.positions, m.gamma0, m.a, m.mobility_kind)
-        W = times_constraint_transpose(M, self.positions, m.n_fil, m.N, m.pin_separation)
-        GW = constraint_jacobian_times(self.positions, W, m.n_fil, m.N, m.pin_separation)
-        eigenvalues = np.linalg.eigvalsh(0.5 * (GW + GW.T)) * m.gamma0
+        """Why the dynamics may be unresolvable here: bead speeds and, where the solver forms
+        it, the tension problem (``saddle_point.diagnose``)."""
         try:
-            speed = float(np.abs(self.velocities()).max()) / m.velocity_unit
+            speed = float(np.abs(self.velocities()).max()) / self.system.velocity_unit
         except IntegrationFailure:
             speed = float("inf")
-        return (f"largest bead speed {speed:.3g} L/tau_c; tension matrix G M G^T: smallest "
-                f"|eigenvalue| {np.abs(eigenvalues).min():.3g}/gamma0, most negative "
-                f"{eigenvalues.min():.3g}/gamma0 (mobility {m.mobility}"
-                + ("; an indefinite mobility lets the tensions diverge: try mobility 'rpy')"
-                   if eigenvalues.min() < 0 else ")"))
+        return self.saddle_point.diagnose(self.positions, speed)
 
     def _shift_history(self, shift):
         if self.previous_positions is not None:
@@ -333,17 +236,8 @@ class ImplicitIntegrator(Integrator):
             self.older_positions = self.older_positions - shift
 
     def velocities(self) -> np.ndarray:
-        if self._velocity_cache is None and self.solver == "krylov":
-            m, r = self.system, self.positions
-            try:
-                self._velocity_cache = krylov_instantaneous_velocity(
-                    r, m.kappa / m.b**3, m.forces_without_bending(r), m.n_fil, m.N, m.gamma0,
-                    m.a, m.mobility_kind, m.pin_separation, self.mobility_product(r),
-                    self.krylov_tol)[0]
-            except np.linalg.LinAlgError as error:
-                raise IntegrationFailure(f"Krylov velocity solve failed: {error}") from error
         if self._velocity_cache is None:
-            self._velocity_cache = overdamped_velocity(self.system, self.positions)
+            self._velocity_cache = self.saddle_point.velocities(self.positions)
         return self._velocity_cache
 
     def state(self) -> dict:
@@ -356,11 +250,7 @@ class ImplicitIntegrator(Integrator):
             state[f"{name}_dt"] = getattr(self, f"{name}_dt")
         state["local_error"] = self.local_error
         state["solver_error"] = self.solver_error
-        # the Krylov starting guesses: restarting without them would change the last digits
-        size = self._solutions[0][1].shape[0] if self._solutions else 0
-        state["guess_times"] = np.array([t for t, _ in self._solutions], dtype=float)
-        state["guess_solutions"] = (np.array([x for _, x in self._solutions])
-                                    if self._solutions else np.zeros((0, size)))
+        state.update(self.saddle_point.state())  # guess_times, guess_solutions
         return state
 
     def load_state(self, state: dict) -> None:
@@ -372,7 +262,5 @@ class ImplicitIntegrator(Integrator):
             setattr(self, f"{name}_dt", float(state[f"{name}_dt"]))
         self.local_error = float(state["local_error"])
         self.solver_error = float(state.get("solver_error", 0.0))
-        times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
-        solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
-        self._solutions = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
+        self.saddle_point.load_state(state)
         self._velocity_cache = None

@@ -19,31 +19,40 @@ The scheme is explicit in bending: its step must resolve the bead oscillation,
 ``dt < 2 sqrt(m / k_max)`` with ``k_max ~ 16 kappa / b^3``, which at the paper's ``dt = 1e-6`` and
 default units allows ``B`` down to about 0.1.
 """
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
 from ...model.bending import bending_force
 from ...model.constraints import (constraint_jacobian_times, constraint_values,
                                  times_constraint_transpose)
-from ...model.mobility import mobility_matrix
+from ...model.mobility import record_matrix
 from .base import IntegrationFailure, Integrator
 
-#: The paper's time step, in simulation units (docs/model.md §4.1).
-PAPER_DT = 1e-6
+#: The scalars of one step (``inertial_step``): the step, the bead mass, the bending
+#: stiffness ``kappa``, the bond length, the constraint tolerance and most Newton iterations.
+InertialStep = namedtuple("InertialStep", "dt mass kappa b rtol max_iter")
 
 
 @njit(cache=True)
-def inertial_step(positions, velocities, tensions, dt, mass, external, n_fil, N, kappa, b,
-                  gamma0, a, mobility_kind, pin_separation, separation_target, rtol, max_iter):
+def inertial_step(positions, velocities, tensions, external, n_fil, N, pin_separation,
+                  separation_target, step, mobility):
     """One step of the module's scheme. Returns ``(r_new, v_new, tensions, iterations)``.
+
+    ``step`` an ``InertialStep`` record, ``mobility`` the record ``(gamma0, a, kind)``
+    (``Hydrodynamics.record``).
 
     ``iterations`` is ``-1`` when Newton did not reach ``max |g| <= rtol * b``.
     """
+    dt, mass, kappa, b, rtol, max_iter = (step.dt, step.mass, step.kappa, step.b, step.rtol,
+                                          step.max_iter)
+    gamma0 = mobility[0]
     n = n_fil * N
     force = external.copy()
     bending_force(positions, n_fil, N, kappa, b, force)
     M = np.empty((3 * n, 3 * n))
-    mobility_matrix(positions, gamma0, a, mobility_kind, M)
+    record_matrix(positions, mobility, M)
     W = times_constraint_transpose(M, positions, n_fil, N, pin_separation)
     drift = (M @ force.reshape(3 * n)).reshape((n, 3))
     damping = dt * gamma0 / mass
@@ -81,11 +90,12 @@ class InertialIntegrator(Integrator):
     def step(self, dt: float) -> None:
         m = self.system
         try:
+            step = InertialStep(dt, m.mass, m.kappa, m.b, self.constraint_rtol,
+                                self.max_constraint_iterations)
             r, v, lam, iterations = inertial_step(
-                self.positions, self.bead_velocities, self.tensions, dt, m.mass,
-                m.forces_without_bending(self.positions), m.n_fil, m.N, m.kappa, m.b, m.gamma0,
-                m.a, m.mobility_kind, m.pin_separation, m.separation, self.constraint_rtol,
-                self.max_constraint_iterations)
+                self.positions, self.bead_velocities, self.tensions,
+                m.forces_without_bending(self.positions), m.n_fil, m.N, m.pin_separation,
+                m.separation, step, m.hydrodynamics.record)
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"constraint solve failed: {error}") from error
         if iterations < 0:

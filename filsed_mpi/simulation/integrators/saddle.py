@@ -1,0 +1,195 @@
+"""The two saddle-point solvers of the implicit step, one interface (docs/numerics.md).
+
+Each step of ``ImplicitIntegrator`` solves ``[I + h M* (K + C), -M* G*^T; G*, 0] (u, lambda) =
+(M* (F - K psi), 0)`` at the extrapolated state ``r*``. A strategy does that and the rest the
+integrator needs of a linear solver:
+
+- ``solve(r_star, psi, h, time, external, contacts) -> (u, tensions)``;
+- ``velocities(positions) -> u``: the exact instantaneous velocity (``h = 0``);
+- ``step_error(h, u)``: what the solve's residual may have moved the beads in that step
+  (length; 0 for a direct solve), summed by the integrator into ``solver_error``;
+- ``diagnose(positions, speed) -> str``: why the dynamics may be unresolvable here;
+- ``state()`` / ``load_state(state)``: its part of the integrator's checkpoint state
+  (``guess_times``, ``guess_solutions``: the Krylov starting guesses);
+- ``krylov_info``: the counters of the last solve (``None`` for a direct one).
+
+``DenseSaddlePoint`` factorises the whole matrix (``model.velocity``, the mobility from
+``hydrodynamics.matrix``); ``KrylovSaddlePoint`` solves matrix-free by GMRES
+(``model.krylov``, products by ``hydrodynamics.product``, the preconditioner's blocks by
+``hydrodynamics.self_blocks``). ``SADDLE_POINTS`` names them (``SimulationConfig.solver``).
+"""
+import numpy as np
+
+from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
+from ...model.contacts import contact_stiffness_matrix
+from ...model.krylov import krylov_constrained_velocity, krylov_instantaneous_velocity
+from ...model.velocity import constrained_velocity
+from .base import IntegrationFailure, largest_bead_norm, overdamped_velocity
+
+#: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of the
+#: dense and Krylov step times, docs/numerics.md "Many filaments: the Krylov step") and from
+#: ``KRYLOV_MIN_FILAMENTS`` filaments: every system of today's scenes (one or two filaments,
+#: any N) stays dense, so results stored under a task identity (which leaves ``solver`` out
+#: at its default) stay bit for bit. One filament's preconditioner block is the whole matrix.
+KRYLOV_CROSSOVER_BEADS = 240
+KRYLOV_MIN_FILAMENTS = 3
+#: The Krylov residual, relative to ``|M f|``, is this fraction of the step tolerance ``rtol``
+#: (floored at ``KRYLOV_TOLERANCE_FLOOR``): docs/numerics.md states the error budget.
+KRYLOV_TOLERANCE_FACTOR = 0.01
+KRYLOV_TOLERANCE_FLOOR = 1e-12
+#: The Krylov path starts GMRES from the solutions of this many earlier steps, extrapolated
+#: (polynomial in time) to the new one: docs/numerics.md "Starting guesses".
+GUESS_HISTORY = 3
+#: Largest ratio of a Krylov solution's relative velocity error to its relative residual,
+#: measured on seven configurations (0.3-5, docs/numerics.md "Error budget"): the solver's
+#: share of the position error is estimated as this times the residual times the fastest
+#: bead's displacement, summed over the steps (successive solves err alike).
+KRYLOV_ERROR_GAIN = 5.0
+
+
+def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
+    """``"dense"`` or ``"krylov"`` for a config's ``solver``, the bead and filament counts."""
+    if solver == "auto":
+        return ("krylov" if n_beads >= KRYLOV_CROSSOVER_BEADS and n_fil >= KRYLOV_MIN_FILAMENTS
+                else "dense")
+    return solver
+
+
+def krylov_tolerance(rtol: float) -> float:
+    """The GMRES tolerance (relative residual) that goes with the step tolerance ``rtol``."""
+    return max(KRYLOV_TOLERANCE_FACTOR * rtol, KRYLOV_TOLERANCE_FLOOR)
+
+
+class DenseSaddlePoint:
+    """LU of the whole saddle point (``model.velocity.constrained_velocity``); ``tol`` is
+    ignored (a direct solve is exact to round-off)."""
+
+    name = "dense"
+    krylov_info = None
+
+    def __init__(self, system, hydrodynamics=None, tol=None):
+        self.system = system
+        self.hydrodynamics = hydrodynamics or system.hydrodynamics
+
+    def solve(self, r_star, psi, h, time, external, contacts):
+        m = self.system
+        contact_matrix = None if contacts is None else contact_stiffness_matrix(
+            *contacts[:3], contacts[3], m.n_beads)
+        try:
+            return constrained_velocity(r_star, psi, h, m.kappa / m.b**3, external, m.n_fil,
+                                        m.N, self.hydrodynamics.matrix(r_star),
+                                        m.pin_separation, contact_matrix)
+        except np.linalg.LinAlgError as error:  # singular saddle-point matrix
+            raise IntegrationFailure(f"saddle-point solve failed: {error}") from error
+
+    def velocities(self, positions):
+        return overdamped_velocity(self.system, positions, self.hydrodynamics)
+
+    def step_error(self, h, u) -> float:
+        return 0.0
+
+    def diagnose(self, positions, speed) -> str:
+        """The bead speed and the tension problem: with an indefinite mobility (Oseen,
+        docs/model.md §2) the tension matrix ``G M G^T`` is indefinite too; where an
+        eigenvalue crosses zero the tensions, and with them the bead speeds, diverge in finite
+        time, and no step size follows the motion."""
+        m = self.system
+        M = self.hydrodynamics.matrix(positions)
+        W = times_constraint_transpose(M, positions, m.n_fil, m.N, m.pin_separation)
+        GW = constraint_jacobian_times(positions, W, m.n_fil, m.N, m.pin_separation)
+        eigenvalues = np.linalg.eigvalsh(0.5 * (GW + GW.T)) * m.gamma0
+        return (f"largest bead speed {speed:.3g} L/tau_c; tension matrix G M G^T: smallest "
+                f"|eigenvalue| {np.abs(eigenvalues).min():.3g}/gamma0, most negative "
+                f"{eigenvalues.min():.3g}/gamma0 (mobility {m.mobility}"
+                + ("; an indefinite mobility lets the tensions diverge: try mobility 'rpy')"
+                   if eigenvalues.min() < 0 else ")"))
+
+    def state(self) -> dict:
+        return {"guess_times": np.zeros(0, dtype=float), "guess_solutions": np.zeros((0, 0))}
+
+    def load_state(self, state: dict) -> None:
+        """A direct solve keeps nothing between steps."""
+
+
+class KrylovSaddlePoint:
+    """Matrix-free GMRES to ``tol`` relative to ``|M f|`` (``model.krylov``), started from the
+    solutions of the last ``GUESS_HISTORY`` steps extrapolated in time."""
+
+    name = "krylov"
+
+    def __init__(self, system, hydrodynamics=None, tol: float = 1e-8):
+        self.system = system
+        self.hydrodynamics = hydrodynamics or system.hydrodynamics
+        self.tol = float(tol)
+        #: GMRES iterations and mobility products of the last solve (benchmarks)
+        self.krylov_info = None
+        #: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
+        self.guesses = []
+
+    def guess(self, time):
+        """The starting guess at ``time``: the earlier solutions' interpolating polynomial
+        (degree up to ``GUESS_HISTORY - 1``) there, or ``None``."""
+        if not self.guesses:
+            return None
+        times = [t for t, _ in self.guesses]
+        guess = np.zeros_like(self.guesses[0][1])
+        for k, (t_k, x_k) in enumerate(self.guesses):
+            weight = 1.0
+            for j, t_j in enumerate(times):
+                if j != k:
+                    weight *= (time - t_j) / (t_k - t_j)
+            guess += weight * x_k
+        return guess
+
+    def solve(self, r_star, psi, h, time, external, contacts):
+        m = self.system
+        try:
+            u, tensions, self.krylov_info = krylov_constrained_velocity(
+                r_star, psi, h, external, m.filaments, self.hydrodynamics, self.tol,
+                x0=self.guess(time), contacts=contacts)
+        except np.linalg.LinAlgError as error:
+            raise IntegrationFailure(f"Krylov solve failed: {error}") from error
+        solution = np.concatenate([u.reshape(-1), tensions])
+        self.guesses = (self.guesses + [(time, solution)])[-GUESS_HISTORY:]
+        return u, tensions
+
+    def velocities(self, positions):
+        m = self.system
+        try:
+            return krylov_instantaneous_velocity(positions, m.forces_without_bending(positions),
+                                                 m.filaments, self.hydrodynamics, self.tol)[0]
+        except np.linalg.LinAlgError as error:
+            raise IntegrationFailure(f"Krylov velocity solve failed: {error}") from error
+
+    def step_error(self, h, u) -> float:
+        """The relative residual, as a relative velocity error (``KRYLOV_ERROR_GAIN``), on the
+        fastest bead, for the step."""
+        return KRYLOV_ERROR_GAIN * h * self.krylov_info["residual"] * largest_bead_norm(u)
+
+    def diagnose(self, positions, speed) -> str:
+        """The bead speeds and the mobility only: the Krylov path forms no ``n x n`` matrix."""
+        return (f"largest bead speed {speed:.3g} L/tau_c (Krylov solver: the tension "
+                f"matrix is not formed; mobility {self.system.mobility})")
+
+    def state(self) -> dict:
+        # the starting guesses: restarting without them would change the last digits
+        size = self.guesses[0][1].shape[0] if self.guesses else 0
+        return {"guess_times": np.array([t for t, _ in self.guesses], dtype=float),
+                "guess_solutions": (np.array([x for _, x in self.guesses]) if self.guesses
+                                    else np.zeros((0, size)))}
+
+    def load_state(self, state: dict) -> None:
+        times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
+        solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
+        self.guesses = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
+
+
+#: The saddle-point solvers by name (``SimulationConfig.solver`` after ``choose_solver``).
+SADDLE_POINTS = {"dense": DenseSaddlePoint, "krylov": KrylovSaddlePoint}
+
+
+def build_saddle_point(name: str, system, hydrodynamics=None, tol: float = 1e-8):
+    """The strategy ``name`` (``dense`` or ``krylov``) for ``system``."""
+    if name not in SADDLE_POINTS:
+        raise ValueError(f"solver must be one of {', '.join(map(repr, SADDLE_POINTS))}")
+    return SADDLE_POINTS[name](system, hydrodynamics, tol)
