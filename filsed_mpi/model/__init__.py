@@ -10,8 +10,16 @@ in order along its contour. One module a piece of the physics:
 - ``mobility``: free-draining, Oseen and Rotne-Prager-Yamakawa mobility tensors, as a dense
   matrix or a matrix-free product.
 - ``contacts``: the closest non-bonded beads, and the optional soft-core steric repulsion.
+- ``summation``: fast mobility products ``M F`` (direct sums, FMM3D) without forming ``M``.
+- ``hydrodynamics``: the fluid as one frozen object (``FreeSpace``) through which every use of
+  the mobility goes: product, dense matrix, per-filament self blocks, Cholesky square root,
+  the parameter record numba kernels take, and the contact geometry (a box or a wall: one
+  more class with the same methods).
 - ``velocity``: the overdamped constrained velocity, one saddle-point solve per step of the
-  implicit scheme (``constrained_velocity``), and the instantaneous velocity of a state.
+  implicit scheme (``constrained_velocity``, given the dense mobility), and the instantaneous
+  velocity of a state.
+- ``krylov``: the same saddle point matrix-free (GMRES, per-filament block preconditioner).
+- ``brownian``: the thermal step's kernels (metric force, Cholesky noise, RFD drift).
 
 Kernels import only numpy and numba, and nothing of the package outside ``model/``: they know
 nothing of configs, scenes, files or MPI. ``tests/test_model.py`` checks them against dense

@@ -17,6 +17,44 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, inline="always")
+def hinge(positions, i):
+    """The hinge at bead ``i``: ``(ax, ay, az, bx, by, bz, la, lb, cos)`` with ``t_a = r_i -
+    r_{i-1}``, ``t_b = r_{i+1} - r_i``, their lengths and the cosine of the bend."""
+    ax = positions[i, 0] - positions[i - 1, 0]
+    ay = positions[i, 1] - positions[i - 1, 1]
+    az = positions[i, 2] - positions[i - 1, 2]
+    bx = positions[i + 1, 0] - positions[i, 0]
+    by = positions[i + 1, 1] - positions[i, 1]
+    bz = positions[i + 1, 2] - positions[i, 2]
+    la = np.sqrt(ax * ax + ay * ay + az * az)
+    lb = np.sqrt(bx * bx + by * by + bz * bz)
+    return ax, ay, az, bx, by, bz, la, lb, (ax * bx + ay * by + az * bz) / (la * lb)
+
+
+@njit(cache=True, inline="always")
+def add_hinge_gradient(out, i, w, hinge_values):
+    """``out -= w d cos / d r`` over beads ``i - 1, i, i + 1`` of the hinge ``hinge_values``
+    (``hinge``): the one gradient of a bend's cosine (bending force, metric force)."""
+    ax, ay, az, bx, by, bz, la, lb, c = hinge_values
+    # d c / d t_a and d c / d t_b (t_a = r_i - r_{i-1}, t_b = r_{i+1} - r_i)
+    ga0 = (bx / lb - c * ax / la) / la
+    ga1 = (by / lb - c * ay / la) / la
+    ga2 = (bz / lb - c * az / la) / la
+    gb0 = (ax / la - c * bx / lb) / lb
+    gb1 = (ay / la - c * by / lb) / lb
+    gb2 = (az / la - c * bz / lb) / lb
+    out[i - 1, 0] -= w * ga0
+    out[i - 1, 1] -= w * ga1
+    out[i - 1, 2] -= w * ga2
+    out[i, 0] += w * (ga0 - gb0)
+    out[i, 1] += w * (ga1 - gb1)
+    out[i, 2] += w * (ga2 - gb2)
+    out[i + 1, 0] += w * gb0
+    out[i + 1, 1] += w * gb1
+    out[i + 1, 2] += w * gb2
+
+
 @njit(cache=True)
 def bending_energy(positions, n_fil, N, kappa, b):
     """``H_b`` summed over filaments, in energy units (force times length)."""
@@ -24,15 +62,7 @@ def bending_energy(positions, n_fil, N, kappa, b):
     for f in range(n_fil):
         start = f * N
         for i in range(start + 1, start + N - 1):
-            ax = positions[i, 0] - positions[i - 1, 0]
-            ay = positions[i, 1] - positions[i - 1, 1]
-            az = positions[i, 2] - positions[i - 1, 2]
-            bx = positions[i + 1, 0] - positions[i, 0]
-            by = positions[i + 1, 1] - positions[i, 1]
-            bz = positions[i + 1, 2] - positions[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            energy += 1.0 - (ax * bx + ay * by + az * bz) / (la * lb)
+            energy += 1.0 - hinge(positions, i)[8]
     return energy * kappa / b
 
 
@@ -43,32 +73,8 @@ def bending_force(positions, n_fil, N, kappa, b, out):
     for f in range(n_fil):
         start = f * N
         for i in range(start + 1, start + N - 1):
-            ax = positions[i, 0] - positions[i - 1, 0]
-            ay = positions[i, 1] - positions[i - 1, 1]
-            az = positions[i, 2] - positions[i - 1, 2]
-            bx = positions[i + 1, 0] - positions[i, 0]
-            by = positions[i + 1, 1] - positions[i, 1]
-            bz = positions[i + 1, 2] - positions[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            cos_theta = (ax * bx + ay * by + az * bz) / (la * lb)
-            # d cos / d t_a and d cos / d t_b; the force is +prefactor * d cos / d r.
-            ga0 = (bx / lb - cos_theta * ax / la) / la
-            ga1 = (by / lb - cos_theta * ay / la) / la
-            ga2 = (bz / lb - cos_theta * az / la) / la
-            gb0 = (ax / la - cos_theta * bx / lb) / lb
-            gb1 = (ay / la - cos_theta * by / lb) / lb
-            gb2 = (az / la - cos_theta * bz / lb) / lb
-            # t_a = r_i - r_{i-1}, t_b = r_{i+1} - r_i
-            out[i - 1, 0] -= prefactor * ga0
-            out[i - 1, 1] -= prefactor * ga1
-            out[i - 1, 2] -= prefactor * ga2
-            out[i, 0] += prefactor * (ga0 - gb0)
-            out[i, 1] += prefactor * (ga1 - gb1)
-            out[i, 2] += prefactor * (ga2 - gb2)
-            out[i + 1, 0] += prefactor * gb0
-            out[i + 1, 1] += prefactor * gb1
-            out[i + 1, 2] += prefactor * gb2
+            # the force is +prefactor * d cos / d r
+            add_hinge_gradient(out, i, prefactor, hinge(positions, i))
     return out
 
 

@@ -27,9 +27,11 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from .bending import add_hinge_gradient, hinge
 from .constraints import (constraint_jacobian, constraint_jacobian_times,
                           times_constraint_transpose, unit_bond_vectors)
 from .mobility import record_matrix
+from .velocity import _force_on_manifold
 
 #: The physics of one Brownian step (``brownian_displacement``): the step ``dt``, the
 #: implicitness ``theta`` of bending, ``kT``, the bending scale ``kappa / b^3``, the RFD step
@@ -88,45 +90,12 @@ def metric_force(positions, n_fil, N, kT, out):
     for f in range(n_fil):
         start = f * N
         for k in range(N - 2):
-            i = start + k + 1
-            ax = positions[i, 0] - positions[i - 1, 0]
-            ay = positions[i, 1] - positions[i - 1, 1]
-            az = positions[i, 2] - positions[i - 1, 2]
-            bx = positions[i + 1, 0] - positions[i, 0]
-            by = positions[i + 1, 1] - positions[i, 1]
-            bz = positions[i + 1, 2] - positions[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            cosines[k] = (ax * bx + ay * by + az * bz) / (la * lb)
+            cosines[k] = hinge(positions, start + k + 1)[8]
         weights = metric_offdiagonal_inverse(cosines[:N - 2])
         for k in range(N - 2):
-            i = start + k + 1
-            w = kT * weights[k]
-            ax = positions[i, 0] - positions[i - 1, 0]
-            ay = positions[i, 1] - positions[i - 1, 1]
-            az = positions[i, 2] - positions[i - 1, 2]
-            bx = positions[i + 1, 0] - positions[i, 0]
-            by = positions[i + 1, 1] - positions[i, 1]
-            bz = positions[i + 1, 2] - positions[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            c = cosines[k]
-            # d c / d t_a and d c / d t_b (t_a = r_i - r_{i-1}, t_b = r_{i+1} - r_i)
-            ga0 = (bx / lb - c * ax / la) / la
-            ga1 = (by / lb - c * ay / la) / la
-            ga2 = (bz / lb - c * az / la) / la
-            gb0 = (ax / la - c * bx / lb) / lb
-            gb1 = (ay / la - c * by / lb) / lb
-            gb2 = (az / la - c * bz / lb) / lb
-            out[i - 1, 0] -= w * ga0
-            out[i - 1, 1] -= w * ga1
-            out[i - 1, 2] -= w * ga2
-            out[i, 0] += w * (ga0 - gb0)
-            out[i, 1] += w * (ga1 - gb1)
-            out[i, 2] += w * (ga2 - gb2)
-            out[i + 1, 0] += w * gb0
-            out[i + 1, 1] += w * gb1
-            out[i + 1, 2] += w * gb2
+            ax, ay, az, bx, by, bz, la, lb, _ = hinge(positions, start + k + 1)
+            add_hinge_gradient(out, start + k + 1, kT * weights[k],
+                               (ax, ay, az, bx, by, bz, la, lb, cosines[k]))
     return out
 
 
@@ -144,6 +113,26 @@ def brownian_force(M, xi, scale):
             s -= lower[j, i] * y[j]
         y[i] = s / lower[i, i]
     return (scale * y).reshape((size // 3, 3))
+
+
+@njit(cache=True, inline="always")
+def _thomas_on_bonds(t, k0, nb1, diag, off, rhs):
+    """Solve ``H_f x = rhs`` in place (``rhs`` the ``nb1`` bonds of one filament, from bond
+    ``k0`` of the unit bond vectors ``t``): ``H = G G^T`` is tridiagonal, 2 on the diagonal and
+    ``-t_k . t_{k+1}`` beside it; the Thomas algorithm (``diag``, ``off``: work arrays)."""
+    for j in range(nb1):
+        k = k0 + j
+        diag[j] = 2.0
+        off[j] = 0.0
+        if j < nb1 - 1:
+            off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
+    for j in range(1, nb1):
+        w = off[j - 1] / diag[j - 1]
+        diag[j] -= w * off[j - 1]
+        rhs[j] -= w * rhs[j - 1]
+    rhs[nb1 - 1] /= diag[nb1 - 1]
+    for j in range(nb1 - 2, -1, -1):
+        rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
 
 
 @njit(cache=True)
@@ -164,17 +153,7 @@ def metric_solve(positions, v, n_fil, N):
             rhs[j] = (t[k, 0] * (v[3 * (p + 1)] - v[3 * p])
                       + t[k, 1] * (v[3 * (p + 1) + 1] - v[3 * p + 1])
                       + t[k, 2] * (v[3 * (p + 1) + 2] - v[3 * p + 2]))
-            diag[j] = 2.0
-            off[j] = 0.0
-            if j < nb1 - 1:
-                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
-        for j in range(1, nb1):
-            w = off[j - 1] / diag[j - 1]
-            diag[j] -= w * off[j - 1]
-            rhs[j] -= w * rhs[j - 1]
-        rhs[nb1 - 1] /= diag[nb1 - 1]
-        for j in range(nb1 - 2, -1, -1):
-            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+        _thomas_on_bonds(t, k0, nb1, diag, off, rhs)
         out[k0:k0 + nb1] = rhs
     return out
 
@@ -320,16 +299,8 @@ def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility):
         metric_force(positions, n_fil, N, kT, force)
     flat = force.reshape(n3).copy()
     if hessian:
-        with_bending = flat.copy()
-        for f in range(n_fil):
-            for i in range(N - 2):
-                for c in range(3):
-                    p = f * N + i
-                    w = bending_scale * (positions[p, c] - 2.0 * positions[p + 1, c]
-                                         + positions[p + 2, c])
-                    with_bending[3 * p + c] -= w
-                    with_bending[3 * (p + 1) + c] += 2.0 * w
-                    with_bending[3 * (p + 2) + c] -= w
+        # the forces with bending, ``F - K r`` (the one stencil, ``velocity._apply_stiffness``)
+        with_bending = _force_on_manifold(positions, bending_scale, force, n_fil, N)
         A = manifold_hessian(positions, n_fil, N, bending_scale, with_bending)
     else:
         A = manifold_hessian(positions, n_fil, N, bending_scale, np.zeros(n3))
@@ -358,20 +329,7 @@ def _metric_solve_constraints(positions, rhs_in, n_fil, N):
     off = np.empty(nb1)
     for f in range(n_fil):
         k0 = f * nb1
-        rhs = out[k0:k0 + nb1]
-        for j in range(nb1):
-            k = k0 + j
-            diag[j] = 2.0
-            off[j] = 0.0
-            if j < nb1 - 1:
-                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
-        for j in range(1, nb1):
-            w = off[j - 1] / diag[j - 1]
-            diag[j] -= w * off[j - 1]
-            rhs[j] -= w * rhs[j - 1]
-        rhs[nb1 - 1] /= diag[nb1 - 1]
-        for j in range(nb1 - 2, -1, -1):
-            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+        _thomas_on_bonds(t, k0, nb1, diag, off, out[k0:k0 + nb1])
     return out
 
 

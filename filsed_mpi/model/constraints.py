@@ -149,10 +149,17 @@ def times_constraint_transpose(A, positions, n_fil, N, pin_separation):
 @njit(cache=True)
 def constraint_jacobian_times(positions, X, n_fil, N, pin_separation):
     """``G(positions) X`` for ``X`` of shape ``(3n, m)``, using sparsity."""
+    return jacobian_times_bonds(unit_bond_vectors(positions, n_fil, N), X, n_fil, N,
+                                pin_separation)
+
+
+@njit(cache=True)
+def jacobian_times_bonds(t, X, n_fil, N, pin_separation):
+    """``G X`` from the unit bond vectors ``t`` (``X`` ``(3n, m)``): the one sparse ``G``
+    product (``constraint_jacobian_times``; the Krylov operator's ``G u``)."""
     m = X.shape[1]
     nb = n_fil * (N - 1)
     out = np.zeros((constraint_count(n_fil, N, pin_separation), m))
-    t = unit_bond_vectors(positions, n_fil, N)
     for f in range(n_fil):
         for j in range(N - 1):
             p = f * N + j

@@ -28,8 +28,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit, prange
 
-from .constraints import constraint_count, constraint_jacobian, times_constraint_transpose, \
-    unit_bond_vectors
+from .constraints import (constraint_count, constraint_jacobian, jacobian_times_bonds,
+                          times_constraint_transpose, unit_bond_vectors)
 from .contacts import contact_filament_blocks, contact_stiffness_times
 from .mobility import mobility_times
 
@@ -76,23 +76,8 @@ def constraint_transpose_times(t, lam, n_fil, N, pin_separation):
 
 @njit(cache=True)
 def constraint_times(t, u, n_fil, N, pin_separation):
-    """``G u`` for ``u`` flattened ``(3n,)`` (sparse)."""
-    nb = n_fil * (N - 1)
-    out = np.zeros(constraint_count(n_fil, N, pin_separation))
-    for f in range(n_fil):
-        for j in range(N - 1):
-            p = f * N + j
-            k = f * (N - 1) + j
-            out[k] = (t[k, 0] * (u[3 * (p + 1)] - u[3 * p])
-                      + t[k, 1] * (u[3 * (p + 1) + 1] - u[3 * p + 1])
-                      + t[k, 2] * (u[3 * (p + 1) + 2] - u[3 * p + 2]))
-    if pin_separation:
-        for c in range(3):
-            s = 0.0
-            for i in range(N):
-                s += u[3 * (N + i) + c] - u[3 * i + c]
-            out[nb + c] = s / N
-    return out
+    """``G u`` for ``u`` flattened ``(3n,)`` (sparse: ``constraints.jacobian_times_bonds``)."""
+    return jacobian_times_bonds(t, u.reshape((u.shape[0], 1)), n_fil, N, pin_separation)[:, 0]
 
 
 @njit(cache=True)

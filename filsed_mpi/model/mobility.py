@@ -47,6 +47,19 @@ def _pair_coefficients(r, gamma0, a, kind):
 
 
 @njit(cache=True, inline="always")
+def _pair_block(positions, i, j, gamma0, a, kind):
+    """``(c_identity, c_dyad, ex, ey, ez)`` of beads ``i`` and ``j``: the pair block
+    ``c_identity I + c_dyad e e`` and its unit separation ``e`` (the pair loop of
+    ``mobility_matrix`` and ``mobility_times``)."""
+    dx = positions[i, 0] - positions[j, 0]
+    dy = positions[i, 1] - positions[j, 1]
+    dz = positions[i, 2] - positions[j, 2]
+    r = np.sqrt(dx * dx + dy * dy + dz * dz)
+    c_identity, c_dyad = _pair_coefficients(r, gamma0, a, kind)
+    return c_identity, c_dyad, dx / r, dy / r, dz / r
+
+
+@njit(cache=True, inline="always")
 def _set_pair_block(out, i, j, c_identity, c_dyad, ex, ey, ez):
     """Write the symmetric 3x3 pair block ``c_identity I + c_dyad e e`` at (i, j) and (j, i)."""
     xx = c_identity + c_dyad * ex * ex
@@ -94,14 +107,7 @@ def mobility_matrix(positions, gamma0, a, kind, out):
         return
     for i in range(n):
         for j in range(i + 1, n):
-            dx = positions[i, 0] - positions[j, 0]
-            dy = positions[i, 1] - positions[j, 1]
-            dz = positions[i, 2] - positions[j, 2]
-            r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            ex = dx / r
-            ey = dy / r
-            ez = dz / r
-            c_identity, c_dyad = _pair_coefficients(r, gamma0, a, kind)
+            c_identity, c_dyad, ex, ey, ez = _pair_block(positions, i, j, gamma0, a, kind)
             _set_pair_block(out, i, j, c_identity, c_dyad, ex, ey, ez)
 
 
@@ -151,14 +157,7 @@ def mobility_times(positions, forces, gamma0, a, kind, out):
         return
     for i in range(n):
         for j in range(i + 1, n):
-            dx = positions[i, 0] - positions[j, 0]
-            dy = positions[i, 1] - positions[j, 1]
-            dz = positions[i, 2] - positions[j, 2]
-            r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            ex = dx / r
-            ey = dy / r
-            ez = dz / r
-            c_identity, c_dyad = _pair_coefficients(r, gamma0, a, kind)
+            c_identity, c_dyad, ex, ey, ez = _pair_block(positions, i, j, gamma0, a, kind)
             ej_f = ex * forces[j, 0] + ey * forces[j, 1] + ez * forces[j, 2]
             ei_f = ex * forces[i, 0] + ey * forces[i, 1] + ez * forces[i, 2]
             out[i, 0] += c_identity * forces[j, 0] + c_dyad * ex * ej_f
