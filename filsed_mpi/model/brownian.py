@@ -22,12 +22,22 @@ stiff-spring / free-bond measure). This module holds:
 One filament set without pinned separation (the Brownian integrator refuses it). Arrays in,
 arrays out; nothing here knows of files, configs or MPI.
 """
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
+from .bending import add_hinge_gradient, hinge
 from .constraints import (constraint_jacobian, constraint_jacobian_times,
                           times_constraint_transpose, unit_bond_vectors)
-from .mobility import mobility_matrix
+from .mobility import record_matrix
+from .velocity import _force_on_manifold
+
+#: The physics of one Brownian step (``brownian_displacement``): the step ``dt``, the
+#: implicitness ``theta`` of bending, ``kT``, the bending scale ``kappa / b^3``, the RFD step
+#: ``delta`` (length) and the switches of the metric force, the drift and the manifold Hessian.
+BrownianStep = namedtuple("BrownianStep",
+                          "dt theta kT bending_scale delta metric drift hessian")
 
 
 @njit(cache=True)
@@ -80,45 +90,12 @@ def metric_force(positions, n_fil, N, kT, out):
     for f in range(n_fil):
         start = f * N
         for k in range(N - 2):
-            i = start + k + 1
-            ax = positions[i, 0] - positions[i - 1, 0]
-            ay = positions[i, 1] - positions[i - 1, 1]
-            az = positions[i, 2] - positions[i - 1, 2]
-            bx = positions[i + 1, 0] - positions[i, 0]
-            by = positions[i + 1, 1] - positions[i, 1]
-            bz = positions[i + 1, 2] - positions[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            cosines[k] = (ax * bx + ay * by + az * bz) / (la * lb)
+            cosines[k] = hinge(positions, start + k + 1)[8]
         weights = metric_offdiagonal_inverse(cosines[:N - 2])
         for k in range(N - 2):
-            i = start + k + 1
-            w = kT * weights[k]
-            ax = positions[i, 0] - positions[i - 1, 0]
-            ay = positions[i, 1] - positions[i - 1, 1]
-            az = positions[i, 2] - positions[i - 1, 2]
-            bx = positions[i + 1, 0] - positions[i, 0]
-            by = positions[i + 1, 1] - positions[i, 1]
-            bz = positions[i + 1, 2] - positions[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            c = cosines[k]
-            # d c / d t_a and d c / d t_b (t_a = r_i - r_{i-1}, t_b = r_{i+1} - r_i)
-            ga0 = (bx / lb - c * ax / la) / la
-            ga1 = (by / lb - c * ay / la) / la
-            ga2 = (bz / lb - c * az / la) / la
-            gb0 = (ax / la - c * bx / lb) / lb
-            gb1 = (ay / la - c * by / lb) / lb
-            gb2 = (az / la - c * bz / lb) / lb
-            out[i - 1, 0] -= w * ga0
-            out[i - 1, 1] -= w * ga1
-            out[i - 1, 2] -= w * ga2
-            out[i, 0] += w * (ga0 - gb0)
-            out[i, 1] += w * (ga1 - gb1)
-            out[i, 2] += w * (ga2 - gb2)
-            out[i + 1, 0] += w * gb0
-            out[i + 1, 1] += w * gb1
-            out[i + 1, 2] += w * gb2
+            ax, ay, az, bx, by, bz, la, lb, _ = hinge(positions, start + k + 1)
+            add_hinge_gradient(out, start + k + 1, kT * weights[k],
+                               (ax, ay, az, bx, by, bz, la, lb, cosines[k]))
     return out
 
 
@@ -136,6 +113,26 @@ def brownian_force(M, xi, scale):
             s -= lower[j, i] * y[j]
         y[i] = s / lower[i, i]
     return (scale * y).reshape((size // 3, 3))
+
+
+@njit(cache=True, inline="always")
+def _thomas_on_bonds(t, k0, nb1, diag, off, rhs):
+    """Solve ``H_f x = rhs`` in place (``rhs`` the ``nb1`` bonds of one filament, from bond
+    ``k0`` of the unit bond vectors ``t``): ``H = G G^T`` is tridiagonal, 2 on the diagonal and
+    ``-t_k . t_{k+1}`` beside it; the Thomas algorithm (``diag``, ``off``: work arrays)."""
+    for j in range(nb1):
+        k = k0 + j
+        diag[j] = 2.0
+        off[j] = 0.0
+        if j < nb1 - 1:
+            off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
+    for j in range(1, nb1):
+        w = off[j - 1] / diag[j - 1]
+        diag[j] -= w * off[j - 1]
+        rhs[j] -= w * rhs[j - 1]
+    rhs[nb1 - 1] /= diag[nb1 - 1]
+    for j in range(nb1 - 2, -1, -1):
+        rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
 
 
 @njit(cache=True)
@@ -156,17 +153,7 @@ def metric_solve(positions, v, n_fil, N):
             rhs[j] = (t[k, 0] * (v[3 * (p + 1)] - v[3 * p])
                       + t[k, 1] * (v[3 * (p + 1) + 1] - v[3 * p + 1])
                       + t[k, 2] * (v[3 * (p + 1) + 2] - v[3 * p + 2]))
-            diag[j] = 2.0
-            off[j] = 0.0
-            if j < nb1 - 1:
-                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
-        for j in range(1, nb1):
-            w = off[j - 1] / diag[j - 1]
-            diag[j] -= w * off[j - 1]
-            rhs[j] -= w * rhs[j - 1]
-        rhs[nb1 - 1] /= diag[nb1 - 1]
-        for j in range(nb1 - 2, -1, -1):
-            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+        _thomas_on_bonds(t, k0, nb1, diag, off, rhs)
         out[k0:k0 + nb1] = rhs
     return out
 
@@ -269,11 +256,12 @@ def tangent_projection(positions, v, n_fil, N):
 
 
 @njit(cache=True)
-def projected_mobility_times(positions, v, n_fil, N, gamma0, a, kind):
-    """``M~ v = M v - M G^T (G M G^T)^-1 G M v`` at ``positions`` (``v`` flat ``(3n,)``)."""
+def projected_mobility_times(positions, v, n_fil, N, mobility):
+    """``M~ v = M v - M G^T (G M G^T)^-1 G M v`` at ``positions`` (``v`` flat ``(3n,)``);
+    ``mobility`` the record ``(gamma0, a, kind)`` (``Hydrodynamics.record``)."""
     n3 = v.shape[0]
     M = np.empty((n3, n3))
-    mobility_matrix(positions, gamma0, a, kind, M)
+    record_matrix(positions, mobility, M)
     Mv = M @ v
     W = times_constraint_transpose(M, positions, n_fil, N, False)
     GW = constraint_jacobian_times(positions, W, n_fil, N, False)
@@ -283,25 +271,27 @@ def projected_mobility_times(positions, v, n_fil, N, gamma0, a, kind):
 
 
 @njit(cache=True)
-def rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind):
+def rfd_drift(positions, W, delta, n_fil, N, mobility):
     """Random finite difference ``(1/delta) [M~(r + delta/2 W_T) - M~(r - delta/2 W_T)] W_T``
     with ``W_T = Pi W``; its mean over ``W ~ N(0, I)`` is ``div_s M~`` (module docstring).
     ``W`` flat ``(3n,)``; returns ``(n, 3)`` (velocity per energy: multiply by kT)."""
     n = positions.shape[0]
     WT = tangent_projection(positions, W, n_fil, N)
     shift = (0.5 * delta) * WT.reshape((n, 3))
-    plus = projected_mobility_times(positions + shift, WT, n_fil, N, gamma0, a, kind)
-    minus = projected_mobility_times(positions - shift, WT, n_fil, N, gamma0, a, kind)
+    plus = projected_mobility_times(positions + shift, WT, n_fil, N, mobility)
+    minus = projected_mobility_times(positions - shift, WT, n_fil, N, mobility)
     return ((plus - minus) / delta).reshape((n, 3))
 
 
 @njit(cache=True)
-def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_scale, n_fil, N,
-                          gamma0, a, kind, delta, metric, drift, hessian):
+def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility):
     """One Brownian step's displacement before the bond projection (docs/thermal.md), fused:
     metric force, Cholesky noise, the saddle point with the manifold Hessian (or ``K``)
     implicit by ``theta``, and the RFD drift. ``external`` ``(n, 3)``: forces without bending
-    and noise; ``xi``, ``W`` flat ``(3n,)`` standard normal. Returns ``(n, 3)``."""
+    and noise; ``xi``, ``W`` flat ``(3n,)`` standard normal; ``step`` a ``BrownianStep``
+    record, ``mobility`` the record ``(gamma0, a, kind)``. Returns ``(n, 3)``."""
+    dt, theta, kT, bending_scale = step.dt, step.theta, step.kT, step.bending_scale
+    delta, metric, drift, hessian = step.delta, step.metric, step.drift, step.hessian
     n = positions.shape[0]
     n3 = 3 * n
     force = external.copy()
@@ -309,21 +299,13 @@ def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_sca
         metric_force(positions, n_fil, N, kT, force)
     flat = force.reshape(n3).copy()
     if hessian:
-        with_bending = flat.copy()
-        for f in range(n_fil):
-            for i in range(N - 2):
-                for c in range(3):
-                    p = f * N + i
-                    w = bending_scale * (positions[p, c] - 2.0 * positions[p + 1, c]
-                                         + positions[p + 2, c])
-                    with_bending[3 * p + c] -= w
-                    with_bending[3 * (p + 1) + c] += 2.0 * w
-                    with_bending[3 * (p + 2) + c] -= w
+        # the forces with bending, ``F - K r`` (the one stencil, ``velocity._apply_stiffness``)
+        with_bending = _force_on_manifold(positions, bending_scale, force, n_fil, N)
         A = manifold_hessian(positions, n_fil, N, bending_scale, with_bending)
     else:
         A = manifold_hessian(positions, n_fil, N, bending_scale, np.zeros(n3))
     M = np.empty((n3, n3))
-    mobility_matrix(positions, gamma0, a, kind, M)
+    record_matrix(positions, mobility, M)
     noise = brownian_force(M, xi, np.sqrt(2.0 * kT / dt)).reshape(n3)
     u = brownian_velocity(positions, theta * dt, bending_scale, flat + noise, A, M, n_fil, N)
     out = dt * u
@@ -331,7 +313,7 @@ def brownian_displacement(positions, external, xi, W, dt, theta, kT, bending_sca
         # the tangential part of div_s M~ by the RFD, the normal part exactly: the RFD's random
         # normal part grows like n and pushes the point off the bonds (N = 60: 1.3 x the
         # Brownian step), while its tangential part stays ~2 % of it
-        rfd = rfd_drift(positions, W, delta, n_fil, N, gamma0, a, kind).reshape(n3)
+        rfd = rfd_drift(positions, W, delta, n_fil, N, mobility).reshape(n3)
         tangential = tangent_projection(positions, rfd, n_fil, N).reshape((n, 3))
         out += (dt * kT) * (tangential + normal_drift(positions, M, n_fil, N))
     return out
@@ -347,20 +329,7 @@ def _metric_solve_constraints(positions, rhs_in, n_fil, N):
     off = np.empty(nb1)
     for f in range(n_fil):
         k0 = f * nb1
-        rhs = out[k0:k0 + nb1]
-        for j in range(nb1):
-            k = k0 + j
-            diag[j] = 2.0
-            off[j] = 0.0
-            if j < nb1 - 1:
-                off[j] = -(t[k, 0] * t[k + 1, 0] + t[k, 1] * t[k + 1, 1] + t[k, 2] * t[k + 1, 2])
-        for j in range(1, nb1):
-            w = off[j - 1] / diag[j - 1]
-            diag[j] -= w * off[j - 1]
-            rhs[j] -= w * rhs[j - 1]
-        rhs[nb1 - 1] /= diag[nb1 - 1]
-        for j in range(nb1 - 2, -1, -1):
-            rhs[j] = (rhs[j] - off[j] * rhs[j + 1]) / diag[j]
+        _thomas_on_bonds(t, k0, nb1, diag, off, out[k0:k0 + nb1])
     return out
 
 
