@@ -23,13 +23,12 @@ import errno  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
+import typing  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .model.mobility import MOBILITY_KINDS  # noqa: E402
-from .simulation.config import (CONTACT_MODES, DEFAULT_DT, DEFAULT_RTOL,  # noqa: E402
-                                INTEGRATOR_NAMES, MAX_FILAMENTS, TRAJECTORY_MODES, ConfigError,
-                                SimulationConfig)
-from .simulation.scenes import SCENES  # noqa: E402
+from .simulation.config import ConfigError, SimulationConfig  # noqa: E402
+from .simulation.fields import FIELD, SYSTEM_OPTIONS, cli_fields  # noqa: E402
 from .store.atomic import OutputPathError, check_output_file, describe_os_error  # noqa: E402
 
 logger = logging.getLogger("filsed_mpi")
@@ -42,7 +41,10 @@ EXIT_ENVIRONMENT = 1
 EXIT_BROKEN_PIPE = 141
 
 #: CLI option for every config field (error messages name the option the user typed).
-OPTION_OF_FIELD = {name: "--" + name.replace("_", "-") for name in SimulationConfig.field_names()}
+OPTION_OF_FIELD = {name: FIELD[name].option for name in SimulationConfig.field_names()}
+#: Titles of the option groups of the config fields (``fields.Field.group``).
+GROUP_TITLES = {"system": "system (docs/model.md; lengths in L, times in tau_c)",
+                "numerics": "numerics (docs/numerics.md)", "output": "output"}
 
 
 class OneLineErrorParser(argparse.ArgumentParser):
@@ -63,117 +65,59 @@ def _error(command, message) -> int:
 
 def _config_error(command, error: ConfigError) -> int:
     option = OPTION_OF_FIELD.get(error.field, "--" + error.field.replace("_", "-"))
-    return _error(command, f"{option}: {str(error).split(': ', 1)[1]}")
+    return _error(command, f"{option}: {error.message}")
 
 
 # ---------------------------------------------------------------------------------------------
 # option groups
 
+def _field_option(group, field, default=None, help_suffix=""):
+    """The option of a config field (``fields.Field``): its type, choices, help; a flag
+    (``bool``) is ``store_true``."""
+    kwargs = {"help": field.help + help_suffix}
+    types = set(typing.get_args(field.type)) or {field.type}
+    types.discard(type(None))
+    if types == {bool}:
+        kwargs["action"] = "store_true"
+    else:
+        kwargs["default"] = default
+        kind = types.pop()
+        if kind is not str:
+            kwargs["type"] = kind
+        choices = field.cli_choices or field.allowed()
+        if choices is not None:
+            kwargs["choices"] = choices
+    if field.metavar:
+        kwargs["metavar"] = field.metavar
+    group.add_argument(field.option, **kwargs)
+
+
 def physics_options(p, *, scene="single", B=100.0, t_end=1.0, t_end_help=""):
-    """The options that say which system runs: shared by simulate, convergence (threshold has
-    its own, plural, ``--d``)."""
-    g = p.add_argument_group("system (docs/model.md; lengths in L, times in tau_c)")
-    g.add_argument("--scene", default=scene, choices=tuple(SCENES),
-                   help="geometry (docs/model.md §5)")
-    g.add_argument("--B", type=float, default=B,
-                   help="flexibility F_e L^2/kappa, in [1e-6, 1e7]; reliable for B >= 1e-3 at "
-                        "the default rtol (below, the result is at round-off and the run ends "
-                        "'inaccurate' by its own error estimate)")
-    g.add_argument("--d", type=float, default=None,
-                   help="distance of the closest beads of the two filaments at t=0, in L; "
-                        "> 2a = L/(N-1); two-filament scenes only")
-    g.add_argument("--N", type=int, default=30, help="beads per filament, 3..1000")
-    g.add_argument("--mobility", default=None, choices=tuple(MOBILITY_KINDS),
-                   help="hydrodynamic interaction (docs/model.md §2); unset: oseen (the "
-                        "paper's), rpy for scene cloud (touching beads)")
-    g.add_argument("--t-end", type=float, default=t_end, help="simulated time in tau_c, > 0"
-                   + t_end_help)
+    """The options that say which system runs (``fields.SYSTEM_OPTIONS``): shared by
+    simulate, convergence (threshold has its own, plural, ``--d``)."""
+    g = p.add_argument_group(GROUP_TITLES["system"])
+    defaults = {"scene": scene, "B": B, "t_end": t_end}
+    for name in SYSTEM_OPTIONS:
+        field = FIELD[name]
+        _field_option(g, field, defaults.get(name, field.default),
+                      t_end_help if name == "t_end" else "")
     return g
 
 
 def _simulate_options(p):
-    g = physics_options(p)
-    g.add_argument("--L", type=float, default=1.0, help="contour length, > 0")
-    g.add_argument("--gamma0", type=float, default=5.0, help="bead friction 6 pi eta a, > 0")
-    g.add_argument("--force", type=float, default=None,
-                   help="total force F_e on one filament, > 0; only sets the clock "
-                        "(unset: the F_e that makes tau_c one time unit)")
-    g.add_argument("--tilt", type=float, default=0.0,
-                   help="initial angle of a single filament in the x-z plane, rad, in "
-                        "[-1.5, 1.5] (0: perpendicular to the field)")
-    g.add_argument("--pin-separation", action="store_true",
-                   help="hold the centres of mass at their initial separation")
-    g.add_argument("--contact", default=None, choices=CONTACT_MODES,
-                   help="stop: first contact of beads ends the run as collide; repel: steric "
-                        "repulsion between non-bonded beads, the run goes on; ignore: phantom "
-                        "beads (ideal chains in equilibrium, docs/thermal.md); unset: repel "
-                        "for scene cloud, stop for the others")
-    g.add_argument("--filaments", type=int, default=None,
-                   help=f"scene cloud: number M of filaments, in [1, {MAX_FILAMENTS}] (unset: "
-                        "from --initial)")
-    g.add_argument("--radius", type=float, default=None,
-                   help="scene cloud: radius R in L of the sphere holding the filament "
-                        "centres, in [1e-3, 1e4] (unset with --initial: the largest centre "
-                        "distance)")
-    g.add_argument("--initial", default=None, metavar="FILE",
-                   help="scene cloud: start from these bead positions, an .npy or an .h5 "
-                        "(dataset /positions) shaped (M, N, 3) in L (docs/clouds.md)")
-    g.add_argument("--steric-strength", type=float, default=100.0,
-                   help="stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one "
-                        "bead's weight overlaps two beads by 1%% of a radius)")
-    g.add_argument("--repulsion", default=None, choices=("explicit", "implicit"),
-                   help="how the implicit scheme takes that repulsion: explicit (at the "
-                        "extrapolated state; steps below about gamma0/k once beads touch) or "
-                        "implicit (its stiffness inside the step's solve); unset: implicit for "
-                        "a deterministic cloud, explicit otherwise (docs/numerics.md)")
-    g.add_argument("--perturbation", type=float, default=0.0,
-                   help="rms amplitude in L of a random transverse displacement of the initial "
-                        "beads, projected onto the bonds, in [0, 0.1] (0: straight, no random "
-                        "numbers)")
-    g.add_argument("--seed", type=int, default=0,
-                   help="integer >= 0 seeding the random numbers, with the other physical "
-                        "parameters (simulation/randomness.py)")
-    g.add_argument("--kT", type=float, default=0.0,
-                   help="thermal energy in F_e L (Peclet number 1/kT), in [0, 1e3]; 0 "
-                        "(default): deterministic. > 0: Brownian dynamics (docs/thermal.md), "
-                        "needs --dt, --order 1 and --mobility rpy or none")
-    g.add_argument("--no-field", action="store_true",
-                   help="no external force (equilibrium runs); F_e still sets the units")
-    n = p.add_argument_group("numerics (docs/numerics.md)")
-    n.add_argument("--integrator", default="implicit", choices=INTEGRATOR_NAMES,
-                   help="implicit (overdamped, adaptive), inertial (the paper's MD scheme) or "
-                        "explicit (forward Euler baseline)")
-    n.add_argument("--order", type=int, default=None, choices=(1, 2),
-                   help="order of the implicit scheme: 1 backward Euler, 2 BDF2 (unset: 2, or "
-                        "1 with --kT > 0)")
-    n.add_argument("--solver", default="auto", choices=("dense", "krylov", "auto"),
-                   help="saddle-point solve of the implicit step: dense LU, krylov (matrix-free "
-                        "GMRES, tolerance rtol/100 of |M f|), or auto (default: Krylov from "
-                        "240 beads and 3 filaments, dense otherwise; docs/numerics.md)")
-    n.add_argument("--summation", default="auto", choices=("direct", "fmm", "auto"),
-                   help="mobility products of the Krylov solver: direct (numba-parallel), fmm "
-                        "(FMM3D, optional package fmm3dpy) or auto (default: FMM from the "
-                        "measured crossover, about 3e4 beads, where fmm3dpy imports)")
-    n.add_argument("--dt", type=float, default=None,
-                   help=f"fixed time step in tau_c, > 0 (unset: adaptive for implicit, "
-                        f"{DEFAULT_DT['inertial']:g} for inertial, {DEFAULT_DT['explicit']:g} "
-                        f"for explicit)")
-    n.add_argument("--rtol", type=float, default=None,
-                   help=f"local error tolerance of the adaptive implicit scheme, in "
-                        f"[1e-10, 0.1] (unset: {DEFAULT_RTOL:g}, 1e-3 for scene cloud); not "
-                        f"with --dt")
-    n.add_argument("--output-interval", type=float, default=None,
-                   help="sampling interval in tau_c, in [dt, t_end] (unset: t_end/100)")
-    n.add_argument("--bead-mass", type=float, default=None,
-                   help="bead mass of the inertial scheme, > 0 (unset: pi/(2 N^3))")
-    o = p.add_argument_group("output")
-    o.add_argument("--out", default=None, help="write the run to this HDF5 file")
-    o.add_argument("--trajectory", default="every", choices=TRAJECTORY_MODES,
-                   help="bead positions kept in the run file's H5MD trajectory: at every "
-                        "sample, the final one, or none")
-    o.add_argument("--json", action="store_true",
-                   help="print one JSON object: parameters, final observables, errors, cost, "
-                        "outcome")
+    """Every config field that is an option (``fields.cli_fields``), in its group."""
+    groups = {"system": physics_options(p)}
+    for name in ("numerics", "output"):
+        groups[name] = p.add_argument_group(GROUP_TITLES[name])
+    fields = [field for field in cli_fields() if field.name not in SYSTEM_OPTIONS]
+    for field in [field for field in fields if field.group != "output"]:
+        _field_option(groups[field.group], field, field.default)
+    groups["output"].add_argument("--out", default=None, help="write the run to this HDF5 file")
+    for field in [field for field in fields if field.group == "output"]:
+        _field_option(groups["output"], field, field.default)
+    groups["output"].add_argument(
+        "--json", action="store_true",
+        help="print one JSON object: parameters, final observables, errors, cost, outcome")
 
 
 def _convergence_options(p):

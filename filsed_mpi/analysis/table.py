@@ -44,6 +44,7 @@ import h5py
 import numpy as np
 
 from ..simulation.config import SimulationConfig
+from ..simulation.fields import FIELD_UNITS
 from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 from ..store.sweepdir import SweepDirectory
 
@@ -51,11 +52,11 @@ logger = logging.getLogger(__name__)
 
 TABLE_FORMAT = 2  # 2: root variables over the dimension scale ``task``; /table links to them
 SCENE_ORDER = {"single": 0, "I": 1, "II": 2, "III": 3}
-#: Units of the columns that are not observables (the observables' come from the summaries).
-COLUMN_UNITS = {"d": "L", "tilt": "rad", "dt": "tau_c",
-                "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "t_final": "tau_c",
-                "contact_time": "tau_c", "wall_time_s": "s", "max_bond_error": "L",
-                "errors.position_error": "L", "B": "1"}
+#: Units of the columns that are not observables (the observables' come from the summaries):
+#: the config fields' from the field registry, and the run's outcome columns.
+COLUMN_UNITS = dict(FIELD_UNITS, **{"t_final": "tau_c", "contact_time": "tau_c",
+                                    "wall_time_s": "s", "max_bond_error": "L",
+                                    "errors.position_error": "L"})
 
 
 class ResultsTable:

@@ -24,14 +24,10 @@ import json
 import numpy as np
 
 from ..model.constraints import max_bond_error, project_bond_lengths
-from .fields import IDENTITY_OPTIONAL
+from .fields import IDENTITY_OPTIONAL, NUMERICS_FIELDS  # noqa: F401 (NUMERICS_FIELDS: the registry's)
 
 #: Stream ids: the last word of the spawn key. Never renumber (it would change every draw).
 STREAMS = {"initial": 0, "thermal": 1}
-#: Config fields that set how a run is integrated, not what is simulated: not in the key.
-NUMERICS_FIELDS = ("integrator", "order", "dt", "rtol", "t_end", "output_interval",
-                   "error_estimate", "trajectory", "solver", "summation",
-                   "repulsion")
 #: Projection of the perturbed beads onto the bonds: relative bond tolerance, Newton steps.
 PROJECTION_RTOL, PROJECTION_MAX_ITER = 1e-13, 100
 #: Largest rms displacement, in bonds, applied before each projection.

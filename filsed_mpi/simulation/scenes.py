@@ -12,10 +12,19 @@ field) with random azimuth, centres uniform in a sphere of radius ``R``, no two 
 different filaments within contact ``2a`` (``cloud_positions``, rejection sampling); or the
 beads of a file (``SimulationConfig.initial``, ``read_initial``). Its ``Scene`` is made per
 config (``cloud_scene``): ``n_fil = M`` and ``radius`` (the initial radius, for ``n_left``).
+
+A scene owns its defaults, its validation and its start (``Scene``: ``defaults``, ``validate``,
+``validate_fields``, ``start``, ``filament_count``); the config asks it and names no scene. A
+new scene is a ``Scene`` subclass registered by name (``register_scene``) with the config
+fields it owns (``fields``: other scenes refuse them) and its own checks; ``CloudScene`` is the
+example.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
+
+from .validation import MAX_BEADS_PER_FILAMENT, ConfigError, in_range, positive
 
 
 @dataclass(frozen=True)
@@ -34,9 +43,67 @@ class Scene:
     cloud_observables: tuple = ()
     radius: float = 0.0
 
+    #: Config fields of this scene only (every other scene refuses them).
+    fields: ClassVar[tuple] = ()
+    #: Its start draws random numbers (a random placement): a seed makes a new run.
+    random_start: ClassVar[bool] = False
+
     @property
     def needs_distance(self) -> bool:
         return self.name in PAIR_SCENES
+
+    def defaults(self, config):
+        """``(field, value)`` of the fields left unset (``None``) that the scene resolves, in
+        order (each sees the ones before): the paper's contact ``stop``, Oseen mobility and the
+        explicit repulsion."""
+        yield "contact", "stop"
+        yield "mobility", "oseen"
+        yield "repulsion", "explicit"
+
+    def validate(self, config) -> None:
+        """The start's parameters: ``tilt``, and ``d``/``pin_separation`` from the filament
+        count."""
+        if isinstance(config.tilt, bool) or not isinstance(config.tilt, (int, float)) \
+                or not abs(config.tilt) <= 1.5:
+            raise ConfigError("tilt", f"must be a number in [-1.5, 1.5] rad (got "
+                                      f"{config.tilt!r})")
+        if config.tilt != 0.0 and config.scene != "single":
+            raise ConfigError("tilt", f"a tilted start is for scene 'single' only "
+                                      f"(got scene {config.scene!r})")
+        if not self.needs_distance:
+            if config.d is not None:
+                raise ConfigError("d", f"scene {config.scene!r} has one filament: give no d")
+            if config.pin_separation:
+                raise ConfigError("pin_separation",
+                                  f"scene {config.scene!r} has one filament: nothing to pin")
+            return
+        if config.d is None:
+            raise ConfigError("d", f"scene {config.scene!r} needs the distance d (in L)")
+        positive("d", config.d)
+        contact_distance = config.L / (config.N - 1)  # 2a: beads of radius a = b/2 touch
+        if config.d <= contact_distance:
+            raise ConfigError("d", f"must be > 2a = L/(N-1) = {contact_distance:.4g} L, "
+                                   f"else beads overlap at t = 0 (got {config.d:g})")
+
+    def validate_fields(self, config) -> None:
+        """The fields of other scenes are refused (checked last)."""
+        for scene in SCENES.values():
+            if scene.name == self.name:
+                continue
+            for name in scene.fields:
+                if getattr(config, name) is not None:
+                    raise ConfigError(name, f"is for scene {scene.name!r} only (got scene "
+                                            f"{config.scene!r})")
+
+    def filament_count(self, config) -> int:
+        return self.n_fil
+
+    def start(self, config, rng_of):
+        """``(scene, positions, rng)``: the scene of this config, its straight start
+        ``(n_fil N, 3)`` and the generator its start drew from (``None``: none drawn;
+        ``rng_of()`` makes the ``initial`` stream)."""
+        return self, self.initial_positions(config.N, config.L, config.d,
+                                            float(config.tilt)), None
 
     def initial_positions(self, N: int, L: float, d: float | None = None,
                           tilt: float = 0.0) -> np.ndarray:
@@ -76,10 +143,15 @@ SCENES = {
                 ("A", "v", "D"), ("v_r",) + _PAIR),
     "III": Scene("III", 2, "collinear, end to end, gap d between the facing end beads",
                  ("A", "v", "D", "tilt", "omega"), ("v_x",) + _PAIR),
-    "cloud": Scene("cloud", 0, "M horizontal filaments, random azimuth, centres uniform in a "
-                   "sphere of radius R", ("A", "v", "tilt"), (),
-                   ("v_mean", "R_g", "centre", "n_left")),
 }
+
+
+def register_scene(scene: Scene) -> Scene:
+    """Add ``scene`` to ``SCENES`` by its name (the CLI, the config and sweep files accept it
+    by that name)."""
+    SCENES[scene.name] = scene
+    return scene
+
 
 #: Random placement of a cloud: most candidate centres drawn per filament before giving up.
 CLOUD_TRIES_PER_FILAMENT = 1000
@@ -89,10 +161,19 @@ CLOUD_TRIES_PER_FILAMENT = 1000
 CLOUD_MAX_VOLUME_FRACTION = 0.64
 
 
+#: Filaments of a cloud, and its radius in L.
+MAX_FILAMENTS = 10000
+RADIUS_RANGE = (1e-3, 1e4)
+#: Bond lengths of an ``initial`` file must be ``L / (N - 1)`` to this relative tolerance.
+INITIAL_BOND_RTOL = 1e-8
+#: ``rtol`` of an adaptive deterministic cloud left unset: a cloud is chaotic (its positions
+#: decorrelate within a few tau_c whatever the tolerance, docs/clouds.md), and the issue's
+#: budget is stated at it.
+DEFAULT_CLOUD_RTOL = 1e-3
+
+
 def cloud_scene(n_fil: int, radius: float) -> Scene:
     """The ``cloud`` scene of ``n_fil`` filaments started in a sphere of ``radius`` (in L)."""
-    from dataclasses import replace
-
     return replace(SCENES["cloud"], n_fil=int(n_fil), radius=float(radius))
 
 
@@ -170,3 +251,153 @@ def read_initial(path: str) -> np.ndarray:
                 raise KeyError(f"no dataset '/{INITIAL_DATASET}'")
             return np.asarray(h5[INITIAL_DATASET][()], dtype=float)
     return np.asarray(np.load(path, allow_pickle=False), dtype=float)
+
+
+@dataclass(frozen=True)
+class CloudScene(Scene):
+    """Scene ``cloud`` (docs/clouds.md): ``filaments`` straight filaments placed at random in a
+    sphere of ``radius``, or the beads of an ``initial`` file.
+
+    Its defaults: contact ``repel`` (its filaments are expected to touch), mobility ``rpy``
+    (Oseen is indefinite at contact and its tensions diverge there, docs/model.md §2;
+    measured: the 300-filament cloud failed at t = 1.46 tau_c with it, docs/clouds.md), and,
+    for a deterministic implicit cloud, the repulsion ``implicit`` (with ``repel``) and, with
+    adaptive steps, ``rtol = DEFAULT_CLOUD_RTOL``.
+    """
+
+    fields: ClassVar[tuple] = ("filaments", "radius", "initial")
+    random_start: ClassVar[bool] = True
+
+    def defaults(self, config):
+        yield "contact", "repel"
+        yield "mobility", "rpy"
+        step = config.integrator == "implicit" and not config.thermal
+        yield "repulsion", "implicit" if step and config.contact == "repel" else "explicit"
+        if step and config.dt is None:
+            yield "rtol", DEFAULT_CLOUD_RTOL
+
+    def validate(self, config) -> None:
+        if config.d is not None or config.pin_separation:
+            raise ConfigError("d" if config.d is not None else "pin_separation",
+                              f"scene {self.name!r} takes no d and no pin_separation")
+        super().validate(config)
+
+    def validate_fields(self, config) -> None:
+        super().validate_fields(config)
+        if config.filaments is not None and (
+                isinstance(config.filaments, bool) or not isinstance(config.filaments, int)
+                or not 1 <= config.filaments <= MAX_FILAMENTS):
+            raise ConfigError("filaments", f"must be an integer in [1, {MAX_FILAMENTS}] "
+                                           f"(got {config.filaments!r})")
+        if config.radius is not None:
+            in_range("radius", config.radius, *RADIUS_RANGE)
+        if config.initial is not None:
+            self.validate_initial(config)
+            return
+        if config.filaments is None:
+            raise ConfigError("filaments", f"scene {self.name!r} needs the number of filaments, "
+                                           f"in [1, {MAX_FILAMENTS}] (or an initial file)")
+        if config.radius is None:
+            raise ConfigError("radius", f"scene {self.name!r} needs the cloud radius R in L, in "
+                                        f"[{RADIUS_RANGE[0]:g}, {RADIUS_RANGE[1]:g}] (or an "
+                                        "initial file)")
+        M, N, R = config.filaments, config.N, float(config.radius)
+        fraction = cloud_volume_fraction(M, N, 1.0, R)
+        if fraction > CLOUD_MAX_VOLUME_FRACTION:
+            smallest = ((M * N) ** (1 / 3) * 0.5 / (N - 1)
+                        / CLOUD_MAX_VOLUME_FRACTION ** (1 / 3) - 0.5 - 0.5 / (N - 1))
+            raise ConfigError("radius", f"{M} filaments of {N} beads cannot be packed in radius "
+                                        f"{config.radius:g} L: bead volume fraction "
+                                        f"{fraction:.3g} > {CLOUD_MAX_VOLUME_FRACTION:g}; give "
+                                        f"radius > {max(smallest, 0.0):.3g} L or fewer "
+                                        f"filaments")
+
+    def validate_initial(self, config) -> None:
+        import os
+
+        path = config.initial
+        if not isinstance(path, str) or not path:
+            raise ConfigError("initial", f"must be the path of an .npy or .h5 file "
+                                         f"(got {path!r})")
+        if not os.path.isfile(path):
+            raise ConfigError("initial", f"{path}: no such file")
+        try:
+            beads = read_initial(path)
+        except Exception as error:  # noqa: BLE001 (any unreadable file is the user's input)
+            raise ConfigError("initial", f"{path}: not readable as .npy or as .h5 with dataset "
+                                         f"/{INITIAL_DATASET} ({type(error).__name__}: "
+                                         f"{error})".replace("\n", " ")) from None
+        check_initial_positions(beads, config, path)
+
+    def filament_count(self, config) -> int:
+        if config.filaments is not None:
+            return int(config.filaments)
+        return int(read_initial(config.initial).shape[0]) if config.initial else 0
+
+    def start(self, config, rng_of):
+        """The file's beads, or a random placement (``cloud_positions``) from the ``initial``
+        stream (returned, so that a perturbation continues it)."""
+        L = float(config.L)
+        if config.initial is not None:
+            beads = read_initial(config.initial)
+            radius = config.radius
+            if radius is None:
+                centres = beads.mean(axis=1)
+                radius = float(np.max(np.linalg.norm(centres - centres.mean(axis=0), axis=1)))
+            return cloud_scene(beads.shape[0], radius), beads.reshape(-1, 3) * L, None
+        rng = rng_of()
+        M, R = config.filaments, float(config.radius)
+        try:
+            positions = cloud_positions(M, config.N, L, R, rng)
+        except PackingError as error:
+            fraction = cloud_volume_fraction(M, config.N, 1.0, R)
+            raise ConfigError("radius", f"random placement failed: {error} (bead volume "
+                                        f"fraction {fraction:.3g}; random placement of rods "
+                                        f"jams far below {CLOUD_MAX_VOLUME_FRACTION:g}): give "
+                                        f"a larger radius or fewer filaments") from None
+        return cloud_scene(M, R), positions, rng
+
+
+def check_initial_positions(beads, config, path: str) -> None:
+    """``ConfigError`` (field ``initial``, or ``filaments``) unless ``beads`` are a start of
+    ``config``: shape ``(M, N, 3)`` with the config's ``N``, ``M`` filaments (the config's
+    ``filaments`` if set), finite, bonds ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``, no
+    non-bonded beads closer than ``2a``. ``path`` names the file in the messages."""
+    from ..model.contacts import closest_pair
+
+    if beads.ndim != 3 or beads.shape[2] != 3 or beads.shape[0] < 1:
+        raise ConfigError("initial", f"{path}: positions must have shape (M, N, 3) "
+                                     f"(got {beads.shape})")
+    M, N = beads.shape[0], beads.shape[1]
+    if not 3 <= N <= MAX_BEADS_PER_FILAMENT:
+        raise ConfigError("initial", f"{path}: N = {N} beads per filament, must be in "
+                                     f"[3, {MAX_BEADS_PER_FILAMENT}]")
+    if N != config.N:
+        raise ConfigError("initial", f"{path}: holds N = {N} beads per filament, the "
+                                     f"config N = {config.N}: give N = {N}")
+    if not 1 <= M <= MAX_FILAMENTS:
+        raise ConfigError("initial", f"{path}: M = {M} filaments, must be in "
+                                     f"[1, {MAX_FILAMENTS}]")
+    if config.filaments is not None and config.filaments != M:
+        raise ConfigError("filaments", f"the initial file holds {M} filaments "
+                                       f"(got {config.filaments})")
+    if not np.all(np.isfinite(beads)):
+        raise ConfigError("initial", f"{path}: positions must be finite")
+    b = 1.0 / (N - 1)
+    bonds = np.linalg.norm(np.diff(beads, axis=1), axis=2)
+    worst = float(np.max(np.abs(bonds / b - 1.0)))
+    if worst > INITIAL_BOND_RTOL:
+        raise ConfigError("initial", f"{path}: bond lengths must be L/(N-1) = {b:.6g} L "
+                                     f"within {INITIAL_BOND_RTOL:g} relative (worst "
+                                     f"{worst:.3g})")
+    flat = np.ascontiguousarray(beads.reshape(M * N, 3))
+    distance, i, j = closest_pair(flat, M, N, b)
+    if distance < b:
+        raise ConfigError("initial", f"{path}: beads {i} and {j} (filaments {i // N}, "
+                                     f"{j // N}) are {distance:.4g} L apart, closer than "
+                                     f"contact 2a = {b:.4g} L")
+
+
+register_scene(CloudScene("cloud", 0, "M horizontal filaments, random azimuth, centres uniform "
+                          "in a sphere of radius R", ("A", "v", "tilt"), (),
+                          ("v_mean", "R_g", "centre", "n_left")))

@@ -58,19 +58,15 @@ import numpy as np
 
 from .. import code_version
 from .atomic import hdf5_image, write_bytes
+from ..simulation.fields import FIELD_UNITS
 from ..simulation.observables import THERMAL_UNITS, UNITS
 
 #: The H5MD particles group of the filaments' beads.
 PARTICLES = "particles/filaments"
-#: Units of the SimulationConfig fields in /parameters ("sim": the simulation units that L,
-#: gamma0, force and the bead mass are given in, docs/model.md §3; "" for text and flags).
-PARAMETER_UNITS = {
-    "scene": "", "B": "1", "d": "L", "N": "1", "L": "sim", "gamma0": "sim", "force": "sim",
-    "mobility": "", "pin_separation": "", "tilt": "rad", "integrator": "", "order": "1",
-    "dt": "tau_c", "rtol": "1", "t_end": "tau_c", "output_interval": "tau_c", "bead_mass": "sim",
-    "contact": "", "steric_strength": "1", "error_estimate": "", "trajectory": "",
-    "filaments": "1", "radius": "L", "initial": "", "repulsion": "",
-}
+#: Units of the SimulationConfig fields in /parameters, from the field registry ("sim": the
+#: simulation units that L, gamma0, force and the bead mass are given in, docs/model.md §3;
+#: "1" for numbers without a dimension, choices and flags).
+PARAMETER_UNITS = FIELD_UNITS
 #: HDF5 file format of run files: 1.8's compact groups take ~13 kB less than the earliest
 #: format for the many small groups of H5MD (every HDF5 from 1.8, 2008, reads them).
 LIBVER = ("v108", "v108")

@@ -41,6 +41,8 @@ STOP_SIGNALS = ("SIGTERM", "SIGINT", "SIGUSR1", "SIGUSR2")
 PROGRESS_SECONDS = 5.0
 #: How long an interrupted rank waits for the others before exiting anyway (s).
 STOP_GRACE_SECONDS = 60.0
+#: Wall-clock seconds between checkpoints of a running task when a sweep gives none.
+DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: Integer resolution of the cost counter.
 COST_UNITS = 10 ** 9
 
@@ -217,7 +219,7 @@ class Progress:
         logger.info(line)
 
 
-def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=60.0,
+def run_tasks(tasks, make_job, is_done, comm=None, checkpoint_seconds=DEFAULT_CHECKPOINT_SECONDS,
               checkpoint_steps=None, progress_stream=sys.stdout, threads=None):
     """Run every unfinished task of ``tasks`` (ordered) on the ranks of ``comm``.
 

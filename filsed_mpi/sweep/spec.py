@@ -13,8 +13,8 @@ two-filament scenes), with common run settings and optional per-scene overrides:
     perturbations = [1e-3, 1e-2]           # L; or set perturbation in [run] (one value)
     kT = [1e-4, 1e-3, 1e-2]                # F_e L (thermal energy; or kT in [run]: one value)
     # Pe = [1e4, 1e3, 100, inf]            # or the Peclet number F_e L / kT: kT = 1/Pe, inf = 0
-    filaments = [50, 100]                  # scene "cloud" only (ignored for the others)
-    radius = [5.0, 10.0]                   # L; scene "cloud" only; or { from, to, count }
+    filaments = [50, 100]                  # scene cloud only (ignored for the others)
+    radius = [5.0, 10.0]                   # L; scene cloud only; or { from, to, count }
     [run]                                  # any other SimulationConfig field
     N = 30
     dt = 0.01
@@ -42,24 +42,22 @@ import typing
 from dataclasses import dataclass
 
 from ..simulation.config import DEFAULT_DT, ConfigError, SimulationConfig
-from ..simulation.config import IDENTITY_OPTIONAL as _IDENTITY_OPTIONAL
+from ..simulation.fields import FIELD, SWEEP_OWNED_FIELDS, label, thermal_energy
+from ..simulation.fields import IDENTITY_OPTIONAL as _IDENTITY_OPTIONAL
+from ..simulation.fields import SWEEP_AXES as AXIS_FIELDS
 from ..simulation.scenes import SCENES
+from .runner import DEFAULT_CHECKPOINT_SECONDS
 
 logger = logging.getLogger(__name__)
 
-#: Keys of [sweep] that span the product, and the scalar ones.
-SWEEP_AXES = ("scenes", "B", "d", "pin_separation", "seeds", "perturbations", "kT", "Pe",
-              "filaments", "radius")
+#: Keys of [sweep] that span the product (``fields.SWEEP_AXES``: the key -> the field it sets;
+#: the fields of one scene, ``scenes.Scene.fields``, are ignored for the others, like ``d``
+#: for one filament), and the scalar ones. [run] may not set ``SWEEP_OWNED_FIELDS``.
+SWEEP_AXES = tuple(AXIS_FIELDS)
 #: The two spellings of the thermal axis: ``kT`` (F_e L) or the Peclet number ``Pe = 1/kT``.
-THERMAL_AXES = ("kT", "Pe")
-#: Axes of scene ``cloud`` only: ignored for the other scenes, like ``d`` for one filament.
-CLOUD_AXES = ("filaments", "radius")
+THERMAL_AXES = FIELD["kT"].axis
 SWEEP_SCALARS = ("t_end",)
-#: Config fields the [sweep] table owns; [run] may not set them.
-SWEEP_OWNED_FIELDS = ("scene", "B", "d", "pin_separation", "t_end", "seed", "filaments",
-                      "radius")
 CHECKPOINT_KEYS = ("every", "every_steps")
-DEFAULT_CHECKPOINT_SECONDS = 60.0
 #: Allowed wall-clock checkpoint intervals, seconds (one day at most).
 MIN_CHECKPOINT_SECONDS, MAX_CHECKPOINT_SECONDS = 0.1, 86400.0
 MAX_TASKS = 100_000
@@ -81,8 +79,8 @@ integrator = "implicit"     # adaptive steps at the default rtol = 1e-4
 output_interval = 0.1        # tau_c
 
 [checkpoint]
-every = "60s"
-"""
+every = "%gs"
+""" % DEFAULT_CHECKPOINT_SECONDS
 
 
 class SweepError(ValueError):
@@ -104,24 +102,8 @@ class Task:
 
     @property
     def label(self) -> str:
-        """Human-readable parameters, e.g. ``III-B100-d0.5``."""
-        c = self.config
-        text = f"{c.scene}-B{c.B:g}"
-        if c.d is not None:
-            text += f"-d{c.d:g}"
-        if c.pin_separation:
-            text += "-pinned"
-        if c.perturbation:
-            text += f"-p{c.perturbation:g}"
-        if c.kT:
-            text += f"-Pe{1.0 / c.kT:g}"
-        if c.filaments is not None:
-            text += f"-M{c.filaments}"
-        if c.radius is not None:
-            text += f"-R{c.radius:g}"
-        if c.seed or c.perturbation or c.kT:
-            text += f"-s{c.seed}"
-        return text
+        """Human-readable parameters, e.g. ``III-B100-d0.5`` (``fields.label``)."""
+        return label(self.config)
 
     @property
     def name(self) -> str:
@@ -268,33 +250,25 @@ def build_sweep(spec: dict, source: str, text: str) -> Sweep:
     axes = [_scene_axes(source, scene, sweep, run_fields, overrides.get(scene, {}))
             for scene in scenes]
     # count before building anything: a range table can describe any number of values
-    count = sum(len(B) * len(d) * len(pins) * len(seeds) * len(perts) * len(kTs) * len(Ms)
-                * len(Rs) for _, _, _, B, d, pins, _, seeds, perts, kTs, Ms, Rs in axes)
+    count = sum(math.prod(len(values) for values in one.axes.values()) for one in axes)
     if count > MAX_TASKS:
         raise SweepError(source, "sweep", f"describes {count} tasks, more than {MAX_TASKS}: "
                                           f"split the sweep")
     tasks = {}
-    for (scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs, Ms,
-         Rs) in axes:
-        for B, d, pin, seed, pert, kT, M, R in itertools.product(B_values, d_values, pins, seeds,
-                                                                 perts, kTs, Ms, Rs):
-            values = dict(local_run, scene=scene, B=B, d=d, pin_separation=pin, t_end=t_end,
-                          seed=seed)
-            if pert is not None:
-                values["perturbation"] = pert
-            if kT is not None:
-                # a value of the thermal axis that draws no random number (kT = 0, Pe = inf,
-                # unperturbed, not a cloud, whose placement is random): the deterministic run,
-                # once (at the first seed), not per seed
-                if kT == 0.0 and not values.get("perturbation") and scene != "cloud" \
-                        and seed != seeds[0]:
-                    continue
-                values["kT"] = kT
-            if M is not None:
-                values["filaments"] = M
-            if R is not None:
-                values["radius"] = R
-            config = _validated(source, origin, values)
+    for one in axes:
+        first_seed = one.axes["seed"][0]
+        for point in itertools.product(*one.axes.values()):
+            point = dict(zip(one.axes, point))
+            values = dict(one.run, scene=one.scene, t_end=one.t_end)
+            # an axis left unset ([None]) leaves the field to [run] or its default
+            values.update({name: value for name, value in point.items() if value is not None})
+            # a value of the thermal axis that draws no random number (kT = 0, Pe = inf,
+            # unperturbed, a scene whose start is not random): the deterministic run, once
+            # (at the first seed), not per seed
+            if point["kT"] == 0.0 and not values.get("perturbation") \
+                    and not SCENES[one.scene].random_start and point["seed"] != first_seed:
+                continue
+            config = _validated(source, one.origin, values)
             task = Task(config, task_identity(config), estimated_cost(config))
             tasks.setdefault(task.task_id, task)  # repeated values give one task
     if not tasks:
@@ -336,13 +310,15 @@ def _tables(source, spec):
 
 
 def _scene_axes(source, scene, sweep, run_fields, override):
-    """One scene's ``(scene, origin, run fields, B values, d values, pins, t_end, seeds,
-    perturbations, kT values)`` (``perturbations``, ``kT values`` ``[None]`` when the axis is
-    not given: ``[run]``'s).
+    """One scene's ``SceneAxes``: its ``axes`` map each field of the product (``B``, ``d``,
+    ``pin_separation``, ``seed``, ``perturbation``, ``kT`` and the fields of scenes,
+    ``filaments``, ``radius``) to its values, ``[None]`` when not given (``[run]``'s value
+    or the default).
 
     ``origin`` maps each field to the dotted key it came from (for error messages). ``d`` and
-    ``pin_separation`` of ``[sweep]`` are ignored for one-filament scenes (one sweep serves all
-    scenes); set in a one-filament scene's own override they are a mistake.
+    ``pin_separation`` of ``[sweep]`` are ignored for one-filament scenes, the axes of another
+    scene's fields likewise (one sweep serves all scenes); set in that scene's own override
+    they are a mistake.
     """
     local, local_run = dict(sweep), dict(run_fields)
     origin = {key: f"sweep.{key}" for key in sweep}
@@ -355,8 +331,9 @@ def _scene_axes(source, scene, sweep, run_fields, override):
         if key in ("d", "pin_separation") and not two_filaments:
             raise SweepError(source, prefix, f"scene {scene!r} has one filament: it takes no "
                                              f"{key}")
-        if key in CLOUD_AXES and scene != "cloud":
-            raise SweepError(source, prefix, f"{key} is for scene 'cloud' only")
+        owner = _owner(AXIS_FIELDS.get(key))
+        if owner not in (None, scene):
+            raise SweepError(source, prefix, f"{key} is for scene {owner!r} only")
         if key in SWEEP_AXES[1:] + SWEEP_SCALARS:
             local[key] = value
         else:
@@ -383,14 +360,34 @@ def _scene_axes(source, scene, sweep, run_fields, override):
     else:
         perts = [None]
     kTs = _thermal_axis(source, scene, sweep, override, local, local_run)
-    Ms, Rs = [None], [None]
-    if scene == "cloud":
-        if "filaments" in local:
-            Ms = _integers(source, origin["filaments"], local["filaments"])
-        if "radius" in local:
-            Rs = list(dict.fromkeys(_values(source, origin["radius"], local["radius"])))
-    return (scene, origin, local_run, B_values, d_values, pins, t_end, seeds, perts, kTs,
-            Ms, Rs)
+    axes = {"B": B_values, "d": d_values, "pin_separation": pins, "seed": seeds,
+            "perturbation": perts, "kT": kTs}
+    for name in SCENES[scene].fields:  # the axes of this scene's own fields
+        key = FIELD[name].axis[0] if FIELD[name].axis else None
+        values = [None]
+        if key in local and FIELD[name].type == int | None:
+            values = _integers(source, origin[key], local[key])
+        elif key in local:
+            values = list(dict.fromkeys(_values(source, origin[key], local[key])))
+        axes[name] = values
+    return SceneAxes(scene, origin, local_run, t_end, axes)
+
+
+def _owner(name):
+    """The scene whose own field ``name`` is (``scenes.Scene.fields``), or ``None``."""
+    return next((scene.name for scene in SCENES.values() if name in scene.fields), None)
+
+
+@dataclass(frozen=True)
+class SceneAxes:
+    """One scene's part of the product: its ``[run]`` fields, ``t_end`` and ``axes`` (field ->
+    values, in the order the product runs over them)."""
+
+    scene: str
+    origin: dict
+    run: dict
+    t_end: float
+    axes: dict
 
 
 def _thermal_axis(source, scene, sweep, override, local, local_run):
@@ -417,7 +414,7 @@ def _thermal_axis(source, scene, sweep, override, local, local_run):
                 raise SweepError(source, f"{where(key)}[{i}]" if isinstance(local[key], list)
                                  else where(key), f"must be >= 0 (F_e L), got {value!r}")
         return list(dict.fromkeys(values))
-    return list(dict.fromkeys(0.0 if math.isinf(pe) else 1.0 / pe
+    return list(dict.fromkeys(thermal_energy(pe)
                               for pe in _peclets(source, where(key), local[key])))
 
 
@@ -633,7 +630,7 @@ def _validated(source, origin, values):
         key = origin.get(error.field, error.field)
         if error.field == "output_interval" and "output_interval" not in origin:
             key = origin.get("dt", "run.output_interval")
-        reason = str(error).split(": ", 1)[-1]
+        reason = error.message
         label = values["scene"] + f" B={values['B']:g}" + (
             f" d={values['d']:g}" if values.get("d") is not None else "")
         raise SweepError(source, key, f"{reason} (task {label})") from None
