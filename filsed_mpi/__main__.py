@@ -236,9 +236,11 @@ def simulate(args) -> int:
     from .simulation.solver import Simulation
     from .store.runfile import run_summary, write_run
 
+    from .store.initial import with_initial
+
     config = _config_from_args(args)
     try:
-        simulation = Simulation(config)
+        simulation = Simulation(with_initial(config))
     except ConfigError as error:
         return _config_error("simulate", error)
     if args.out is not None:

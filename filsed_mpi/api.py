@@ -28,6 +28,7 @@ from .simulation.solver import Simulation
 from .store.runfile import (read_final_positions, read_series, read_trajectory,
                             run_file_image, run_summary)
 from .store.atomic import write_bytes
+from .store.initial import with_initial
 
 __all__ = ["simulate", "SimulationResult", "ProgressLine", "kernels_cached",
            "mdanalysis_universe"]
@@ -36,7 +37,7 @@ __all__ = ["simulate", "SimulationResult", "ProgressLine", "kernels_cached",
 def simulate(observer=None, **params) -> "SimulationResult":
     """Run one simulation of ``SimulationConfig(**params)``; ``observer`` (a callable or a list
     of them) is called at every sample. Raises ``ConfigError`` on bad parameters."""
-    simulation = Simulation(SimulationConfig(**params))
+    simulation = Simulation(with_initial(SimulationConfig(**params)))
     if observer is not None:
         simulation.observers.extend(observer if isinstance(observer, (list, tuple))
                                     else [observer])

@@ -17,6 +17,7 @@ from filsed_mpi.model.contacts import (closest_interfilament_pair, closest_nonbo
                                        steric_force_cells)
 from filsed_mpi.simulation.config import ConfigError, SimulationConfig
 from filsed_mpi.simulation.fields import IDENTITY_OPTIONAL
+from filsed_mpi.store.initial import with_initial
 from filsed_mpi.simulation.integrators.base import overdamped_velocity
 from filsed_mpi.simulation.observables import LEFT_FACTOR, measure
 from filsed_mpi.simulation.randomness import parameter_key
@@ -144,7 +145,8 @@ def test_initial_file_gives_the_same_start(tmp_path, suffix):
     else:
         with h5py.File(path, "w") as h5:
             h5["positions"] = beads
-    from_file = SimulationConfig(scene="cloud", initial=path, N=8, B=100.0).validate()
+    from_file = with_initial(SimulationConfig(scene="cloud", initial=path, N=8, B=100.0))
+    from_file.validate()
     s2, scene2, p2 = from_file.build()
     assert np.array_equal(p2, positions) and s2.n_fil == 12
     centres = beads.mean(axis=1)
@@ -186,7 +188,7 @@ def test_initial_refuses_missing_files_wrong_N_and_other_scenes(tmp_path):
                           (dict(initial=path, N=9), "initial"),
                           (dict(initial=path, filaments=5), "filaments")]:
         with pytest.raises(ConfigError) as caught:
-            SimulationConfig(scene="cloud", **{"N": 8, **fields}).validate()
+            with_initial(SimulationConfig(scene="cloud", **{"N": 8, **fields})).validate()
         assert caught.value.field == field
     with pytest.raises(ConfigError) as caught:
         SimulationConfig(scene="single", initial=path, N=8).validate()

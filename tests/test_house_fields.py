@@ -150,3 +150,17 @@ def test_scene_labels_and_peclet_come_from_one_place():
     assert registry.peclet(0.0) == float("inf") and registry.thermal_energy(float("inf")) == 0
     assert registry.peclet(registry.thermal_energy(100.0)) == 100.0
     assert config.thermal and not SimulationConfig().thermal
+
+
+def test_simulation_reads_no_file():
+    """Initial-positions files are read in ``store/initial.py``; ``simulation/`` gets arrays."""
+    readers = ("h5py", "np.load(", "open(", "os.path.isfile(")
+    folder = os.path.join(ROOT, "simulation")
+    found = []
+    for where, _, names in os.walk(folder):
+        for name in names:
+            if name.endswith(".py"):
+                text = open(os.path.join(where, name), encoding="utf-8").read()
+                found += [f"{name}: {r}" for r in readers if r in text]
+    print(f"file reads under simulation/: {len(found)} {found}")
+    assert found == []

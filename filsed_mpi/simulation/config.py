@@ -15,10 +15,10 @@ from dataclasses import asdict, dataclass, fields
 
 from .system import FilamentSystem
 from .scenes import (CLOUD_MAX_VOLUME_FRACTION, DEFAULT_CLOUD_RTOL, INITIAL_BOND_RTOL,  # noqa: F401
-                     INITIAL_DATASET, MAX_FILAMENTS, RADIUS_RANGE, SCENES, Scene)
+                     MAX_FILAMENTS, RADIUS_RANGE, SCENES, Scene)
 from .fields import (CONTACT_MODES, INTEGRATOR_NAMES, MAX_BEADS_PER_FILAMENT,  # noqa: F401
-                     REPULSION_MODES, SOLVERS, SUMMATIONS, TRAJECTORY_MODES, IDENTITY_OPTIONAL,
-                     config_fields, FIELDS)
+                     FIELDS, IDENTITY_OPTIONAL, REPULSION_MODES, SOLVERS, SUMMATIONS,
+                     TRAJECTORY_MODES, config_fields)
 from .validation import ConfigError, choice, in_range, is_number, positive
 
 #: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
@@ -52,7 +52,6 @@ MAX_STEPS = 1e9
 MAX_SAMPLES = 1e6
 
 
-
 @dataclass(frozen=True)
 class SimulationConfig(config_fields()):
     """One simulation: the fields of ``fields.FIELDS`` (lengths in ``L``, times in ``tau_c``,
@@ -76,6 +75,19 @@ class SimulationConfig(config_fields()):
     def thermal(self) -> bool:
         """Thermal noise (``kT > 0``): Brownian dynamics, docs/thermal.md."""
         return is_number(self.kT) and self.kT > 0
+
+    @property
+    def initial_positions(self):
+        """The beads ``(M, N, 3)`` in L of the ``initial`` file, once read (``store.initial``
+        hands them over, ``with_initial_positions``); ``None`` before."""
+        return self.__dict__.get("_initial_positions")
+
+    def with_initial_positions(self, beads) -> "SimulationConfig":
+        """This config holding ``beads``, its ``initial`` file's content: not a field, so its
+        identity, equality and ``as_dict`` stay those of the path."""
+        config = dataclasses.replace(self)
+        object.__setattr__(config, "_initial_positions", beads)
+        return config
 
     @property
     def scene_type(self) -> Scene:

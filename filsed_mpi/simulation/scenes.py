@@ -10,7 +10,7 @@ every two-filament scene the closest beads of different filaments start exactly 
 ``cloud`` (docs/clouds.md): ``M`` straight filaments in the ``x-y`` plane (perpendicular to the
 field) with random azimuth, centres uniform in a sphere of radius ``R``, no two beads of
 different filaments within contact ``2a`` (``cloud_positions``, rejection sampling); or the
-beads of a file (``SimulationConfig.initial``, ``read_initial``). Its ``Scene`` is made per
+beads of a file (``SimulationConfig.initial``, read by ``store.initial`` and handed over). Its ``Scene`` is made per
 config (``cloud_scene``): ``n_fil = M`` and ``radius`` (the initial radius, for ``n_left``).
 
 A scene owns its defaults, its validation and its start (``Scene``: ``defaults``, ``validate``,
@@ -236,23 +236,6 @@ def cloud_positions(M: int, N: int, L: float, R: float, rng) -> np.ndarray:
     return placed.reshape(M * N, 3)
 
 
-#: Dataset of an ``.h5`` initial-positions file (``SimulationConfig.initial``).
-INITIAL_DATASET = "positions"
-
-
-def read_initial(path: str) -> np.ndarray:
-    """Bead positions ``(M, N, 3)`` in L from an ``.npy`` file or the dataset
-    ``INITIAL_DATASET`` (``/positions``) of an ``.h5`` file (as float64)."""
-    if str(path).lower().endswith((".h5", ".hdf5")):
-        import h5py
-
-        with h5py.File(path, "r") as h5:
-            if INITIAL_DATASET not in h5:
-                raise KeyError(f"no dataset '/{INITIAL_DATASET}'")
-            return np.asarray(h5[INITIAL_DATASET][()], dtype=float)
-    return np.asarray(np.load(path, allow_pickle=False), dtype=float)
-
-
 @dataclass(frozen=True)
 class CloudScene(Scene):
     """Scene ``cloud`` (docs/clouds.md): ``filaments`` straight filaments placed at random in a
@@ -313,33 +296,30 @@ class CloudScene(Scene):
                                         f"filaments")
 
     def validate_initial(self, config) -> None:
-        import os
-
         path = config.initial
         if not isinstance(path, str) or not path:
             raise ConfigError("initial", f"must be the path of an .npy or .h5 file "
                                          f"(got {path!r})")
-        if not os.path.isfile(path):
-            raise ConfigError("initial", f"{path}: no such file")
-        try:
-            beads = read_initial(path)
-        except Exception as error:  # noqa: BLE001 (any unreadable file is the user's input)
-            raise ConfigError("initial", f"{path}: not readable as .npy or as .h5 with dataset "
-                                         f"/{INITIAL_DATASET} ({type(error).__name__}: "
-                                         f"{error})".replace("\n", " ")) from None
-        check_initial_positions(beads, config, path)
+        if config.initial_positions is None:
+            raise ConfigError("initial", f"{path}: its positions were not read (give the "
+                                         f"config to store.initial.with_initial)")
+        check_initial_positions(config.initial_positions, config, path)
 
     def filament_count(self, config) -> int:
         if config.filaments is not None:
             return int(config.filaments)
-        return int(read_initial(config.initial).shape[0]) if config.initial else 0
+        beads = config.initial_positions
+        return int(beads.shape[0]) if beads is not None else 0
 
     def start(self, config, rng_of):
         """The file's beads, or a random placement (``cloud_positions``) from the ``initial``
         stream (returned, so that a perturbation continues it)."""
         L = float(config.L)
         if config.initial is not None:
-            beads = read_initial(config.initial)
+            beads = config.initial_positions
+            if beads is None:
+                raise ConfigError("initial", f"{config.initial}: its positions were not read "
+                                             f"(give the config to store.initial.with_initial)")
             radius = config.radius
             if radius is None:
                 centres = beads.mean(axis=1)

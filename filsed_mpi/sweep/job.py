@@ -10,6 +10,7 @@ import logging
 from ..simulation.solver import Simulation
 from ..store.atomic import write_bytes, write_text
 from ..store.checkpoint import load_newest, remove_checkpoints, write_checkpoint
+from ..store.initial import with_initial
 from ..store.integrity import seal, strict_document
 from ..store.runfile import run_file_image, run_summary
 from ..store.sweepdir import SweepDirectory
@@ -36,13 +37,13 @@ class SimulationJob:
         state, used = load_newest(self._checkpoint, task.task_id, apply=self._restore)
         self.resumed_from = used
         if state is None:  # none, or none that restores (a refused one may have half-loaded)
-            self.simulation = Simulation(task.config)
+            self.simulation = Simulation(with_initial(task.config))
         else:
             logger.info("%s: continuing from %s at t = %.6g tau_c, step %d", task.name, used,
                         self.simulation.time, self.simulation.integrator.iteration)
 
     def _restore(self, state) -> None:
-        self.simulation = Simulation(self.task.config)
+        self.simulation = Simulation(with_initial(self.task.config))
         self.simulation.load_state(state)
 
     @property

@@ -46,6 +46,7 @@ from ..simulation.fields import FIELD, SWEEP_OWNED_FIELDS, label, thermal_energy
 from ..simulation.fields import IDENTITY_OPTIONAL as _IDENTITY_OPTIONAL
 from ..simulation.fields import SWEEP_AXES as AXIS_FIELDS
 from ..simulation.scenes import SCENES
+from ..store.initial import with_initial
 from .runner import DEFAULT_CHECKPOINT_SECONDS
 
 logger = logging.getLogger(__name__)
@@ -365,7 +366,7 @@ def _scene_axes(source, scene, sweep, run_fields, override):
     for name in SCENES[scene].fields:  # the axes of this scene's own fields
         key = FIELD[name].axis[0] if FIELD[name].axis else None
         values = [None]
-        if key in local and FIELD[name].type == int | None:
+        if key in local and int in (typing.get_args(FIELD[name].type) or (FIELD[name].type,)):
             values = _integers(source, origin[key], local[key])
         elif key in local:
             values = list(dict.fromkeys(_values(source, origin[key], local[key])))
@@ -625,7 +626,7 @@ def _names(types):
 
 def _validated(source, origin, values):
     try:
-        return SimulationConfig(**values).validate()
+        return with_initial(SimulationConfig(**values)).validate()
     except ConfigError as error:
         key = origin.get(error.field, error.field)
         if error.field == "output_interval" and "output_interval" not in origin:
