@@ -33,6 +33,9 @@ OLD_NUMERICS_FIELDS = ("integrator", "order", "dt", "rtol", "t_end", "output_int
                        "error_estimate", "trajectory", "solver", "summation", "repulsion")
 OLD_SWEEP_AXES = {"scenes", "B", "d", "pin_separation", "seeds", "perturbations", "kT", "Pe",
                   "filaments", "radius"}
+OLD_RANGES = {"B": (1e-6, 1e7), "L": (1e-6, 1e6), "gamma0": (1e-6, 1e6), "force": (1e-12, 1e12),
+              "bead_mass": (1e-15, 1e3), "t_end": (1e-9, 1e6), "steric_strength": (1e-3, 1e6),
+              "dt": (1e-12, 1e6), "output_interval": (1e-12, 1e6)}
 OLD_SWEEP_OWNED = {"scene", "B", "d", "pin_separation", "t_end", "seed", "filaments", "radius"}
 
 
@@ -78,6 +81,7 @@ def test_the_generated_tables_are_the_registry_and_the_old_tables():
     assert registry.IDENTITY_OPTIONAL == OLD_IDENTITY_OPTIONAL
     assert spec.IDENTITY_OPTIONAL == OLD_IDENTITY_OPTIONAL
     assert NUMERICS_FIELDS == OLD_NUMERICS_FIELDS
+    assert registry.RANGES == OLD_RANGES
     assert set(spec.SWEEP_AXES) == OLD_SWEEP_AXES
     assert set(spec.SWEEP_OWNED_FIELDS) == OLD_SWEEP_OWNED
     names = set(SimulationConfig.field_names())
@@ -85,7 +89,8 @@ def test_the_generated_tables_are_the_registry_and_the_old_tables():
     assert all(COLUMN_UNITS[name] == registry.unit_of(name) for name in names)
     generated = {"IDENTITY_OPTIONAL": registry.IDENTITY_OPTIONAL,
                  "NUMERICS_FIELDS": NUMERICS_FIELDS, "PARAMETER_UNITS": PARAMETER_UNITS,
-                 "COLUMN_UNITS": COLUMN_UNITS, "SWEEP_AXES": registry.SWEEP_AXES}
+                 "COLUMN_UNITS": COLUMN_UNITS, "SWEEP_AXES": registry.SWEEP_AXES,
+                 "RANGES": registry.RANGES}
     print("generated from the registry: " + ", ".join(f"{k} ({len(v)})"
                                                       for k, v in generated.items()))
 
@@ -164,3 +169,42 @@ def test_simulation_reads_no_file():
                 found += [f"{name}: {r}" for r in readers if r in text]
     print(f"file reads under simulation/: {len(found)} {found}")
     assert found == []
+
+
+def test_a_new_scene_is_a_registered_class():
+    """A scene brings its defaults, checks and start; the config names no scene."""
+    import numpy as np
+    import pytest
+
+    from filsed_mpi.simulation import scenes
+    from filsed_mpi.simulation.config import ConfigError
+
+    @dataclasses.dataclass(frozen=True)
+    class Column(scenes.Scene):
+        def defaults(self, config):
+            yield "contact", "repel"
+            yield "mobility", "rpy"
+            yield "repulsion", "explicit"
+
+        def validate(self, config):
+            if config.N > 20:
+                raise ConfigError("N", "a column takes at most 20 beads")
+
+        def start(self, config, rng_of):
+            beads = np.zeros((3 * config.N, 3))
+            beads[:, 0] = np.tile(np.linspace(-0.5, 0.5, config.N), 3)
+            beads[:, 2] = np.repeat([0.0, 1.0, 2.0], config.N)
+            return self, beads * config.L, None
+
+    scenes.register_scene(Column("column", 3, "three filaments one above the other", ("A",)))
+    try:
+        config = SimulationConfig(scene="column", N=10).validate()
+        assert (config.contact, config.mobility) == ("repel", "rpy")
+        system, scene, positions = config.build()
+        assert system.n_fil == 3 and positions.shape == (30, 3)
+        with pytest.raises(ConfigError, match="at most 20"):
+            SimulationConfig(scene="column", N=30).validate()
+        with pytest.raises(ConfigError, match="for scene 'cloud' only"):
+            SimulationConfig(scene="column", N=10, filaments=3).validate()
+    finally:
+        del scenes.SCENES["column"]

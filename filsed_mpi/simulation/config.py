@@ -17,8 +17,8 @@ from .system import FilamentSystem
 from .scenes import (CLOUD_MAX_VOLUME_FRACTION, DEFAULT_CLOUD_RTOL, INITIAL_BOND_RTOL,  # noqa: F401
                      MAX_FILAMENTS, RADIUS_RANGE, SCENES, Scene)
 from .fields import (CONTACT_MODES, INTEGRATOR_NAMES, MAX_BEADS_PER_FILAMENT,  # noqa: F401
-                     FIELDS, IDENTITY_OPTIONAL, REPULSION_MODES, SOLVERS, SUMMATIONS,
-                     TRAJECTORY_MODES, config_fields)
+                     FIELD, FIELDS, IDENTITY_OPTIONAL, RANGES, REPULSION_MODES, SOLVERS,
+                     SUMMATIONS, TRAJECTORY_MODES, config_fields)
 from .validation import ConfigError, choice, in_range, is_number, positive
 
 #: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
@@ -37,16 +37,6 @@ DEFAULT_DT = {"implicit": 0.01, "inertial": 1e-6, "explicit": 1e-7}
 DEFAULT_RTOL = 1e-4
 
 
-#: Working ranges of the physical parameters (units of docs/model.md §3). Outside them the
-#: arithmetic breaks before the physics does: below B = 1e-6 the bending modes are stiffer than
-#: double precision resolves at N = 30 (measured: A(B) = 9.77e-4 B holds at rtol 1e-4 down to
-#: B = 1e-3; from B = 1e-4 the run ends ``inaccurate`` by its own error estimate), a length or
-#: friction of 1e-300 or 1e300 overflows the derived units.
-RANGES = {"B": (1e-6, 1e7), "L": (1e-6, 1e6), "gamma0": (1e-6, 1e6), "force": (1e-12, 1e12),
-          "bead_mass": (1e-15, 1e3), "t_end": (1e-9, 1e6), "steric_strength": (1e-3, 1e6),
-          "dt": (1e-12, 1e6), "output_interval": (1e-12, 1e6)}
-RANGE_REASONS = {"B": "; for B < 1e-3 the result is at round-off (runs end 'inaccurate' "
-                      "below about 1e-4)"}
 #: Most fixed steps one run may take (t_end / dt), and most samples it may store.
 MAX_STEPS = 1e9
 MAX_SAMPLES = 1e6
@@ -212,7 +202,7 @@ class SimulationConfig(config_fields()):
         for name, (low, high) in RANGES.items():
             value = getattr(self, name)
             if value is not None:
-                in_range(name, value, low, high, RANGE_REASONS.get(name, ""))
+                in_range(name, value, low, high, FIELD[name].range_reason)
 
     def _validate_stepping(self) -> None:
         if self.dt is not None:

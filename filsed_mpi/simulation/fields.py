@@ -166,9 +166,11 @@ def _scene_names():
 class Field:
     """One config field (module docstring).
 
-    ``group``: the ``simulate`` option group (``"system"``, ``"numerics"``, ``"output"``) or
-    ``None`` (no option). ``choices``: a tuple, or a function giving one (the scenes, registered
-    after this module). ``cli_choices``: the option's choices where they differ (``order``).
+    ``range``: ``(low, high)`` of a number > 0 (``config.validate()``; ``range_reason`` ends
+    its message). ``group``: the ``simulate`` option group (``"system"``, ``"numerics"``,
+    ``"output"``) or ``None`` (no option). ``choices``: a tuple, or a function giving one
+    (the scenes, registered after this module). ``cli_choices``: the option's choices where
+    they differ (``order``).
     ``axis``: the ``[sweep]`` keys of its axis; ``sweep_only``: ``[run]`` may not set it.
     ``label``: ``format(value, config)`` of its part of a task's label (``""``: none);
     ``label_last`` puts it at the end (the seed).
@@ -182,6 +184,8 @@ class Field:
     group: str | None = "system"
     numerics: bool = False
     choices: object = None
+    range: tuple | None = None
+    range_reason: str = ""
     cli_choices: tuple | None = None
     metavar: str | None = None
     identity: object = ALWAYS
@@ -222,16 +226,18 @@ FIELDS = (
     Field("B", float, 100.0, "1",
           "flexibility F_e L^2/kappa, in [1e-6, 1e7]; reliable for B >= 1e-3 at the default "
           "rtol (below, the result is at round-off and the run ends 'inaccurate' by its own "
-          "error estimate)", axis=("B",), sweep_only=True, label=_given("-B{:g}")),
+          "error estimate)", axis=("B",), sweep_only=True, label=_given("-B{:g}"),
+          range=(1e-6, 1e7), range_reason="; for B < 1e-3 the result is at round-off (runs end "
+                                           "'inaccurate' below about 1e-4)"),
     Field("d", float | None, None, "L",
           "distance of the closest beads of the two filaments at t=0, in L; > 2a = L/(N-1); "
           "two-filament scenes only", axis=("d",), sweep_only=True, label=_given("-d{:g}")),
     Field("N", int, 30, "1", "beads per filament, 3..1000"),
-    Field("L", float, 1.0, "sim", "contour length, > 0"),
-    Field("gamma0", float, 5.0, "sim", "bead friction 6 pi eta a, > 0"),
+    Field("L", float, 1.0, "sim", "contour length, > 0", range=(1e-6, 1e6)),
+    Field("gamma0", float, 5.0, "sim", "bead friction 6 pi eta a, > 0", range=(1e-6, 1e6)),
     Field("force", float | None, None, "sim",
           "total force F_e on one filament, > 0; only sets the clock (unset: the F_e that makes "
-          "tau_c one time unit)"),
+          "tau_c one time unit)", range=(1e-12, 1e12)),
     Field("mobility", str | None, None, "1",
           "hydrodynamic interaction (docs/model.md §2); unset: oseen (the paper's), rpy for "
           "scene cloud (touching beads)", choices=tuple(MOBILITY_KINDS)),
@@ -249,17 +255,18 @@ FIELDS = (
           "0)", group="numerics", numerics=True, cli_choices=(1, 2), identity=2),
     Field("dt", float | None, None, "tau_c",
           "fixed time step in tau_c, > 0 (unset: adaptive for implicit, 1e-06 for inertial, "
-          "1e-07 for explicit)", group="numerics", numerics=True),
+          "1e-07 for explicit)", group="numerics", numerics=True, range=(1e-12, 1e6)),
     Field("rtol", float | None, None, "1",
           "local error tolerance of the adaptive implicit scheme, in [1e-10, 0.1] (unset: "
           "0.0001, 1e-3 for scene cloud); not with --dt", group="numerics", numerics=True),
     Field("t_end", float, 1.0, "tau_c", "simulated time in tau_c, > 0", numerics=True,
-          sweep_only=True),
+          sweep_only=True, range=(1e-9, 1e6)),
     Field("output_interval", float | None, None, "tau_c",
           "sampling interval in tau_c, in [dt, t_end] (unset: t_end/100)", group="numerics",
-          numerics=True),
+          numerics=True, range=(1e-12, 1e6)),
     Field("bead_mass", float | None, None, "sim",
-          "bead mass of the inertial scheme, > 0 (unset: pi/(2 N^3))", group="numerics"),
+          "bead mass of the inertial scheme, > 0 (unset: pi/(2 N^3))", group="numerics",
+          range=(1e-15, 1e3)),
     Field("contact", str | None, None, "1",
           "stop: first contact of beads ends the run as collide; repel: steric repulsion "
           "between non-bonded beads, the run goes on; ignore: phantom beads (ideal chains in "
@@ -267,7 +274,7 @@ FIELDS = (
           choices=CONTACT_MODES),
     Field("steric_strength", float, 100.0, "1",
           "stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one bead's weight "
-          "overlaps two beads by 1%% of a radius)"),
+          "overlaps two beads by 1%% of a radius)", range=(1e-3, 1e6)),
     Field("error_estimate", bool, True, "1", group=None, numerics=True),
     Field("trajectory", str, "every", "1",
           "bead positions kept in the run file's H5MD trajectory: at every sample, the final "
@@ -331,6 +338,12 @@ NUMERICS_FIELDS = tuple(f.name for f in FIELDS if f.numerics)
 FIELD_UNITS = {f.name: f.unit for f in FIELDS}
 #: ``[sweep]`` axis key -> the field it sets (``Pe`` sets ``kT``).
 SWEEP_AXES = {key: f.name for f in FIELDS for key in f.axis}
+#: Working ranges of the numbers > 0 (units of docs/model.md §3; ``config.validate()``).
+#: Outside them the arithmetic breaks before the physics does: below B = 1e-6 the bending
+#: modes are stiffer than double precision resolves at N = 30 (measured: A(B) = 9.77e-4 B
+#: holds at rtol 1e-4 down to B = 1e-3; from B = 1e-4 the run ends ``inaccurate`` by its own
+#: error estimate), a length or friction of 1e-300 or 1e300 overflows the derived units.
+RANGES = {f.name: f.range for f in FIELDS if f.range is not None}
 #: Fields that only ``[sweep]`` sets (``[run]`` may not).
 SWEEP_OWNED_FIELDS = tuple(f.name for f in FIELDS if f.sweep_only)
 
