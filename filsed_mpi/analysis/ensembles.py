@@ -51,7 +51,7 @@ import numpy as np
 from scipy import stats
 
 from ..simulation.config import SimulationConfig
-from ..simulation.fields import IDENTITY_OPTIONAL
+from ..simulation.fields import IDENTITY_OPTIONAL, peclet, unit_of  # noqa: F401 (peclet re-exported)
 from ..simulation.observables import UNITS
 from ..store.runfile import read_final_positions
 from . import phases
@@ -85,17 +85,12 @@ PHASE_COLUMNS = ("d", "B", "kT", "Pe", "perturbation", "mobility", "N", "t_end",
 #: Units of the columns of ``ensembles.csv`` and ``phase_probabilities.csv`` (sidecars
 #: ``*.units.csv``); ``mean``, ``std``, ``ci95_*``, ``in_run_error``, ``deterministic`` are in
 #: the row's ``unit``.
-TABLE_UNITS = dict({"B": "1", "d": "L", "perturbation": "L", "kT": "F_e L", "Pe": "1",
-                    "dt": "tau_c",
-                    "t_end": "tau_c", "N": "1", "members": "1", "usable": "1", "failed": "1",
+TABLE_UNITS = dict({name: unit_of(name) for name in ("B", "d", "perturbation", "kT", "dt",
+                                                   "t_end", "N")},
+                   **{"Pe": "1", "members": "1", "usable": "1", "failed": "1",
                     "count": "1", "p_together": "1", "p_together_lo": "1",
                     "p_together_hi": "1"},
                    **{f"n_{p}": "1" for p in PHASES}, **{f"p_{p}": "1" for p in PHASES})
-
-
-def peclet(kT):
-    """``Pe = 1/kT`` (``inf`` for ``kT = 0`` or a row without the field)."""
-    return math.inf if not kT else 1.0 / float(kT)
 
 
 def quantity_unit(name):

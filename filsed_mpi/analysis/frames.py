@@ -21,6 +21,7 @@ import numpy as np
 
 from ..simulation.config import SimulationConfig
 from ..store import runfile
+from ..store.initial import with_initial
 
 #: Config fields whose unset value (None) the run file stores as the string "none".
 _NONE_FIELDS = ("d", "force", "dt", "rtol", "output_interval", "bead_mass")
@@ -68,7 +69,7 @@ def start_frame(parameters) -> np.ndarray:
     """The bead positions ``(beads, 3)`` in L at ``t = 0`` of a run with these parameters."""
     fields = SimulationConfig.field_names()
     config = SimulationConfig(**{k: v for k, v in parameters.items() if k in fields})
-    positions = config.build()[2]
+    positions = with_initial(config).build()[2]
     return np.asarray(positions, dtype=float) / float(config.L)
 
 

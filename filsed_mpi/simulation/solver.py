@@ -337,7 +337,7 @@ class Simulation:
     def thermal(self) -> bool:
         """A thermal run (``kT > 0`` or ``no_field``): it has the equilibrium results of
         ``thermal_summary``."""
-        return self.config.kT > 0.0 or self.config.no_field
+        return self.config.thermal or self.config.no_field
 
     def thermal_summary(self) -> dict:
         """Time averages over the second half with their statistical errors and time-step

@@ -10,6 +10,8 @@ error of those means over seeds. Then the total CPU time of the tasks.
 import math
 from collections import defaultdict
 
+from ..simulation.fields import peclet
+
 
 def _mean_se(values):
     values = [v for v in values if v is not None and math.isfinite(v)]
@@ -27,8 +29,7 @@ def summarise(summaries) -> str:
     groups = defaultdict(list)
     for summary in summaries:
         p = summary["parameters"]
-        kT = p.get("kT") or 0.0
-        groups[(1.0 / kT if kT > 0 else math.inf, p["B"])].append(summary)
+        groups[(peclet(p.get("kT") or 0.0), p["B"])].append(summary)
     lines = ["Pe B members failed wall_s_per_task split_fraction "
              "tangent_correlation_bias (1) R_ee_bias (L)"]
     total = 0.0
