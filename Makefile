@@ -75,7 +75,7 @@ convergence: install
 
 # Parallel efficiency 1 vs 2 ranks and checkpoint overhead (jobs/BENCHMARKS.md), a few minutes.
 bench-runner: install
-	$(PY) jobs/bench_runner.py
+	$(PY) -m filsed_mpi bench --mode runner
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -133,16 +133,23 @@ def _stability_options(p):
     p.add_argument("--out", default="stability/stability.csv", help="CSV table to write")
 
 
+#: What ``bench --mode`` measures, and the implicit steps ``--mode krylov`` can time.
+BENCH_MODES = ("all", "krylov", "products", "runner")
+KRYLOV_BENCH_SOLVERS = ("dense", "krylov", "krylov-fmm")
+
+
 def _bench_options(p):
     p.add_argument("--out", default=None,
                    help="JSON file of the results (default bench/bench.json; --mode krylov "
-                        "bench/krylov.json; --mode products bench/products.json)")
-    p.add_argument("--mode", default="all", choices=("all", "krylov", "products"),
+                        "bench/krylov.json; --mode products bench/products.json; --mode "
+                        "runner bench/runner.json)")
+    p.add_argument("--mode", default="all", choices=BENCH_MODES,
                    help="all: the benchmarks of docs/numerics.md 'Performance'; krylov: dense "
                         "vs Krylov implicit step against the bead count (docs/numerics.md "
                         "'Many filaments: the Krylov step'); products: the mobility products, "
                         "direct and FMM, against the bead count (docs/numerics.md 'Fast mobility "
-                        "products')")
+                        "products'); runner: the sweep runner's parallel efficiency and "
+                        "checkpoint overhead (jobs/BENCHMARKS.md)")
     p.add_argument("--products", action="store_true",
                    help="the same as --mode products")
     p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
@@ -152,6 +159,14 @@ def _bench_options(p):
     p.add_argument("--rtol", type=float, default=1e-3,
                    help="step tolerance of --mode krylov (sets the GMRES tolerance, rtol/100); "
                         "default 1e-3")
+    p.add_argument("--solvers", nargs="+", default=["dense", "krylov"],
+                   choices=KRYLOV_BENCH_SOLVERS,
+                   help="--mode krylov: the implicit steps to time (krylov-fmm: the Krylov step "
+                        "on FMM products, the optional fmm3dpy)")
+    p.add_argument("--sweep", default="jobs/bench.toml", metavar="FILE",
+                   help="--mode runner: the sweep file it runs on 1 and 2 ranks")
+    p.add_argument("--repeats", type=int, default=2,
+                   help="--mode runner: interleaved repeats, best of each")
 
 
 def _thermal_options(p):
@@ -368,6 +383,21 @@ def bench(args) -> int:
         run_products(out_path=out, sizes=args.sizes)
         print(f"wrote {out}")
         return 0
+    if mode == "runner":
+        from .tools.runner_bench import runner_benchmark
+
+        if not os.path.isfile(args.sweep):
+            return _error("bench", f"--sweep: {args.sweep}: no such file")
+        if args.repeats < 1:
+            return _error("bench", f"--repeats: must be >= 1 (got {args.repeats})")
+        result = runner_benchmark(args.sweep, repeats=args.repeats)
+        out = args.out or "bench/runner.json"
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        with open(out, "w") as handle:
+            json.dump(result, handle, indent=1)
+        print(json.dumps(result, indent=1))
+        print(f"wrote {out}")
+        return 0
     from .tools.bench import KRYLOV_SIZES, krylov_scaling, run_all
 
     if mode == "krylov":
@@ -376,7 +406,7 @@ def bench(args) -> int:
             return _error("bench", "--sizes: bead counts must be multiples of 30, >= 60")
         if not 1e-10 <= args.rtol <= 0.1:
             return _error("bench", f"--rtol: must be in [1e-10, 0.1] (got {args.rtol:g})")
-        results = krylov_scaling(sizes, rtol=args.rtol)
+        results = krylov_scaling(sizes, rtol=args.rtol, solvers=tuple(args.solvers))
         out = args.out or "bench/krylov.json"
         os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
         with open(out, "w") as handle:

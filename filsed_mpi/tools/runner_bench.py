@@ -1,15 +1,14 @@
-"""Benchmarks of the sweep runner (``make bench-runner``; results in jobs/BENCHMARKS.md).
+"""Benchmarks of the sweep runner (``bench --mode runner``, ``make bench-runner``; results in
+jobs/BENCHMARKS.md). It runs ``python -m filsed_mpi run`` in subprocesses (under ``mpirun`` for
+2 ranks) and reads their logs and tables: it imports nothing of the runner.
 
-1. Parallel efficiency: jobs/bench.toml (20 tasks) on 1 and on 2 ranks, wall time of the whole
-   ``mpirun`` (start-up and gather included): E = T1 / (2 T2).
+1. Parallel efficiency: a sweep file (jobs/bench.toml, 20 tasks) on 1 and on 2 ranks, wall time
+   of the whole ``mpirun`` (start-up and gather included): E = T1 / (2 T2).
 2. Checkpoint overhead: the same sweep serially with a checkpoint every second; the per-rank
    logs give the time spent writing checkpoints, which scales to the default 60 s interval.
 3. Per-task costs (from the results table), for the scaling estimates.
-
-Usage: python jobs/bench_runner.py [WORKDIR]  (default: a temporary directory)
 """
 import csv
-import json
 import os
 import re
 import subprocess
@@ -18,7 +17,6 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
 PYTHON = sys.executable
 
 
@@ -52,12 +50,14 @@ def task_seconds(out):
         return [float(row["wall_time_s"]) for row in csv.DictReader(handle)]
 
 
-def main():
-    workdir = Path(sys.argv[1] if len(sys.argv) > 1 else tempfile.mkdtemp(prefix="bench-"))
-    repeats = int(os.environ.get("REPEATS", "2"))
+def runner_benchmark(sweep, workdir=None, repeats=2) -> dict:
+    """The three measurements of the module docstring for the sweep file ``sweep`` (the
+    project's is ``jobs/bench.toml``), in ``workdir`` (None: a new temporary directory),
+    best of ``repeats`` interleaved repeats."""
+    workdir = Path(workdir or tempfile.mkdtemp(prefix="bench-"))
     workdir.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
-    sweep = HERE / "bench.toml"
+    sweep = Path(sweep).resolve()
     frequent = workdir / "bench-ckpt1s.toml"
     frequent.write_text(sweep.read_text().replace('every = "60s"', 'every = "1s"'))
     runs = {"r1": [], "r2": [], "c1": []}
@@ -91,8 +91,4 @@ def main():
         "T_ckpt_every_1s_s": round(tc, 2),
         "all_runs_s": {key: [round(t, 2) for t, _ in value] for key, value in runs.items()},
     }
-    print(json.dumps(result, indent=1))
-
-
-if __name__ == "__main__":
-    main()
+    return result
