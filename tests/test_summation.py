@@ -72,6 +72,52 @@ def test_direct_sum_does_not_depend_on_the_thread_count():
     assert all(np.array_equal(results[0], r) for r in results)
 
 
+_CACHE_PROBE = """
+import hashlib
+import numpy as np
+from filsed_mpi.model.mobility import OSEEN, RPY
+from filsed_mpi.model.summation import direct_product
+from filsed_mpi.tools.bench import cloud_beads
+positions, a = cloud_beads(10, 30, 1.0, 0, jitter=0.02)
+forces = np.random.default_rng(1).normal(size=positions.shape)
+r = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+print('OVERLAPS', (np.sum(r < 2.0 * a) - len(r)) // 2)
+for kind in (RPY, OSEEN):
+    out = np.empty_like(forces)
+    direct_product(positions, forces, 5.0, float(a), kind, out)
+    print('HASH', kind, hashlib.sha256(out.tobytes()).hexdigest())
+print('CACHE', sum(direct_product.stats.cache_hits.values()),
+      sum(direct_product.stats.cache_misses.values()))
+"""
+
+
+def test_direct_sum_is_bitwise_the_same_compiled_here_or_loaded_from_the_cache(tmp_path):
+    """A process that compiles ``direct_product`` (empty numba cache) and one that loads it
+    from the cache give the same bits, RPY overlaps included: a restart resumes bitwise on a
+    node with another cache state. (Numba optimises the parfor body twice, once in its own
+    library, which the compiling process runs, and again inside the caller's module, which is
+    what the cache stores; fastmath code whose second optimisation folds further differed.)"""
+    import os
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    runs = []
+    for _ in ("cold", "warm"):
+        result = subprocess.run([sys.executable, "-c", _CACHE_PROBE], capture_output=True,
+                                text=True, timeout=300, env=env)
+        assert result.returncode == 0, result.stderr
+        runs.append({" ".join(words[:-1]) if words[0] == "HASH" else words[0]:
+                     words[-1] if words[0] == "HASH" else words[1:]
+                     for words in map(str.split, result.stdout.splitlines())})
+    cold, warm = runs
+    assert int(cold["OVERLAPS"][0]) > 100  # the RPY overlap branch is exercised
+    # (cache hits, misses): the first process compiled, the second loaded
+    assert cold["CACHE"] == ["0", "1"] and warm["CACHE"] == ["1", "0"]
+    for kind in (RPY, OSEEN):
+        assert cold[f"HASH {kind}"] == warm[f"HASH {kind}"], kind
+
+
 def test_cell_list_finds_exactly_the_pairs_closer_than_the_cutoff():
     rng = np.random.default_rng(3)
     positions = rng.uniform(-1.0, 1.0, size=(700, 3))

@@ -124,16 +124,25 @@ def _rpy_overlap_d(r, gamma0, a):
 
 
 @njit(cache=True, inline="always")
-def _pair_scalars(r2, gamma0, a, kind):
+def _pair_scalars(r2, gamma0, a, kind, overlap_slope):
     """``(c_identity, c_dd)`` of the pair block ``c_identity I + c_dd d d^T`` (``d`` the
-    separation vector, not unit: ``c_dd = c_dyad / r^2`` of model/mobility.py)."""
+    separation vector, not unit: ``c_dd = c_dyad / r^2`` of model/mobility.py).
+
+    ``overlap_slope = 9 / (32 a)``, computed once by the caller (``direct_product``) and
+    passed in as a value: the overlap identity coefficient is then ``(1 - r overlap_slope) /
+    gamma0`` (``mobility.rpy_overlap_identity``) in a form that LLVM's fastmath rewriting leaves
+    alone. Written ``9 r / (32 a)`` inside the loop, one optimisation gave ``(0.28125 r)
+    (1 / a)`` and a second one over the same code ``r (0.28125 / a)``, and numba optimises the
+    parfor body twice: the process that compiles runs the first, the on-disk cache holds the
+    second (different bits for overlapping pairs cold and cached, tests/test_summation.py)."""
     if kind == OSEEN:
         inv_r = 1.0 / np.sqrt(r2)
         c = 0.75 * a / gamma0 * inv_r
         return c, c * inv_r * inv_r
     if r2 >= 4.0 * a * a:
         return _rpy_far_d(1.0 / np.sqrt(r2), gamma0, a)
-    return _rpy_overlap_d(np.sqrt(r2), gamma0, a)
+    r = np.sqrt(r2)
+    return (1.0 - r * overlap_slope) / gamma0, (3.0 / (32.0 * a * r)) / gamma0
 
 
 #: Floating-point licences of the direct sum: reassociation and contraction let LLVM vectorise
@@ -145,8 +154,8 @@ _SUM_MATH = {"reassoc", "contract", "nsz", "arcp"}
 @njit(cache=True, inline="always", fastmath=_SUM_MATH)
 def _sum_over(i, x, y, z, fx, fy, fz, j0, j1, pair):
     """Velocity at bead ``i`` from the beads ``j0 <= j < j1`` (pair terms only); ``pair`` the
-    record ``(gamma0, a, kind)``."""
-    gamma0, a, kind = pair
+    record ``(gamma0, a, kind, overlap_slope)`` (see ``_pair_scalars``)."""
+    gamma0, a, kind, overlap_slope = pair
     xi = x[i]
     yi = y[i]
     zi = z[i]
@@ -157,7 +166,8 @@ def _sum_over(i, x, y, z, fx, fy, fz, j0, j1, pair):
         dx = xi - x[j]
         dy = yi - y[j]
         dz = zi - z[j]
-        c_identity, c_dd = _pair_scalars(dx * dx + dy * dy + dz * dz, gamma0, a, kind)
+        c_identity, c_dd = _pair_scalars(dx * dx + dy * dy + dz * dz, gamma0, a, kind,
+                                         overlap_slope)
         df = c_dd * (dx * fx[j] + dy * fy[j] + dz * fz[j])
         ux += c_identity * fx[j] + df * dx
         uy += c_identity * fy[j] + df * dy
@@ -182,7 +192,8 @@ def direct_product(positions, forces, gamma0, a, kind, out):
     fz = np.ascontiguousarray(forces[:, 2])
     inv_gamma0 = 1.0 / gamma0
     pairs = kind != FREE_DRAINING
-    pair = (gamma0, a, kind)
+    # 0.28125 = 9 / 32 (exact); one division here, not a fastmath expression in the j loop
+    pair = (gamma0, a, kind, 0.28125 / a)
     for i in prange(n):
         ux = 0.0
         uy = 0.0
