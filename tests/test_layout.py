@@ -25,9 +25,10 @@ FORBIDDEN = {("tools", "sweep"), ("tools", "store")}
 #: Arrows left out of the cycle check: the package's ``__getattr__`` loads ``api`` lazily, on
 #: the first use of ``filsed_mpi.simulate``, when the package itself is long loaded.
 LAZY_EXPORTS = {("filsed_mpi", "filsed_mpi.api")}
-#: Third-party packages a kernel may use. fmm3dpy (the optional extra ``fast``) only lazily,
+#: Third-party packages a kernel may use. fmm3dpy (the optional extra ``fast``) and finufft
+#: (extra ``periodic``, model/ewald.py) only lazily,
 #: inside model/summation.py's FMM path: model/ still runs on numpy and numba alone.
-KERNEL_LIBRARIES = {"numpy", "numba", "fmm3dpy"}
+KERNEL_LIBRARIES = {"numpy", "numba", "fmm3dpy", "finufft"}
 
 
 def modules(root=PACKAGE):

@@ -1,0 +1,270 @@
+"""The RPY mobility in a triply periodic box (docs/numerics.md, "Periodic RPY"): a
+Hasimoto-Beenakker Ewald split, the far field by spectral Ewald on ``finufft``.
+
+The box is rectangular, ``box = (Lx, Ly, Lz)``, volume ``V``; the mean flow is zero (the
+``k = 0`` mode left out: velocities relative to zero volume flux). Units are the package's: bead
+friction ``gamma0 = 6 pi eta a``, radius ``a``; ``M`` maps forces to velocities.
+
+The split (Beenakker, J. Chem. Phys. 85, 1581, 1986), with a Gaussian parameter ``xi``. The RPY
+far form is ``(1 + a^2/3 lap) O`` (``O`` the Oseen tensor); in Fourier space
+``(1 - a^2 k^2/3) (I - k k^T/k^2) / (eta k^2)``. Multiplying that by
+``H(k) = (1 + k^2/4xi^2 + k^4/8xi^4) exp(-k^2/4xi^2)`` gives the wave-space part,
+
+    M_wave = (1/V) sum_{k != 0} (a - a^3 k^2/3) H(k) (6 pi/k^2) (I - k k^T/k^2) e^{i k.r} / gamma0,
+
+``k = 2 pi (m_x/Lx, m_y/Ly, m_z/Lz)``; its inverse transform in free space is the smooth tensor
+``A_w(r) I + B_w(r) e e`` (``wave_free``: erf and Gaussian terms, derived symbolically and
+checked against its ``xi -> oo`` limit, the RPY far form), with
+``A_w(0) = (6 xi a/sqrt(pi) - 40 xi^3 a^3/(3 sqrt(pi)))/gamma0``. The real-space part is the
+exact remainder ``M_RPY(r) - M_wave_free(r)`` summed over images: for ``r >= 2a`` Beenakker's
+``erfc`` form, for overlapping pairs ``r < 2a`` the RPY overlap form minus ``M_wave_free``; the
+self term is ``(1 - 6 xi a/sqrt(pi) + 40 xi^3 a^3/(3 sqrt(pi)))/gamma0``. The sum is independent
+of ``xi`` and equals the periodic RPY tensor, whose Fourier kernel
+``(sin(ka)/(ka))^2 (I - k k^T/k^2)/(eta k^2)`` is positive: ``M`` is SPD.
+
+Two evaluations:
+
+- ``periodic_matrix(positions, box, gamma0, a, xi=None)``: the dense ``(3n, 3n)`` matrix by a plain
+  Beenakker sum (all images within the real-space cut-off, an explicit k-sum), to ~1e-13: the
+  reference, the small-system matrix and (``periodic_self_blocks``) the preconditioner's blocks.
+- ``periodic_product(positions, forces, box, gamma0, a, tol)``: ``M F`` in ``O(n log n)``: the
+  real-space part in numba over cell-list neighbours (minimum image, ``prange`` over targets), the
+  wave part by three type-1 NUFFTs (forces to Fourier modes), the kernel, three type-2 NUFFTs.
+
+The rule (``ewald_parameters``) from the requested relative tolerance ``tol``: with
+``s = sqrt(-ln(tol/10))``,
+
+- real-space cut-off ``r_c = min(r_K, min(L)/2)``, ``r_K`` the radius holding ``NEIGHBOURS``
+  (= 60) beads on average at the mean bead density (the FFT grid sets the cost, so the near field
+  gets a wide cut-off); the minimum image needs ``r_c <= min(L)/2``;
+- ``xi = s / r_c`` (real-space truncation ``~exp(-xi^2 r_c^2) = tol/10``);
+- ``k_max = 2 xi s`` (wave-space truncation ``~exp(-k_max^2/4xi^2) = tol/10``) and
+  ``N_d >= k_max L_d/pi + 2`` modes per axis (even, so ``|m| <= k_max L_d/(2 pi)`` is held);
+- finufft precision ``tol/10``.
+
+The margin of 10 covers the polynomial prefactors of the truncation errors; the measured
+relative errors are in docs/numerics.md. ``finufft`` (extra ``periodic``) is imported lazily:
+``model/`` runs on numpy and numba alone, the dense sum needs no finufft.
+"""
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .mobility import rpy_overlap_identity
+
+#: Mean number of beads inside the real-space cut-off the rule aims at (module docstring).
+NEIGHBOURS = 60
+#: Relative accuracy of the dense reference sum (``periodic_matrix``).
+DENSE_TOL = 1e-15
+#: Below ``xi r`` = this, ``wave_free`` uses its Taylor series (the closed form cancels).
+SERIES_BELOW = 0.02
+
+FINUFFT_MISSING = ("the periodic product needs the optional package finufft "
+                   "(pip install 'filsed_mpi[periodic]', i.e. finufft>=2.2)")
+SQRT_PI = math.sqrt(math.pi)
+
+
+class PeriodicUnavailable(RuntimeError):
+    """The finufft product was asked for and ``finufft`` does not import (one line)."""
+
+
+def _finufft():
+    # Lazily, like fmm3dpy in model/summation.py (tests/test_layout.py).
+    try:
+        import finufft
+    except ImportError as error:
+        raise PeriodicUnavailable(FINUFFT_MISSING) from error
+    return finufft
+
+
+def finufft_available() -> bool:
+    """Whether ``finufft`` imports here."""
+    try:
+        _finufft()
+    except PeriodicUnavailable:
+        return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def wave_free(r, a, xi):
+    """``(A_w, B_w) * gamma0``: the free-space inverse transform of the wave-space kernel,
+    ``M_wave_free(r) = (A_w I + B_w e e)``, a smooth tensor (module docstring)."""
+    x = xi * r
+    if x < SERIES_BELOW:
+        a2x2 = a * a * xi * xi
+        r2 = r * r
+        c = a * xi / SQRT_PI
+        p2 = xi * xi * (21.0 * a2x2 - 5.0)
+        p4 = xi ** 4 * (40.0 * a2x2 - 7.0)
+        p6 = xi ** 6 * (385.0 * a2x2 - 54.0)
+        A = c * (-2.0 * (20.0 * a2x2 - 9.0) / 3.0 + r2 * (8.0 * p2 / 5.0
+                 + r2 * (-27.0 * p4 / 35.0 + r2 * 8.0 * p6 / 189.0)))
+        B = c * r2 * (-4.0 * p2 / 5.0 + r2 * (18.0 * p4 / 35.0 - r2 * 2.0 * p6 / 63.0))
+        return A, B
+    r2 = r * r
+    a2 = a * a
+    x2 = x * x
+    g = math.exp(-x2) / SQRT_PI
+    e = math.erf(x)
+    pre = a / (4.0 * r2 * r)
+    A = pre * ((3.0 * r2 + 2.0 * a2) * e
+               + g * (r2 * x * (18.0 - 12.0 * x2)
+                      + a2 * x * (-4.0 + x2 * (-56.0 + x2 * (80.0 - 16.0 * x2)))))
+    B = pre * ((3.0 * r2 - 6.0 * a2) * e
+               + g * (r2 * x * (12.0 * x2 - 6.0)
+                      + a2 * x * (12.0 + x2 * (8.0 + x2 * (-64.0 + 16.0 * x2)))))
+    return A, B
+
+
+@njit(cache=True, inline="always")
+def real_coefficients(r, gamma0, a, xi):
+    """``(c_identity, c_dyad)`` of the real-space remainder ``M_RPY(r) - M_wave_free(r)`` of a
+    pair at distance ``r > 0``: Beenakker's erfc form for ``r >= 2a``, the RPY overlap form
+    minus ``M_wave_free`` for overlapping beads."""
+    if r >= 2.0 * a:
+        r2 = r * r
+        a2 = a * a
+        x = xi * r
+        x2 = x * x
+        g = math.exp(-x2) / SQRT_PI
+        ec = math.erfc(x)
+        pre = a / (4.0 * gamma0 * r2 * r)
+        c_identity = pre * ((3.0 * r2 + 2.0 * a2) * ec
+                            - g * (r2 * x * (18.0 - 12.0 * x2)
+                                   + a2 * x * (-4.0 + x2 * (-56.0 + x2 * (80.0 - 16.0 * x2)))))
+        c_dyad = pre * ((3.0 * r2 - 6.0 * a2) * ec
+                        - g * (r2 * x * (12.0 * x2 - 6.0)
+                               + a2 * x * (12.0 + x2 * (8.0 + x2 * (-64.0 + 16.0 * x2)))))
+        return c_identity, c_dyad
+    A, B = wave_free(r, a, xi)
+    return (rpy_overlap_identity(r, a, gamma0) - A / gamma0,
+            (3.0 * r / (32.0 * a)) / gamma0 - B / gamma0)
+
+
+@njit(cache=True, inline="always")
+def self_coefficient(gamma0, a, xi):
+    """The self term ``(1 - 6 xi a/sqrt(pi) + 40 xi^3 a^3/(3 sqrt(pi)))/gamma0``."""
+    xa = xi * a
+    return (1.0 - 6.0 * xa / SQRT_PI + 40.0 * xa ** 3 / (3.0 * SQRT_PI)) / gamma0
+
+
+@njit(cache=True)
+def _dense_real(positions, box, gamma0, a, xi, rc, images, out):
+    """``out += `` the real-space part over all images ``|n_d| <= images[d]`` within ``rc``
+    (the self term included). Returns nothing (see ``mobility.mobility_matrix``)."""
+    n = positions.shape[0]
+    s = self_coefficient(gamma0, a, xi)
+    for i in range(n):
+        for c in range(3):
+            out[3 * i + c, 3 * i + c] += s
+    for i in range(n):
+        for j in range(i, n):
+            for nx in range(-images[0], images[0] + 1):
+                for ny in range(-images[1], images[1] + 1):
+                    for nz in range(-images[2], images[2] + 1):
+                        if i == j and nx == 0 and ny == 0 and nz == 0:
+                            continue
+                        dx = positions[i, 0] - positions[j, 0] + nx * box[0]
+                        dy = positions[i, 1] - positions[j, 1] + ny * box[1]
+                        dz = positions[i, 2] - positions[j, 2] + nz * box[2]
+                        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+                        if r >= rc:
+                            continue
+                        if r == 0.0:
+                            ci = (rpy_overlap_identity(0.0, a, gamma0)
+                                  - wave_free(0.0, a, xi)[0] / gamma0)
+                            for c in range(3):
+                                out[3 * i + c, 3 * j + c] += ci
+                                if i != j:
+                                    out[3 * j + c, 3 * i + c] += ci
+                            continue
+                        ci, cd = real_coefficients(r, gamma0, a, xi)
+                        e = (dx / r, dy / r, dz / r)
+                        for p in range(3):
+                            for q in range(3):
+                                v = cd * e[p] * e[q]
+                                if p == q:
+                                    v += ci
+                                if i == j:  # each image n != 0 once
+                                    out[3 * i + p, 3 * i + q] += v
+                                else:
+                                    out[3 * i + p, 3 * j + q] += v
+                                    out[3 * j + q, 3 * i + p] += v
+
+
+def _box(box):
+    box = np.asarray(box, dtype=float).reshape(3)
+    return box
+
+
+def wave_vectors(box, k_max):
+    """All ``k != 0`` of the box with ``|k| < k_max`` ``(K, 3)`` and their weights
+    ``(a - a^3 k^2/3) H(k) 6 pi / (k^2 V)`` need ``a, xi``: see ``wave_weights``."""
+    box = _box(box)
+    m = [np.arange(-int(np.ceil(k_max * L / (2 * np.pi))), int(np.ceil(k_max * L / (2 * np.pi))) + 1)
+         for L in box]
+    grid = np.stack(np.meshgrid(*m, indexing="ij"), axis=-1).reshape(-1, 3)
+    k = 2 * np.pi * grid / box
+    k2 = np.einsum("kd,kd->k", k, k)
+    keep = (k2 > 0) & (k2 < k_max ** 2)
+    return k[keep]
+
+
+def wave_weights(k2, box, gamma0, a, xi):
+    """``(a - a^3 k^2/3) (1 + k^2/4xi^2 + k^4/8xi^4) exp(-k^2/4xi^2) (6 pi/k^2) / (V gamma0)``:
+    the scalar of the wave-space kernel (times ``I - k k^T/k^2``), at ``k^2 > 0``."""
+    q = k2 / (4 * xi ** 2)
+    return ((a - a ** 3 * k2 / 3) * (1 + q + 2 * q ** 2) * np.exp(-q) * 6 * np.pi / k2
+            / (np.prod(_box(box)) * gamma0))
+
+
+def dense_xi(box) -> float:
+    """The dense sum's ``xi``: ``sqrt(pi)/V^(1/3)``, balancing images against k-vectors."""
+    return float(np.sqrt(np.pi) / np.prod(_box(box)) ** (1 / 3))
+
+
+def periodic_matrix(positions, box, gamma0, a, xi=None) -> np.ndarray:
+    """The dense periodic RPY mobility ``(3n, 3n)`` by a plain Beenakker sum (module docstring):
+    every image within ``r_c = s/xi`` and every ``k`` with ``|k| < 2 s xi``,
+    ``s = sqrt(-ln DENSE_TOL)``; ``xi`` by default ``dense_xi(box)``. Symmetrised (the two
+    halves agree to round-off)."""
+    positions = np.ascontiguousarray(positions, dtype=float)
+    box = _box(box)
+    xi = dense_xi(box) if xi is None else float(xi)
+    s = np.sqrt(-np.log(DENSE_TOL))
+    rc = s / xi
+    n = len(positions)
+    out = np.zeros((3 * n, 3 * n))
+    images = np.ceil(rc / box).astype(np.int64) + 1
+    _dense_real(positions, box, float(gamma0), float(a), xi, rc, images, out)
+    k = wave_vectors(box, 2 * s * xi)
+    k2 = np.einsum("kd,kd->k", k, k)
+    w = wave_weights(k2, box, gamma0, a, xi)
+    phase = positions @ k.T                           # (n, K)
+    C, S = np.cos(phase), np.sin(phase)
+    khat = k / np.sqrt(k2)[:, None]
+    for p in range(3):
+        for q in range(p, 3):
+            wp = w * ((p == q) - khat[:, p] * khat[:, q])
+            block = (C * wp) @ C.T + (S * wp) @ S.T
+            out[p::3, q::3] += block
+            if q != p:
+                out[q::3, p::3] += block
+    return 0.5 * (out + out.T)
+
+
+def periodic_self_blocks(positions, n_fil, N, box, gamma0, a, xi=None) -> np.ndarray:
+    """Each filament's diagonal block ``(n_fil, 3N, 3N)`` of ``periodic_matrix`` (its beads
+    alone in the periodic box: their periodic images included)."""
+    positions = np.ascontiguousarray(positions, dtype=float)
+    return np.stack([periodic_matrix(positions[f * N:(f + 1) * N], box, gamma0, a, xi)
+                     for f in range(n_fil)])
+
+
+def minimum_image(d, box) -> np.ndarray:
+    """The minimum image of separations ``d`` (``(..., 3)``) in ``box``."""
+    box = _box(box)
+    d = np.asarray(d, dtype=float)
+    return d - box * np.rint(d / box)
