@@ -46,8 +46,9 @@ def code_version() -> str:
 
 
 def __getattr__(name):
-    """Lazy exports of ``api`` (``filsed_mpi.simulate``): numba and h5py load on first use."""
-    if name in ("simulate", "SimulationResult"):
+    """Lazy exports of ``api`` (``filsed_mpi.simulate``, ``filsed_mpi.mobility_product``):
+    numba and h5py load on first use."""
+    if name in ("simulate", "SimulationResult", "mobility_product"):
         from . import api
 
         return getattr(api, name)

@@ -12,6 +12,11 @@ record, so the API and ``simulate --out`` files cannot disagree.
 observables)`` called at every sample (time in ``tau_c``, read-only positions ``(n_beads, 3)``
 in ``L``, lab frame, the dict of observables just measured).
 
+``mobility_product(positions, forces, *, a, eta, box=None, tol=1e-6)``: the RPY velocities
+``M F`` of beads of radius ``a`` in a fluid of viscosity ``eta``, in free space (``box=None``:
+the direct or FMM sums, ``model.summation``'s ``auto``) or in a triply periodic box
+(``model.hydrodynamics.PeriodicBox``, spectral Ewald to relative tolerance ``tol``).
+
 Also here, for the command line: ``ProgressLine`` (an observer printing a line every few
 seconds) and ``kernels_cached()`` (whether numba's on-disk cache holds the kernels), and
 ``mdanalysis_universe(path)`` for MDAnalysis users (optional dependency).
@@ -32,8 +37,8 @@ from .store.runfile import (read_final_positions, read_record, read_series, read
 from .store.atomic import write_bytes
 from .store.initial import with_initial
 
-__all__ = ["simulate", "SimulationResult", "ProgressLine", "kernels_cached",
-           "mdanalysis_universe"]
+__all__ = ["simulate", "SimulationResult", "mobility_product", "ProgressLine",
+           "kernels_cached", "mdanalysis_universe"]
 
 
 def simulate(observer=None, **params) -> "SimulationResult":
@@ -45,6 +50,45 @@ def simulate(observer=None, **params) -> "SimulationResult":
                                     else [observer])
     simulation.run()
     return SimulationResult(simulation.record(), simulation)
+
+
+def _beads(name, value, shape=None):
+    array = np.asarray(value, dtype=float)
+    if array.ndim != 2 or array.shape[1] != 3 or (shape is not None and array.shape != shape):
+        raise ValueError(f"{name} must have shape (n, 3)"
+                         + ("" if shape is None else f" = {shape}") + f", not {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite")
+    return np.ascontiguousarray(array)
+
+
+def mobility_product(positions, forces, *, a, eta, box=None, tol=1e-6) -> np.ndarray:
+    """Velocities ``(n, 3)`` of RPY beads of radius ``a`` at ``positions`` ``(n, 3)`` under
+    ``forces`` ``(n, 3)`` in a fluid of viscosity ``eta`` (any consistent units; self mobility
+    ``1 / (6 pi eta a)``). ``box=None``: free space (direct sum, or the FMM at precision ``tol``
+    for many beads where ``fmm3dpy`` imports); ``box=(Lx, Ly, Lz)``: triply periodic, zero mean
+    flow, spectral Ewald to relative tolerance ``tol`` (needs ``finufft``). Raises ValueError
+    on bad input (one line, naming the argument)."""
+    from .model.hydrodynamics import FreeSpace, PeriodicBox
+    from .model.mobility import RPY
+
+    positions = _beads("positions", positions)
+    forces = _beads("forces", forces, positions.shape)
+    for name, value in (("a", a), ("eta", eta)):
+        if not (np.isscalar(value) and np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, not {value!r}")
+    if not (np.isscalar(tol) and 0 < tol < 1):
+        raise ValueError(f"tol must lie in (0, 1), not {tol!r}")
+    gamma0 = 6 * np.pi * float(eta) * float(a)
+    if box is None:
+        fluid = FreeSpace(RPY, gamma0, float(a), summation="auto", eps=float(max(tol, 1e-12)))
+    else:
+        edges = np.asarray(box, dtype=float)
+        if edges.shape != (3,) or not np.all(np.isfinite(edges)) or edges.min() <= 4 * a:
+            raise ValueError(f"box must be three finite edges (Lx, Ly, Lz), each > 4a, "
+                             f"not {box!r}")
+        fluid = PeriodicBox(gamma0, float(a), tuple(edges), tol=float(tol))
+    return fluid.product(positions, forces)
 
 
 class SimulationResult:

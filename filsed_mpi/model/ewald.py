@@ -32,17 +32,17 @@ Two evaluations:
   wave part by three type-1 NUFFTs (forces to Fourier modes), the kernel, three type-2 NUFFTs.
 
 The rule (``ewald_parameters``) from the requested relative tolerance ``tol``: with
-``s = sqrt(-ln(tol/10))``,
+``s = sqrt(-ln(tol/100))``,
 
 - real-space cut-off ``r_c = min(r_K, min(L)/2)``, ``r_K`` the radius holding ``NEIGHBOURS``
   (= 60) beads on average at the mean bead density (the FFT grid sets the cost, so the near field
   gets a wide cut-off); the minimum image needs ``r_c <= min(L)/2``;
-- ``xi = s / r_c`` (real-space truncation ``~exp(-xi^2 r_c^2) = tol/10``);
-- ``k_max = 2 xi s`` (wave-space truncation ``~exp(-k_max^2/4xi^2) = tol/10``) and
+- ``xi = s / r_c`` (real-space truncation ``~exp(-xi^2 r_c^2) = tol/100``);
+- ``k_max = 2 xi s`` (wave-space truncation ``~exp(-k_max^2/4xi^2) = tol/100``) and
   ``N_d >= k_max L_d/pi + 2`` modes per axis (even, so ``|m| <= k_max L_d/(2 pi)`` is held);
 - finufft precision ``tol/10``.
 
-The margin of 10 covers the polynomial prefactors of the truncation errors; the measured
+The margin of 100 covers the polynomial prefactors of the truncation errors; the measured
 relative errors are in docs/numerics.md. ``finufft`` (extra ``periodic``) is imported lazily:
 ``model/`` runs on numpy and numba alone, the dense sum needs no finufft.
 """
@@ -268,3 +268,149 @@ def minimum_image(d, box) -> np.ndarray:
     box = _box(box)
     d = np.asarray(d, dtype=float)
     return d - box * np.rint(d / box)
+
+
+@njit(cache=True, inline="always")
+def _add_real_pair(positions, forces, box, i, j, gamma0, a, xi, rc, out):
+    """``out[i] += `` the real-space block of ``i`` and ``j``'s minimum image times ``F_j``."""
+    dx = positions[i, 0] - positions[j, 0]
+    dy = positions[i, 1] - positions[j, 1]
+    dz = positions[i, 2] - positions[j, 2]
+    dx -= box[0] * np.rint(dx / box[0])
+    dy -= box[1] * np.rint(dy / box[1])
+    dz -= box[2] * np.rint(dz / box[2])
+    r = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if r >= rc:
+        return
+    if r == 0.0:
+        ci = rpy_overlap_identity(0.0, a, gamma0) - wave_free(0.0, a, xi)[0] / gamma0
+        for c in range(3):
+            out[i, c] += ci * forces[j, c]
+        return
+    ci, cd = real_coefficients(r, gamma0, a, xi)
+    ex, ey, ez = dx / r, dy / r, dz / r
+    ef = ex * forces[j, 0] + ey * forces[j, 1] + ez * forces[j, 2]
+    out[i, 0] += ci * forces[j, 0] + cd * ex * ef
+    out[i, 1] += ci * forces[j, 1] + cd * ey * ef
+    out[i, 2] += ci * forces[j, 2] + cd * ez * ef
+
+
+@njit(cache=True, parallel=True)
+def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
+    """``out = `` the real-space part of ``M F`` (self term included) over neighbours closer than
+    ``rc <= min(box)/2`` (minimum image): a cell list where every axis holds >= 3 cells, else all
+    pairs; ``prange`` over target beads. ``positions`` need not be wrapped."""
+    n = positions.shape[0]
+    s = self_coefficient(gamma0, a, xi)
+    nc = np.empty(3, dtype=np.int64)
+    for d in range(3):
+        nc[d] = max(1, int(math.floor(box[d] / rc)))
+    if nc[0] < 3 or nc[1] < 3 or nc[2] < 3:
+        for i in prange(n):
+            for c in range(3):
+                out[i, c] = s * forces[i, c]
+            for j in range(n):
+                if j != i:
+                    _add_real_pair(positions, forces, box, i, j, gamma0, a, xi, rc, out)
+        return
+    cell = np.empty((n, 3), dtype=np.int64)
+    flat = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        for d in range(3):
+            w = positions[i, d] / box[d]
+            w -= math.floor(w)
+            c = int(w * nc[d])
+            if c >= nc[d]:
+                c = nc[d] - 1
+            cell[i, d] = c
+        flat[i] = (cell[i, 0] * nc[1] + cell[i, 1]) * nc[2] + cell[i, 2]
+    order = np.argsort(flat)
+    n_cells = nc[0] * nc[1] * nc[2]
+    start = np.zeros(n_cells + 1, dtype=np.int64)
+    for i in range(n):
+        start[flat[i] + 1] += 1
+    for c in range(n_cells):
+        start[c + 1] += start[c]
+    for i in prange(n):
+        for c in range(3):
+            out[i, c] = s * forces[i, c]
+        for ox in range(-1, 2):
+            cx = (cell[i, 0] + ox) % nc[0]
+            for oy in range(-1, 2):
+                cy = (cell[i, 1] + oy) % nc[1]
+                for oz in range(-1, 2):
+                    cz = (cell[i, 2] + oz) % nc[2]
+                    cc = (cx * nc[1] + cy) * nc[2] + cz
+                    for t in range(start[cc], start[cc + 1]):
+                        j = order[t]
+                        if j != i:
+                            _add_real_pair(positions, forces, box, i, j, gamma0, a, xi, rc, out)
+
+
+def ewald_parameters(n, box, tol, neighbours=NEIGHBOURS) -> dict:
+    """The rule of the module docstring: ``xi``, ``rc``, ``modes`` (per axis), ``eps`` (finufft)
+    for ``n`` beads in ``box`` at relative tolerance ``tol``."""
+    box = _box(box)
+    tol = float(tol)
+    s = np.sqrt(-np.log(tol / 100))
+    r_k = (3 * neighbours * np.prod(box) / (4 * np.pi * max(int(n), 1))) ** (1 / 3)
+    rc = min(r_k, box.min() / 2)
+    xi = s / rc
+    k_max = 2 * xi * s
+    modes = tuple(int(2 * np.ceil((k_max * L / np.pi + 2) / 2)) for L in box)
+    return {"xi": float(xi), "rc": float(rc), "k_max": float(k_max), "modes": modes,
+            "eps": max(tol / 10, 1e-14)}
+
+
+def wave_space_product(positions, forces, box, gamma0, a, xi, modes, eps, k_max=None):
+    """The wave-space part of ``M F`` ``(n, 3)``: three type-1 NUFFTs (``F_hat(k) = sum_j F_j
+    e^{-i k.x_j}``), the kernel ``w(k) (I - k k^T/k^2)`` (``k = 0``, the unpaired Nyquist modes
+    and ``|k| > k_max`` zeroed), three type-2 NUFFTs back (``e^{+i k.x_i}``). Points are
+    scaled to ``2 pi x / L`` per axis; modes in FFT order (``modeord=1``)."""
+    finufft = _finufft()
+    box = _box(box)
+    x = [np.ascontiguousarray(2 * np.pi * np.mod(positions[:, d], box[d]) / box[d])
+         for d in range(3)]
+    c = np.ascontiguousarray(np.asarray(forces, dtype=float).T).astype(np.complex128)
+    f_hat = finufft.nufft3d1(x[0], x[1], x[2], c, modes, isign=-1, eps=eps, modeord=1)
+    m = [np.fft.fftfreq(N, 1.0 / N) for N in modes]
+    k = [2 * np.pi * m[d] / box[d] for d in range(3)]
+    kx, ky, kz = np.meshgrid(k[0], k[1], k[2], indexing="ij", sparse=True)
+    k2 = kx ** 2 + ky ** 2 + kz ** 2
+    keep = k2 > 0
+    for d, N in enumerate(modes):
+        nyquist = np.abs(m[d]) == N // 2
+        shape = [1, 1, 1]
+        shape[d] = N
+        keep = keep & ~nyquist.reshape(shape)
+    if k_max is not None:
+        keep = keep & (k2 <= k_max ** 2)
+    safe = np.where(keep, k2, 1.0)
+    w = np.where(keep, wave_weights(safe, box, gamma0, a, xi), 0.0)
+    kdotf = (kx * f_hat[0] + ky * f_hat[1] + kz * f_hat[2]) / safe
+    u_hat = np.empty_like(f_hat)
+    for d, kd in enumerate((kx, ky, kz)):
+        u_hat[d] = w * (f_hat[d] - kd * kdotf)
+    u = finufft.nufft3d2(x[0], x[1], x[2], u_hat, isign=1, eps=eps, modeord=1)
+    return np.ascontiguousarray(u.real.T)
+
+
+def periodic_product(positions, forces, box, gamma0, a, tol, params=None, timings=None):
+    """``M F`` ``(n, 3)`` of the periodic RPY mobility to relative tolerance ``tol`` (module
+    docstring: the rule ``ewald_parameters``, or ``params`` from it). ``timings``, a dict if
+    given, receives the seconds of the ``near`` and ``far`` parts."""
+    import time
+    positions = np.ascontiguousarray(positions, dtype=float)
+    forces = np.ascontiguousarray(forces, dtype=float)
+    box = _box(box)
+    p = ewald_parameters(len(positions), box, tol) if params is None else params
+    t0 = time.perf_counter()
+    near = np.empty_like(forces)
+    real_space_product(positions, forces, box, float(gamma0), float(a), p["xi"], p["rc"], near)
+    t1 = time.perf_counter()
+    far = wave_space_product(positions, forces, box, float(gamma0), float(a), p["xi"],
+                             p["modes"], p["eps"], p["k_max"])
+    if timings is not None:
+        timings["near"] = timings.get("near", 0.0) + t1 - t0
+        timings["far"] = timings.get("far", 0.0) + time.perf_counter() - t1
+    return near + far

@@ -20,12 +20,18 @@ precision ``eps`` of ``model.summation``). It has the face of libMobility's solv
 
 Arrays in, arrays out: nothing of configs here (``simulation.system.FilamentSystem`` builds
 it). A periodic box or a wall is one more class with the same methods.
+
+``PeriodicBox(gamma0, a, box, tol)`` is RPY in a triply periodic box ``box = (Lx, Ly, Lz)``
+with zero mean flow (``model.ewald``): ``product`` by spectral Ewald on finufft to relative
+tolerance ``tol``, ``matrix`` and ``self_blocks`` by the dense Beenakker sum, ``displacement``
+the minimum image. Only RPY (Oseen is not positive definite, free draining has no box).
 """
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .mobility import FREE_DRAINING, MOBILITY_KINDS, mobility, self_mobility_blocks
+from .ewald import minimum_image, periodic_matrix, periodic_product, periodic_self_blocks
+from .mobility import FREE_DRAINING, MOBILITY_KINDS, RPY, mobility, self_mobility_blocks
 from .summation import DEFAULT_EPS, METHODS, mobility_product
 
 
@@ -86,3 +92,77 @@ class FreeSpace:
 
     def displacement(self, r_i, r_j) -> np.ndarray:
         return np.asarray(r_i, dtype=float) - np.asarray(r_j, dtype=float)
+
+
+#: The periodic product's tolerance when none is given (relative, model/ewald.py's rule).
+DEFAULT_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class PeriodicBox:
+    """RPY beads in a triply periodic box ``box = (Lx, Ly, Lz)``, zero mean flow (module
+    docstring). ``tol``: the relative tolerance of ``product`` (``summed`` sets it)."""
+
+    gamma0: float
+    a: float
+    box: tuple
+    tol: float = DEFAULT_TOL
+    kind: int = RPY
+
+    def __post_init__(self):
+        if self.kind != RPY:
+            raise ValueError("a periodic box has the RPY mobility only (not oseen or none)")
+        box = tuple(float(L) for L in np.asarray(self.box, dtype=float).reshape(-1))
+        if len(box) != 3 or not all(np.isfinite(box)) or min(box) <= 4 * self.a:
+            raise ValueError("box must be three finite edges (Lx, Ly, Lz), each > 4a")
+        if not 0 < self.tol < 1:
+            raise ValueError("tol must lie in (0, 1)")
+        object.__setattr__(self, "box", box)
+
+    @classmethod
+    def named(cls, mobility_name: str, gamma0: float, a: float, box, **options):
+        """From the mobility's name: only ``rpy``; ``oseen`` and ``none`` are refused."""
+        if mobility_name != "rpy":
+            raise ValueError(f"a periodic box has the RPY mobility only, not {mobility_name!r}")
+        return cls(float(gamma0), float(a), box, **options)
+
+    def summed(self, summation: str, eps: float):
+        """The same box with the product to relative tolerance ``eps`` (``summation`` is
+        accepted for FreeSpace's face; the box has one method, spectral Ewald)."""
+        if summation not in METHODS:
+            raise ValueError(f"summation must be one of {', '.join(METHODS)}")
+        return replace(self, tol=float(eps))
+
+    @property
+    def free_draining(self) -> bool:
+        return False
+
+    @property
+    def record(self) -> tuple:
+        raise NotImplementedError(
+            "the numba kernels' mobility record is free-space only; a periodic box has none yet")
+
+    def product(self, positions, forces) -> np.ndarray:
+        return periodic_product(positions, forces, self.box, self.gamma0, self.a, self.tol)
+
+    def apply(self, positions):
+        positions = np.ascontiguousarray(positions, dtype=float)
+        return lambda forces: self.product(positions, forces)
+
+    def matrix(self, positions) -> np.ndarray:
+        return periodic_matrix(positions, self.box, self.gamma0, self.a)
+
+    def self_blocks(self, positions, n_fil: int, N: int) -> np.ndarray:
+        return periodic_self_blocks(positions, n_fil, N, self.box, self.gamma0, self.a)
+
+    def cholesky(self, positions) -> np.ndarray:
+        return np.linalg.cholesky(self.matrix(positions))
+
+    def sqrt_times(self, positions, xi) -> np.ndarray:
+        """``L xi`` (flat ``(3n,)``): a velocity of covariance ``M`` for standard normal xi."""
+        return self.cholesky(positions) @ np.asarray(xi, dtype=float)
+
+    def displacement(self, r_i, r_j) -> np.ndarray:
+        """The minimum image of ``r_i - r_j``."""
+        return minimum_image(np.asarray(r_i, dtype=float) - np.asarray(r_j, dtype=float),
+                             self.box)
