@@ -32,17 +32,18 @@ Two evaluations:
   wave part by three type-1 NUFFTs (forces to Fourier modes), the kernel, three type-2 NUFFTs.
 
 The rule (``ewald_parameters``) from the requested relative tolerance ``tol``: with
-``s = sqrt(-ln(tol/100))``,
+``s = sqrt(-ln(tol/MARGIN))``, ``MARGIN = 1000``,
 
 - real-space cut-off ``r_c = min(r_K, min(L)/2)``, ``r_K`` the radius holding ``NEIGHBOURS``
   (= 60) beads on average at the mean bead density (the FFT grid sets the cost, so the near field
   gets a wide cut-off); the minimum image needs ``r_c <= min(L)/2``;
-- ``xi = s / r_c`` (real-space truncation ``~exp(-xi^2 r_c^2) = tol/100``);
-- ``k_max = 2 xi s`` (wave-space truncation ``~exp(-k_max^2/4xi^2) = tol/100``) and
+- ``xi = s / r_c`` (real-space truncation ``~exp(-xi^2 r_c^2) = tol/1000``);
+- ``k_max = 2 xi s`` (wave-space truncation ``~exp(-k_max^2/4xi^2) = tol/1000``) and
   ``N_d >= k_max L_d/pi + 2`` modes per axis (even, so ``|m| <= k_max L_d/(2 pi)`` is held);
 - finufft precision ``tol/10``.
 
-The margin of 100 covers the polynomial prefactors of the truncation errors; the measured
+The margin covers the polynomial prefactors of the tails and the many terms near the cut-offs
+(measured: 100 left errors up to 1.4 tol at 1e-6, 1000 gives 0.03-0.25 tol); the measured
 relative errors are in docs/numerics.md. ``finufft`` (extra ``periodic``) is imported lazily:
 ``model/`` runs on numpy and numba alone, the dense sum needs no finufft.
 """
@@ -55,6 +56,8 @@ from .mobility import rpy_overlap_identity
 
 #: Mean number of beads inside the real-space cut-off the rule aims at (module docstring).
 NEIGHBOURS = 60
+#: The truncation margin of the rule: real- and wave-space tails at ``tol / MARGIN``.
+MARGIN = 1000.0
 #: Relative accuracy of the dense reference sum (``periodic_matrix``).
 DENSE_TOL = 1e-15
 #: Below ``xi r`` = this, ``wave_free`` uses its Taylor series (the closed form cancels).
@@ -352,7 +355,7 @@ def ewald_parameters(n, box, tol, neighbours=NEIGHBOURS) -> dict:
     for ``n`` beads in ``box`` at relative tolerance ``tol``."""
     box = _box(box)
     tol = float(tol)
-    s = np.sqrt(-np.log(tol / 100))
+    s = np.sqrt(-np.log(tol / MARGIN))
     r_k = (3 * neighbours * np.prod(box) / (4 * np.pi * max(int(n), 1))) ** (1 / 3)
     rc = min(r_k, box.min() / 2)
     xi = s / rc
