@@ -12,6 +12,9 @@ VIEW_STAMP := $(VENV)/.installed-view
 # install, measured here): the tests check it against direct sums, so `make test` installs it;
 # without it every product is summed directly.
 FAST_STAMP := $(VENV)/.installed-fast
+# The optional NUFFT (finufft, extra "periodic") of the periodic-box product: the tests check it
+# against a plain Ewald sum, so `make test` installs it; without it those tests are skipped.
+PERIODIC_STAMP := $(VENV)/.installed-periodic
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 # Open MPI refuses root without both variables; more ranks than cores need oversubscription.
@@ -53,7 +56,11 @@ $(FAST_STAMP): $(STAMP)
 	@$(PY) -m pip install -q -e '.[test,fast]' && touch $(FAST_STAMP) || \
 	  echo "make: the optional fmm3dpy did not install; the FMM tests are skipped"
 
-test: install $(VIEW_STAMP) $(FAST_STAMP)
+$(PERIODIC_STAMP): $(STAMP)
+	@$(PY) -m pip install -q -e '.[test,periodic]' && touch $(PERIODIC_STAMP) || \
+	  echo "make: the optional finufft did not install; the periodic product tests are skipped"
+
+test: install $(VIEW_STAMP) $(FAST_STAMP) $(PERIODIC_STAMP)
 	$(PY) -m pytest -q -m "not slurm"
 
 # The Slurm job scripts under a real one-node Slurm set up on this machine (as root, Debian:

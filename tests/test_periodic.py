@@ -134,7 +134,7 @@ def test_dense_matrix_is_spd_on_dense_packings(box):
     x = beads(120, box, a, seed=5, overlaps=60)  # volume fraction ~0.25, half the beads overlap
     M = ewald.periodic_matrix(x, box, GAMMA0, a)
     assert np.abs(M - M.T).max() < 1e-12
-    assert np.linalg.eigvalsh(M).min() > 0  # measured 0.087 and 0.12 (times 1/gamma0)
+    assert np.linalg.eigvalsh(M).min() > 0  # measured 0.053 in both boxes (times 1/gamma0)
     np.linalg.cholesky(M)
 
 
