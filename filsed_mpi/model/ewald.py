@@ -35,7 +35,7 @@ The rule (``ewald_parameters``) from the requested relative tolerance ``tol``: w
 ``s = sqrt(-ln(tol/MARGIN))``, ``MARGIN = 1000``,
 
 - real-space cut-off ``r_c = min(r_K, min(L)/2)``, ``r_K`` the radius holding ``NEIGHBOURS``
-  (= 60) beads on average at the mean bead density (the FFT grid sets the cost, so the near field
+  (= 150) beads on average at the mean bead density (the FFT grid sets the cost, so the near field
   gets a wide cut-off); the minimum image needs ``r_c <= min(L)/2``;
 - ``xi = s / r_c`` (real-space truncation ``~exp(-xi^2 r_c^2) = tol/1000``);
 - ``k_max = 2 xi s`` (wave-space truncation ``~exp(-k_max^2/4xi^2) = tol/1000``) and
@@ -55,7 +55,7 @@ from numba import njit, prange
 from .mobility import rpy_overlap_identity
 
 #: Mean number of beads inside the real-space cut-off the rule aims at (module docstring).
-NEIGHBOURS = 60
+NEIGHBOURS = 150
 #: The truncation margin of the rule: real- and wave-space tails at ``tol / MARGIN``.
 MARGIN = 1000.0
 #: Relative accuracy of the dense reference sum (``periodic_matrix``).
