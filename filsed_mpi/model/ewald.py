@@ -274,58 +274,71 @@ def minimum_image(d, box) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _add_real_pair(positions, forces, box, i, j, gamma0, a, xi, rc, out):
-    """``out[i] += `` the real-space block of ``i`` and ``j``'s minimum image times ``F_j``."""
-    dx = positions[i, 0] - positions[j, 0]
-    dy = positions[i, 1] - positions[j, 1]
-    dz = positions[i, 2] - positions[j, 2]
-    dx -= box[0] * np.rint(dx / box[0])
-    dy -= box[1] * np.rint(dy / box[1])
-    dz -= box[2] * np.rint(dz / box[2])
-    r = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if r >= rc:
+def _add_real_pair(positions, forces, j, target, gamma0, a, xi, rc, row):
+    """``row += `` the real-space block of the minimum image of source ``j`` times ``F_j``;
+    ``target``: rows (the target's position, the box, 1/box); ``row`` ``(3,)``. The block is
+    even in the separation, so ``x_j - x_i`` serves."""
+    dx = positions[j, 0] - target[0, 0]
+    dy = positions[j, 1] - target[0, 1]
+    dz = positions[j, 2] - target[0, 2]
+    dx -= target[1, 0] * np.rint(dx * target[2, 0])
+    dy -= target[1, 1] * np.rint(dy * target[2, 1])
+    dz -= target[1, 2] * np.rint(dz * target[2, 2])
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 >= rc * rc:
         return
-    if r == 0.0:
+    fx, fy, fz = forces[j, 0], forces[j, 1], forces[j, 2]
+    if r2 == 0.0:
         ci = rpy_overlap_identity(0.0, a, gamma0) - wave_free(0.0, a, xi)[0] / gamma0
-        for c in range(3):
-            out[i, c] += ci * forces[j, c]
+        row[0] += ci * fx
+        row[1] += ci * fy
+        row[2] += ci * fz
         return
+    r = math.sqrt(r2)
     ci, cd = real_coefficients(r, gamma0, a, xi)
-    ex, ey, ez = dx / r, dy / r, dz / r
-    ef = ex * forces[j, 0] + ey * forces[j, 1] + ez * forces[j, 2]
-    out[i, 0] += ci * forces[j, 0] + cd * ex * ef
-    out[i, 1] += ci * forces[j, 1] + cd * ey * ef
-    out[i, 2] += ci * forces[j, 2] + cd * ez * ef
+    ef = (dx * fx + dy * fy + dz * fz) / r2
+    row[0] += ci * fx + cd * dx * ef
+    row[1] += ci * fy + cd * dy * ef
+    row[2] += ci * fz + cd * dz * ef
 
 
 @njit(cache=True, parallel=True)
 def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
     """``out = `` the real-space part of ``M F`` (self term included) over neighbours closer than
-    ``rc <= min(box)/2`` (minimum image): a cell list where every axis holds >= 3 cells, else all
-    pairs; ``prange`` over target beads. ``positions`` need not be wrapped."""
+    ``rc <= min(box)/2`` (minimum image): a cell list where every axis holds >= 3 cells (beads
+    copied in cell order, so neighbours are contiguous), else all pairs; ``prange`` over target
+    beads. ``positions`` need not be wrapped."""
     n = positions.shape[0]
     s = self_coefficient(gamma0, a, xi)
     nc = np.empty(3, dtype=np.int64)
     for d in range(3):
         nc[d] = max(1, int(math.floor(box[d] / rc)))
+    wrapped = np.empty((n, 3))
+    for i in range(n):
+        for d in range(3):
+            w = positions[i, d] / box[d]
+            wrapped[i, d] = (w - math.floor(w)) * box[d]
     if nc[0] < 3 or nc[1] < 3 or nc[2] < 3:
         for i in prange(n):
-            for c in range(3):
-                out[i, c] = s * forces[i, c]
+            row = np.empty(3)
+            g = np.empty((3, 3))
+            for d in range(3):
+                row[d] = s * forces[i, d]
+                g[0, d] = wrapped[i, d]
+                g[1, d] = box[d]
+                g[2, d] = 1.0 / box[d]
             for j in range(n):
                 if j != i:
-                    _add_real_pair(positions, forces, box, i, j, gamma0, a, xi, rc, out)
+                    _add_real_pair(wrapped, forces, j, g, gamma0, a, xi, rc, row)
+            for d in range(3):
+                out[i, d] = row[d]
         return
     cell = np.empty((n, 3), dtype=np.int64)
     flat = np.empty(n, dtype=np.int64)
     for i in range(n):
         for d in range(3):
-            w = positions[i, d] / box[d]
-            w -= math.floor(w)
-            c = int(w * nc[d])
-            if c >= nc[d]:
-                c = nc[d] - 1
-            cell[i, d] = c
+            c = int(wrapped[i, d] / box[d] * nc[d])
+            cell[i, d] = min(c, nc[d] - 1)
         flat[i] = (cell[i, 0] * nc[1] + cell[i, 1]) * nc[2] + cell[i, 2]
     order = np.argsort(flat)
     n_cells = nc[0] * nc[1] * nc[2]
@@ -334,9 +347,20 @@ def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
         start[flat[i] + 1] += 1
     for c in range(n_cells):
         start[c + 1] += start[c]
+    xs = np.empty((n, 3))
+    fs = np.empty((n, 3))
+    for t in range(n):
+        for d in range(3):
+            xs[t, d] = wrapped[order[t], d]
+            fs[t, d] = forces[order[t], d]
     for i in prange(n):
-        for c in range(3):
-            out[i, c] = s * forces[i, c]
+        row = np.empty(3)
+        g = np.empty((3, 3))
+        for d in range(3):
+            row[d] = s * forces[i, d]
+            g[0, d] = wrapped[i, d]
+            g[1, d] = box[d]
+            g[2, d] = 1.0 / box[d]
         for ox in range(-1, 2):
             cx = (cell[i, 0] + ox) % nc[0]
             for oy in range(-1, 2):
@@ -345,9 +369,10 @@ def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
                     cz = (cell[i, 2] + oz) % nc[2]
                     cc = (cx * nc[1] + cy) * nc[2] + cz
                     for t in range(start[cc], start[cc + 1]):
-                        j = order[t]
-                        if j != i:
-                            _add_real_pair(positions, forces, box, i, j, gamma0, a, xi, rc, out)
+                        if order[t] != i:
+                            _add_real_pair(xs, fs, t, g, gamma0, a, xi, rc, row)
+        for d in range(3):
+            out[i, d] = row[d]
 
 
 def ewald_parameters(n, box, tol, neighbours=NEIGHBOURS) -> dict:
