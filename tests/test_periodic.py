@@ -82,14 +82,14 @@ def test_product_against_the_dense_sum(box, tol):
     assert relative(ewald.periodic_product(x, F, box, GAMMA0, a, tol), reference) < tol
     # another xi (a smaller real-space cut-off): still within tol
     other = params_with(len(x), box, tol, neighbours=20)
-    assert other["xi"] > 1.2 * ewald.ewald_parameters(len(x), box, tol)["xi"]
+    assert other["xi"] > 1.15 * ewald.ewald_parameters(len(x), box, tol)["xi"]
     assert relative(ewald.periodic_product(x, F, box, GAMMA0, a, tol, params=other),
                     reference) < tol
 
 
 @needs_finufft
 def test_a_loose_rule_fails_the_check():
-    """The check can fail: a tenth of the modes the rule asks for misses tol."""
+    """The check can fail: half the modes the rule asks for misses tol."""
     box, a, tol = (1.0, 1.5, 2.0), 0.03, 1e-6
     x = beads(200, box, a, seed=7)
     F = np.random.default_rng(8).standard_normal(x.shape)

@@ -15,6 +15,9 @@ in order along its contour. One module a piece of the physics:
   the mobility goes: product, dense matrix, per-filament self blocks, Cholesky square root,
   the parameter record numba kernels take, and the contact geometry (a box or a wall: one
   more class with the same methods).
+- ``ewald``: the RPY mobility in a triply periodic box (Hasimoto-Beenakker split): a dense
+  Ewald sum and the spectral-Ewald product (numba near field, ``finufft`` far field, lazily);
+  ``hydrodynamics.PeriodicBox`` is its object.
 - ``velocity``: the overdamped constrained velocity, one saddle-point solve per step of the
   implicit scheme (``constrained_velocity``, given the dense mobility), and the instantaneous
   velocity of a state.
