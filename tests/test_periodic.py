@@ -138,6 +138,15 @@ def test_dense_matrix_is_spd_on_dense_packings(box):
     np.linalg.cholesky(M)
 
 
+def test_dense_matrix_is_periodic_in_the_positions():
+    """Unwrapped positions (a bead many boxes away) give the same matrix."""
+    box, a = (1.0, 1.5, 2.0), 0.05
+    x = beads(20, box, a, seed=9)
+    shifted = x + np.array(box) * np.random.default_rng(1).integers(-7, 8, size=x.shape)
+    assert np.abs(ewald.periodic_matrix(shifted, box, GAMMA0, a)
+                  - ewald.periodic_matrix(x, box, GAMMA0, a)).max() < 1e-12
+
+
 # PeriodicBox, the public product, the geometry ----------------------------------------------
 
 @needs_finufft

@@ -203,8 +203,7 @@ def _box(box):
 
 
 def wave_vectors(box, k_max):
-    """All ``k != 0`` of the box with ``|k| < k_max`` ``(K, 3)`` and their weights
-    ``(a - a^3 k^2/3) H(k) 6 pi / (k^2 V)`` need ``a, xi``: see ``wave_weights``."""
+    """All wave vectors ``k != 0`` of the box with ``|k| < k_max``, ``(K, 3)``."""
     box = _box(box)
     m = [np.arange(-int(np.ceil(k_max * L / (2 * np.pi))), int(np.ceil(k_max * L / (2 * np.pi))) + 1)
          for L in box]
@@ -233,8 +232,9 @@ def periodic_matrix(positions, box, gamma0, a, xi=None) -> np.ndarray:
     every image within ``r_c = s/xi`` and every ``k`` with ``|k| < 2 s xi``,
     ``s = sqrt(-ln DENSE_TOL)``; ``xi`` by default ``dense_xi(box)``. Symmetrised (the two
     halves agree to round-off)."""
-    positions = np.ascontiguousarray(positions, dtype=float)
     box = _box(box)
+    # wrapped into the box: the image ranges below assume separations under one box length
+    positions = np.ascontiguousarray(np.mod(np.asarray(positions, dtype=float), box))
     xi = dense_xi(box) if xi is None else float(xi)
     s = np.sqrt(-np.log(DENSE_TOL))
     rc = s / xi
