@@ -219,3 +219,13 @@ def test_public_product_in_a_box():
     M = ewald.periodic_matrix(x, box, 6 * np.pi * eta * a, a)
     u = filsed_mpi.mobility_product(x, F, a=a, eta=eta, box=box, tol=1e-6)
     assert relative(u, (M @ F.ravel()).reshape(-1, 3)) < 1e-6
+
+
+def test_a_missing_finufft_is_one_clear_error(monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "finufft", None)  # import finufft -> ImportError
+    assert not ewald.finufft_available()
+    with pytest.raises(ewald.PeriodicUnavailable, match=r"filsed_mpi\[periodic\]"):
+        ewald.periodic_product(np.zeros((1, 3)), np.ones((1, 3)), (1.0,) * 3, GAMMA0, 0.01, 1e-4)
+    # the dense sum needs no finufft
+    assert ewald.periodic_matrix(np.zeros((1, 3)), (1.0,) * 3, GAMMA0, 0.01).shape == (3, 3)
