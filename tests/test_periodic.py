@@ -87,6 +87,18 @@ def test_product_against_the_dense_sum(box, tol):
                     reference) < tol
 
 
+@pytest.mark.parametrize("rc", [0.25, 0.42, 0.45])  # cell list (twice), all pairs
+def test_near_field_cell_list_against_all_images(rc):
+    box, a, xi = np.array([1.0, 1.1, 1.3]), 0.03, 9.0
+    x = beads(300, box, a, seed=13) + np.array([0.0, -3.3, 11.0])  # unwrapped
+    F = np.random.default_rng(14).standard_normal(x.shape)
+    near = np.empty_like(F)
+    ewald.real_space_product(x, F, box, GAMMA0, a, xi, rc, near)
+    dense = np.zeros((900, 900))
+    ewald._dense_real(np.mod(x, box), box, GAMMA0, a, xi, rc, np.ones(3, dtype=np.int64), dense)
+    assert np.allclose(near, (dense @ F.ravel()).reshape(-1, 3), rtol=0, atol=1e-12)
+
+
 @needs_finufft
 def test_a_loose_rule_fails_the_check():
     """The check can fail: half the modes the rule asks for misses tol."""

@@ -60,6 +60,10 @@ NEIGHBOURS = 150
 MARGIN = 1000.0
 #: Relative accuracy of the dense reference sum (``periodic_matrix``).
 DENSE_TOL = 1e-15
+#: Cells of the near field's list per cut-off length (each target scans ``(2 SUBCELLS + 1)^3``
+#: cells, ``(2 + 1/SUBCELLS)^3 rc^3``: 27, 15.6, 12.7 for 1, 2, 3; at 30 000 beads the near
+#: field took 1.09, 0.57, 0.42 s).
+SUBCELLS = 3
 #: Below ``xi r`` = this, ``wave_free`` uses its Taylor series (the closed form cancels).
 SERIES_BELOW = 0.02
 
@@ -305,20 +309,22 @@ def _add_real_pair(positions, forces, j, target, gamma0, a, xi, rc, row):
 @njit(cache=True, parallel=True)
 def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
     """``out = `` the real-space part of ``M F`` (self term included) over neighbours closer than
-    ``rc <= min(box)/2`` (minimum image): a cell list where every axis holds >= 3 cells (beads
-    copied in cell order, so neighbours are contiguous), else all pairs; ``prange`` over target
-    beads. ``positions`` need not be wrapped."""
+    ``rc <= min(box)/2`` (minimum image): a cell list of side ``>= rc/SUBCELLS`` (beads copied
+    in cell order, so neighbours are contiguous) where every axis holds ``2 SUBCELLS + 1``
+    cells (``rc <= 3L/7``), else all pairs; ``prange`` over target beads. ``positions`` need
+    not be wrapped."""
     n = positions.shape[0]
     s = self_coefficient(gamma0, a, xi)
     nc = np.empty(3, dtype=np.int64)
+    reach = SUBCELLS
     for d in range(3):
-        nc[d] = max(1, int(math.floor(box[d] / rc)))
+        nc[d] = max(1, int(math.floor(reach * box[d] / rc)))
     wrapped = np.empty((n, 3))
     for i in range(n):
         for d in range(3):
             w = positions[i, d] / box[d]
             wrapped[i, d] = (w - math.floor(w)) * box[d]
-    if nc[0] < 3 or nc[1] < 3 or nc[2] < 3:
+    if nc[0] < 2 * reach + 1 or nc[1] < 2 * reach + 1 or nc[2] < 2 * reach + 1:
         for i in prange(n):
             row = np.empty(3)
             g = np.empty((3, 3))
@@ -361,11 +367,11 @@ def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
             g[0, d] = wrapped[i, d]
             g[1, d] = box[d]
             g[2, d] = 1.0 / box[d]
-        for ox in range(-1, 2):
+        for ox in range(-reach, reach + 1):
             cx = (cell[i, 0] + ox) % nc[0]
-            for oy in range(-1, 2):
+            for oy in range(-reach, reach + 1):
                 cy = (cell[i, 1] + oy) % nc[1]
-                for oz in range(-1, 2):
+                for oz in range(-reach, reach + 1):
                     cz = (cell[i, 2] + oz) % nc[2]
                     cc = (cx * nc[1] + cy) * nc[2] + cz
                     for t in range(start[cc], start[cc + 1]):
