@@ -13,6 +13,7 @@ The folders read as the pipeline, and each may import only those before it:
   threshold rounds.
 - ``tools/``: bench, convergence, stability.
 - ``__main__``: the command line; ``api``: the Python API (``filsed_mpi.simulate``,
+  ``filsed_mpi.mobility_product``,
   docs/api.md), loaded on first use so that ``import filsed_mpi`` stays cheap.
 
 ``tests/test_layout.py`` checks these directions.
