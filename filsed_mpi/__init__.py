@@ -13,6 +13,7 @@ The folders read as the pipeline, and each may import only those before it:
   threshold rounds.
 - ``tools/``: bench, convergence, stability.
 - ``__main__``: the command line; ``api``: the Python API (``filsed_mpi.simulate``,
+  ``filsed_mpi.mobility_product``,
   docs/api.md), loaded on first use so that ``import filsed_mpi`` stays cheap.
 
 ``tests/test_layout.py`` checks these directions.
@@ -46,8 +47,9 @@ def code_version() -> str:
 
 
 def __getattr__(name):
-    """Lazy exports of ``api`` (``filsed_mpi.simulate``): numba and h5py load on first use."""
-    if name in ("simulate", "SimulationResult"):
+    """Lazy exports of ``api`` (``filsed_mpi.simulate``, ``filsed_mpi.mobility_product``):
+    numba and h5py load on first use."""
+    if name in ("simulate", "SimulationResult", "mobility_product"):
         from . import api
 
         return getattr(api, name)
