@@ -22,6 +22,7 @@ import argparse  # noqa: E402
 import errno  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 import typing  # noqa: E402
 
@@ -188,11 +189,19 @@ def _peclet_options(p):
 
 
 def _cloud_check_options(p):
-    p.add_argument("--filaments", type=int, default=100)
-    p.add_argument("--N", type=int, default=8)
-    p.add_argument("--radius", type=float, default=10.0, help="in L")
-    p.add_argument("--seeds", type=int, default=10, help="seeds 0 .. SEEDS-1")
-    p.add_argument("--mobility", default="oseen", choices=("oseen", "rpy"))
+    p.add_argument("--filaments", type=int, default=100, help="filaments M of each cloud")
+    p.add_argument("--N", type=int, default=8, help="beads per filament")
+    p.add_argument("--radius", type=float, default=10.0, help="cloud radius R, in L")
+    p.add_argument("--seeds", type=int, default=10, help="seeds 0 .. SEEDS-1, >= 1")
+    p.add_argument("--mobility", default="oseen", choices=("oseen", "rpy"),
+                   help="hydrodynamic interaction")
+
+
+def _baseline_options(p):
+    p.add_argument("action", choices=("save", "compare"),
+                   help="save: run the baseline into DIR; compare: REF against DIR")
+    p.add_argument("directories", nargs="+", metavar="DIR",
+                   help="save: DIR; compare: REF DIR")
 
 
 def _threads_option(p):
@@ -386,10 +395,11 @@ def bench(args) -> int:
     if mode == "runner":
         from .tools.runner_bench import runner_benchmark
 
-        if not os.path.isfile(args.sweep):
-            return _error("bench", f"--sweep: {args.sweep}: no such file")
         if args.repeats < 1:
             return _error("bench", f"--repeats: must be >= 1 (got {args.repeats})")
+        if not os.path.isfile(args.sweep):
+            return _error("bench", f"--sweep: {args.sweep}: no such file (the project's is "
+                                   f"jobs/bench.toml in the source tree)")
         result = runner_benchmark(args.sweep, repeats=args.repeats)
         out = args.out or "bench/runner.json"
         os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
@@ -419,6 +429,30 @@ def bench(args) -> int:
     return 0
 
 
+#: The integrator flags ``thermal --direct --option NAME=0|1`` may switch.
+THERMAL_OPTIONS = ("metric", "hessian", "drift")
+
+
+def _direct_problem(direct) -> str:
+    """Why ``thermal --direct N K MOBILITY DT_OVER_TAU_B STEPS`` cannot run ("" when it can)."""
+    N, K, mobility, fraction, steps = direct
+    try:
+        N, K, fraction, steps = int(N), float(K), float(fraction), int(steps)
+    except ValueError:
+        return "N and STEPS must be integers, K and DT_OVER_TAU_B numbers"
+    if not 3 <= N <= 1000:
+        return f"N must be in [3, 1000] (got {N})"
+    if not (K > 0 and math.isfinite(K)):
+        return f"K must be a finite number > 0 (got {K:g})"
+    if mobility not in ("rpy", "none"):
+        return f"MOBILITY must be rpy or none (got {mobility!r})"
+    if not (0 < fraction <= 10 and math.isfinite(fraction)):
+        return f"DT_OVER_TAU_B must be in (0, 10] (got {fraction:g})"
+    if not 10 <= steps <= 10**8:
+        return f"STEPS must be in [10, 1e8] (got {steps})"
+    return ""
+
+
 def thermal(args) -> int:
     from .tools.thermal import CASES, run_checks
 
@@ -426,10 +460,15 @@ def thermal(args) -> int:
     if unknown:
         return _error("thermal", f"unknown case(s) {', '.join(unknown)}; known: "
                                  f"{', '.join(CASES)}")
-    try:
-        options = {key: value == "1" for key, value in (f.split("=", 1) for f in args.option)}
-    except ValueError:
-        return _error("thermal", "--option takes NAME=0 or NAME=1")
+    pairs = [f.split("=", 1) for f in args.option]
+    if any(len(p) != 2 or p[0] not in THERMAL_OPTIONS or p[1] not in ("0", "1") for p in pairs):
+        return _error("thermal", f"--option takes NAME=0 or NAME=1, NAME one of "
+                                 f"{', '.join(THERMAL_OPTIONS)}")
+    options = {key: value == "1" for key, value in pairs}
+    if args.direct is not None:
+        problem = _direct_problem(args.direct)
+        if problem:
+            return _error("thermal", f"--direct: {problem}")
     return run_checks(args.cases, direct=args.direct, options=options, bench=args.bench)
 
 
@@ -438,17 +477,44 @@ def peclet(args) -> int:
     from .tools.peclet import summarise
 
     folder = SweepDirectory(args.directory)
-    if not os.path.isdir(folder.file("tasks")):
-        return _error("peclet", f"{args.directory}: not a sweep directory (no tasks/)")
-    print(summarise(folder.read_summaries()))
+    if not folder.is_sweep() or not os.path.isdir(folder.file("tasks")):
+        return _error("peclet", f"{args.directory}: not a sweep directory (no "
+                                f"{SweepDirectory.MANIFEST} and tasks/)")
+    names = folder.summary_names()
+    finished = [name for name in names if folder.is_finished(name)]
+    if len(finished) < len(names):
+        print(f"filsed_mpi peclet: {len(names) - len(finished)} task summaries do not verify "
+              f"(see status) and are left out", file=sys.stderr)
+    print(summarise([folder.read_summary(name) for name in finished]))
     return 0
 
 
 def cloud_check(args) -> int:
     from .tools.cloud_check import check
 
+    if args.seeds < 1:
+        return _error("cloud-check", f"--seeds: must be >= 1 (got {args.seeds})")
+    try:
+        SimulationConfig(scene="cloud", filaments=args.filaments, radius=args.radius, N=args.N,
+                         mobility=args.mobility).validate()
+    except ConfigError as error:
+        return _config_error("cloud-check", error)
     check(args.filaments, args.N, args.radius, range(args.seeds), args.mobility)
     return 0
+
+
+def baseline(args) -> int:
+    from .tools.baseline import compare, save
+
+    wanted = 1 if args.action == "save" else 2
+    if len(args.directories) != wanted:
+        return _error("baseline", f"{args.action} takes {wanted} director"
+                                  f"{'y' if wanted == 1 else 'ies'} (got "
+                                  f"{len(args.directories)})")
+    if args.action == "save":
+        save(args.directories[0])
+        return 0
+    return compare(*args.directories)
 
 
 def _refuse_on_rank0(comm, command, message) -> int:
@@ -624,6 +690,11 @@ COMMANDS = {
                     "Exact instantaneous velocities of cloud starts, the excess over an "
                     "isolated filament against 0.8 (M-1) L/(R ln(L/b)) (docs/clouds.md; "
                     "filsed_mpi/tools/cloud_check.py)."),
+    "baseline": (_baseline_options, baseline,
+                 "save or compare the behaviour baseline of a refactor",
+                 "save DIR: run a fixed set of simulations and a seeded sweep and store every "
+                 "number they produce; compare REF DIR: list the differences, exit 1 if any "
+                 "(filsed_mpi/tools/baseline.py; about 5 minutes on 2 cores)."),
 }
 
 

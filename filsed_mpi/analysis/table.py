@@ -137,7 +137,8 @@ def column_unit(column, units):
         name = name[len("final_"):]
     if name.endswith("_error") or "_error_" in name:
         name = name.split("_error")[0]
-    for candidate in (column, name, name.rsplit("_", 1)[0]):
+    # a per-filament vector (com_1_2: filament 1, component 2) drops two indices
+    for candidate in (column, name, name.rsplit("_", 1)[0], name.rsplit("_", 2)[0]):
         if candidate in units:
             return units[candidate]
         if candidate in COLUMN_UNITS:
@@ -191,7 +192,8 @@ def summary_row(summary: dict) -> dict:
         column = key if key not in row else f"final_{key}"
         _flatten(column, value, row)
     for key, value in summary.items():
-        if key in ("name", "task_id", "parameters", "observables", "units", "integrity"):
+        if key in ("name", "task_id", "parameters", "observables", "units", "integrity",
+                   "thermal_units"):  # the thermal units are the units of thermal.*
             continue
         _flatten(key, value, row)
     return row
@@ -217,6 +219,8 @@ def gather(directory, write: bool = True) -> ResultsTable:
         if problem is None or sweep.is_finished(name):  # (unsealed: finished by older code)
             summary = sweep.read_summary(name)
             units.update(summary.get("units", {}))
+            units.update({f"thermal.{key}": unit
+                          for key, unit in summary.get("thermal_units", {}).items()})
             rows.append(dict(summary_row(summary),
                              integrity="verified" if problem is None else "unsealed"))
         elif problem != "missing":
