@@ -185,8 +185,13 @@ def test_peclet_reads_the_sweep_through_its_directory(tmp_path, capsys):
                                                        "tangent_correlation_bias": bias,
                                                        "R_ee_bias": bias}}
         (tmp_path / "tasks" / f"{name}.json").write_text(json.dumps(summary))
-    assert main(["peclet", str(tmp_path)]) == 0
-    lines = capsys.readouterr().out.splitlines()
+    # a tasks/ folder without a manifest is not a sweep (a real sweep, clean and tampered:
+    # tests/test_commands.py); the table is the tool's, from the summaries
+    assert main(["peclet", str(tmp_path)]) == 2
+    from filsed_mpi.tools.peclet import summarise
+
+    summaries = [json.loads((tmp_path / "tasks" / f"{n}.json").read_text()) for n in "abc"]
+    lines = summarise(summaries).splitlines()
     assert lines[1].startswith("100 30 2 0 2.00 0.100 +0.0030")
     assert lines[2].startswith("inf 30 1 0")
     assert main(["peclet", str(tmp_path / "nothing")]) == 2
