@@ -52,8 +52,17 @@ def simulate(observer=None, **params) -> "SimulationResult":
     return SimulationResult(simulation.record(), simulation)
 
 
+def _real_number(value) -> bool:
+    """A real (not bool, not complex, not text) scalar."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_))
+
+
 def _beads(name, value, shape=None):
-    array = np.asarray(value, dtype=float)
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers, not {raw.dtype} values")
+    array = raw.astype(float)
     if array.ndim != 2 or array.shape[1] != 3 or (shape is not None and array.shape != shape):
         raise ValueError(f"{name} must have shape (n, 3)"
                          + ("" if shape is None else f" = {shape}") + f", not {array.shape}")
@@ -75,15 +84,16 @@ def mobility_product(positions, forces, *, a, eta, box=None, tol=1e-6) -> np.nda
     positions = _beads("positions", positions)
     forces = _beads("forces", forces, positions.shape)
     for name, value in (("a", a), ("eta", eta)):
-        if not (np.isscalar(value) and np.isfinite(value) and value > 0):
+        if not (_real_number(value) and np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be a finite number > 0, not {value!r}")
-    if not (np.isscalar(tol) and 0 < tol < 1):
+    if not (_real_number(tol) and 0 < tol < 1):
         raise ValueError(f"tol must lie in (0, 1), not {tol!r}")
     gamma0 = 6 * np.pi * float(eta) * float(a)
     if box is None:
         fluid = FreeSpace(RPY, gamma0, float(a), summation="auto", eps=float(max(tol, 1e-12)))
     else:
-        edges = np.asarray(box, dtype=float)
+        raw = np.asarray(box)
+        edges = raw.astype(float) if raw.dtype.kind in "iuf" else np.full(1, np.nan)
         if edges.shape != (3,) or not np.all(np.isfinite(edges)) or edges.min() <= 4 * a:
             raise ValueError(f"box must be three finite edges (Lx, Ly, Lz), each > 4a, "
                              f"not {box!r}")

@@ -241,3 +241,17 @@ def test_a_missing_finufft_is_one_clear_error(monkeypatch):
         ewald.periodic_product(np.zeros((1, 3)), np.ones((1, 3)), (1.0,) * 3, GAMMA0, 0.01, 1e-4)
     # the dense sum needs no finufft
     assert ewald.periodic_matrix(np.zeros((1, 3)), (1.0,) * 3, GAMMA0, 0.01).shape == (3, 3)
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(a="x", eta=1.0), "a"), (dict(a=0.1, eta="1"), "eta"), (dict(a=True, eta=1.0), "a"),
+    (dict(a=0.1, eta=1.0, tol="1e-3"), "tol"), (dict(a=0.1, eta=1.0, box="abc"), "box"),
+])
+def test_mobility_product_refuses_values_of_the_wrong_type_naming_them(kwargs, name):
+    import filsed_mpi
+
+    beads = np.arange(15, dtype=float).reshape(5, 3)
+    with pytest.raises(ValueError, match=f"^{name} "):
+        filsed_mpi.mobility_product(beads, np.ones((5, 3)), **kwargs)
+    with pytest.raises(ValueError, match="^positions must be real"):
+        filsed_mpi.mobility_product(beads + 0j, np.ones((5, 3)), a=0.1, eta=1.0)
