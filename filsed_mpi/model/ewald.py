@@ -306,6 +306,20 @@ def _add_real_pair(positions, forces, j, target, gamma0, a, xi, rc, row):
     row[2] += ci * fz + cd * dz * ef
 
 
+@njit(cache=True, inline="always")
+def _target(i, wrapped, forces, box, s):
+    """Bead ``i``'s velocity row started with its self term ``s F_i``, and the geometry
+    record ``g`` of ``_add_real_pair`` (its wrapped position, the box, the inverse box)."""
+    row = np.empty(3)
+    g = np.empty((3, 3))
+    for d in range(3):
+        row[d] = s * forces[i, d]
+        g[0, d] = wrapped[i, d]
+        g[1, d] = box[d]
+        g[2, d] = 1.0 / box[d]
+    return row, g
+
+
 @njit(cache=True, parallel=True)
 def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
     """``out = `` the real-space part of ``M F`` (self term included) over neighbours closer than
@@ -326,13 +340,7 @@ def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
             wrapped[i, d] = (w - math.floor(w)) * box[d]
     if nc[0] < 2 * reach + 1 or nc[1] < 2 * reach + 1 or nc[2] < 2 * reach + 1:
         for i in prange(n):
-            row = np.empty(3)
-            g = np.empty((3, 3))
-            for d in range(3):
-                row[d] = s * forces[i, d]
-                g[0, d] = wrapped[i, d]
-                g[1, d] = box[d]
-                g[2, d] = 1.0 / box[d]
+            row, g = _target(i, wrapped, forces, box, s)
             for j in range(n):
                 if j != i:
                     _add_real_pair(wrapped, forces, j, g, gamma0, a, xi, rc, row)
@@ -360,13 +368,7 @@ def real_space_product(positions, forces, box, gamma0, a, xi, rc, out):
             xs[t, d] = wrapped[order[t], d]
             fs[t, d] = forces[order[t], d]
     for i in prange(n):
-        row = np.empty(3)
-        g = np.empty((3, 3))
-        for d in range(3):
-            row[d] = s * forces[i, d]
-            g[0, d] = wrapped[i, d]
-            g[1, d] = box[d]
-            g[2, d] = 1.0 / box[d]
+        row, g = _target(i, wrapped, forces, box, s)
         for ox in range(-reach, reach + 1):
             cx = (cell[i, 0] + ox) % nc[0]
             for oy in range(-reach, reach + 1):

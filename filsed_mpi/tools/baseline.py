@@ -12,6 +12,7 @@ bits than the cache). About 5 minutes on 2 cores.
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -99,7 +100,7 @@ def save(d):
         result[name] = {"json": js, "h5": h5_digest(h5)}
         print(name, "ok", flush=True)
     sweep = os.path.join(d, "sweep")
-    subprocess.run(["rm", "-rf", sweep])
+    shutil.rmtree(sweep, ignore_errors=True)
     with open(os.path.join(d, "sweep.toml"), "w") as f:
         f.write(SWEEP)
     p = subprocess.run([PY, "-m", "filsed_mpi", "run", os.path.join(d, "sweep.toml"), "--out", sweep],
