@@ -82,7 +82,9 @@ def _field_option(group, field, default=None, help_suffix=""):
         kwargs["action"] = "store_true"
     else:
         kwargs["default"] = default
-        kind = types.pop()
+        kind = float if field.nargs else types.pop()
+        if field.nargs:
+            kwargs["nargs"] = field.nargs
         if kind is not str:
             kwargs["type"] = kind
         choices = field.cli_choices or field.allowed()

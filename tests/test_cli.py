@@ -116,7 +116,7 @@ def test_help_shows_every_default_and_the_choices():
                             capture_output=True, text=True, timeout=60)
     text = " ".join(result.stdout.split())
     assert result.returncode == 0
-    assert "{single,I,II,III,cloud}" in text and "{none,oseen,rpy}" in text
+    assert "{single,I,II,III,cloud,suspension}" in text and "{none,oseen,rpy}" in text
     assert "(default: 100.0)" in text and "(default: 30)" in text
     assert "unset: repel for scene cloud, stop for the others (default: None)" in text
 

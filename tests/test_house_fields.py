@@ -37,6 +37,11 @@ OLD_RANGES = {"B": (1e-6, 1e7), "L": (1e-6, 1e6), "gamma0": (1e-6, 1e6), "force"
               "bead_mass": (1e-15, 1e3), "t_end": (1e-9, 1e6), "steric_strength": (1e-3, 1e6),
               "dt": (1e-12, 1e6), "output_interval": (1e-12, 1e6)}
 OLD_SWEEP_OWNED = {"scene", "B", "d", "pin_separation", "t_end", "seed", "filaments", "radius"}
+#: Fields added since, each with an identity default that leaves the old identities as they
+#: were (issue 19: scene ``suspension``), and the axes they add.
+ADDED_IDENTITY_OPTIONAL = {"box": None, "number_density": None, "aspect": None,
+                           "orientation": None}
+ADDED_SWEEP_AXES = {"number_density"}
 
 
 def _source(relative):
@@ -78,11 +83,11 @@ def test_the_generated_tables_are_the_registry_and_the_old_tables():
     from filsed_mpi.store.runfile import PARAMETER_UNITS
     from filsed_mpi.sweep import spec
 
-    assert registry.IDENTITY_OPTIONAL == OLD_IDENTITY_OPTIONAL
-    assert spec.IDENTITY_OPTIONAL == OLD_IDENTITY_OPTIONAL
+    assert registry.IDENTITY_OPTIONAL == {**OLD_IDENTITY_OPTIONAL, **ADDED_IDENTITY_OPTIONAL}
+    assert spec.IDENTITY_OPTIONAL == registry.IDENTITY_OPTIONAL
     assert NUMERICS_FIELDS == OLD_NUMERICS_FIELDS
     assert registry.RANGES == OLD_RANGES
-    assert set(spec.SWEEP_AXES) == OLD_SWEEP_AXES
+    assert set(spec.SWEEP_AXES) == OLD_SWEEP_AXES | ADDED_SWEEP_AXES
     assert set(spec.SWEEP_OWNED_FIELDS) == OLD_SWEEP_OWNED
     names = set(SimulationConfig.field_names())
     assert set(PARAMETER_UNITS) == names

@@ -282,11 +282,123 @@ def near_pairs(positions, cutoff):
     return pairs
 
 
-def closest_pair(positions, n_fil, N, cutoff, interfilament_only=False):
+# --------------------------------------------------------------------------------------------
+# A periodic box: the same pairs under the minimum image (the state keeps unwrapped positions;
+# the search wraps them into the box ``box = (Lx, Ly, Lz)``)
+
+@njit(cache=True)
+def _periodic_pairs(positions, n_fil, N, cutoff, interfilament_only, skip_bonded, box):
+    """``(i, j, r, delta)`` of every pair ``i < j`` whose minimum image is closer than
+    ``cutoff`` (not bonded unless ``skip_bonded`` is False; with ``interfilament_only`` not on
+    one filament); ``delta (m, 3)`` is the minimum image of ``r_i - r_j``. A cell list on the
+    box (cells of at least ``cutoff``, wrapped), or all pairs where a box edge holds fewer than
+    three cells. Needs ``cutoff < min(box) / 2`` (one image at most is that close)."""
+    n = n_fil * N
+    wrapped = np.empty((n, 3))
+    nc = np.empty(3, dtype=np.int64)
+    for c in range(3):
+        nc[c] = max(1, int(np.floor(box[c] / cutoff)))
+    for i in range(n):
+        for c in range(3):
+            w = positions[i, c] / box[c]
+            wrapped[i, c] = (w - np.floor(w)) * box[c]
+    cell = np.empty((n, 3), dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        for c in range(3):
+            cell[i, c] = min(int(wrapped[i, c] / box[c] * nc[c]), nc[c] - 1)
+        keys[i] = (cell[i, 0] * nc[1] + cell[i, 1]) * nc[2] + cell[i, 2]
+    order = np.argsort(keys, kind="mergesort")
+    sorted_keys = keys[order]
+    all_pairs = nc[0] < 3 or nc[1] < 3 or nc[2] < 3
+    capacity = 16 + 4 * n
+    first = np.empty(capacity, dtype=np.int64)
+    second = np.empty(capacity, dtype=np.int64)
+    distance = np.empty(capacity)
+    delta = np.empty((capacity, 3))
+    count = 0
+    cut2 = cutoff * cutoff
+    d = np.empty(3)
+    candidates = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        fi = i // N
+        m = 0
+        if all_pairs:
+            for j in range(i + 1, n):
+                candidates[m] = j
+                m += 1
+        else:
+            for o in range(27):
+                cx = (cell[i, 0] + o // 9 - 1) % nc[0]
+                cy = (cell[i, 1] + (o // 3) % 3 - 1) % nc[1]
+                cz = (cell[i, 2] + o % 3 - 1) % nc[2]
+                key = (cx * nc[1] + cy) * nc[2] + cz
+                p = np.searchsorted(sorted_keys, key)
+                while p < n and sorted_keys[p] == key:
+                    if order[p] > i:
+                        candidates[m] = order[p]
+                        m += 1
+                    p += 1
+        for q in range(m):
+            j = candidates[q]
+            if j // N == fi and (interfilament_only or (skip_bonded and j == i + 1)):
+                continue
+            d2 = 0.0
+            for c in range(3):
+                x = positions[i, c] - positions[j, c]
+                x -= box[c] * np.rint(x / box[c])
+                d[c] = x
+                d2 += x * x
+            if d2 < cut2:
+                if count == capacity:
+                    capacity *= 2
+                    first = _grow_int(first, capacity)
+                    second = _grow_int(second, capacity)
+                    distance = _grow_float(distance, capacity)
+                    grown = np.empty((capacity, 3))
+                    grown[:count] = delta[:count]
+                    delta = grown
+                first[count] = i
+                second[count] = j
+                distance[count] = np.sqrt(d2)
+                for c in range(3):
+                    delta[count, c] = d[c]
+                count += 1
+    return first[:count], second[:count], distance[:count], delta[:count]
+
+
+@njit(cache=True)
+def steric_force_periodic(positions, n_fil, N, a, stiffness, box, out):
+    """``steric_force`` under the minimum image in ``box``."""
+    first, second, distance, delta = _periodic_pairs(positions, n_fil, N, 2.0 * a, False,
+                                                     True, box)
+    contact = 2.0 * a
+    for k in range(first.shape[0]):
+        scale = stiffness * (contact - distance[k]) / distance[k]
+        for c in range(3):
+            out[first[k], c] += scale * delta[k, c]
+            out[second[k], c] -= scale * delta[k, c]
+    return out
+
+
+def _box_array(box) -> np.ndarray:
+    return np.ascontiguousarray(box, dtype=float).reshape(3)
+
+
+def closest_pair(positions, n_fil, N, cutoff, interfilament_only=False, box=None):
     """``(distance, i, j)`` of the closest non-bonded (or inter-filament) pair, exact when it
     is closer than ``cutoff``: all pairs up to ``CELL_LIST_MIN_BEADS`` beads (the exact global
     minimum, as before), a cell list of cell size ``cutoff`` beyond (``(inf, -1, -1)`` when no
-    pair is closer than ``cutoff``)."""
+    pair is closer than ``cutoff``). In a periodic ``box``: the minimum image, the pairs
+    closer than ``cutoff`` only (``_periodic_pairs``)."""
+    if box is not None:
+        first, second, distance, _ = _periodic_pairs(positions, n_fil, N, float(cutoff),
+                                                     bool(interfilament_only), True,
+                                                     _box_array(box))
+        if distance.shape[0] == 0:
+            return np.inf, -1, -1
+        k = int(np.argmin(distance))
+        return float(distance[k]), int(first[k]), int(second[k])
     if n_fil * N <= CELL_LIST_MIN_BEADS:
         if interfilament_only:
             return closest_interfilament_pair(positions, n_fil, N)
@@ -294,9 +406,11 @@ def closest_pair(positions, n_fil, N, cutoff, interfilament_only=False):
     return closest_pair_cells(positions, n_fil, N, float(cutoff), bool(interfilament_only))
 
 
-def add_steric_force(positions, n_fil, N, a, stiffness, out):
+def add_steric_force(positions, n_fil, N, a, stiffness, out, box=None):
     """``steric_force`` (all pairs, today's summation order) up to ``CELL_LIST_MIN_BEADS``
-    beads, ``steric_force_cells`` beyond."""
+    beads, ``steric_force_cells`` beyond; ``steric_force_periodic`` in a periodic ``box``."""
+    if box is not None:
+        return steric_force_periodic(positions, n_fil, N, a, stiffness, _box_array(box), out)
     if n_fil * N <= CELL_LIST_MIN_BEADS:
         return steric_force(positions, n_fil, N, a, stiffness, out)
     return steric_force_cells(positions, n_fil, N, a, stiffness, out)
@@ -305,8 +419,18 @@ def add_steric_force(positions, n_fil, N, a, stiffness, out):
 # --------------------------------------------------------------------------------------------
 # The repulsion inside an implicit step: its radial stiffness between beads in contact
 
+def steric_contacts(positions, n_fil, N, a, box=None):
+    """``(first, second, normals)`` of ``steric_contacts_free``, or in a periodic ``box`` the
+    pairs in contact under the minimum image and the normals of their minimum images."""
+    if box is None:
+        return steric_contacts_free(positions, n_fil, N, a)
+    first, second, distance, delta = _periodic_pairs(positions, n_fil, N, 2.0 * a, False, True,
+                                                     _box_array(box))
+    return first, second, delta / distance[:, None]
+
+
 @njit(cache=True)
-def steric_contacts(positions, n_fil, N, a):
+def steric_contacts_free(positions, n_fil, N, a):
     """``(first, second, normals)``: the non-bonded pairs in contact (``r < 2a``, cell list)
     and their unit normals ``(r_i - r_j) / r`` ``(m, 3)``, where ``steric_force`` acts."""
     first, second, distance = _neighbour_pairs(positions, n_fil, N, 2.0 * a, False)

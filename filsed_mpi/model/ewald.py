@@ -398,37 +398,88 @@ def ewald_parameters(n, box, tol, neighbours=NEIGHBOURS) -> dict:
             "eps": max(tol / 10, 1e-14)}
 
 
+#: Threads of each NUFFT: one, so that its sums run in one fixed order (type-1 spreading on
+#: several threads adds in the order the threads finish: a resumed run would not be bitwise)
+#: and ranks do not oversubscribe the cores. Measured on the loaded 2-core machine, 256 beads
+#: at 30^3 modes: 43 ms a type-1 transform on one thread, 105 ms on two.
+NUFFT_THREADS = 1
+#: Wave-space plans kept (``_WaveSpace``): one per (box, modes, eps, xi, a, gamma0) in use.
+PLAN_CACHE_SIZE = 4
+_PLANS = {}
+
+
+class _WaveSpace:
+    """The finufft plans of one wave-space grid and its kernel, reused from product to
+    product; the points are set again only when the positions change (the products of one
+    saddle-point solve share them)."""
+
+    def __init__(self, box, gamma0, a, xi, modes, eps, k_max):
+        finufft = _finufft()
+        m = [np.fft.fftfreq(N, 1.0 / N) for N in modes]
+        k = [2 * np.pi * m[d] / box[d] for d in range(3)]
+        self.k = np.meshgrid(k[0], k[1], k[2], indexing="ij", sparse=True)
+        kx, ky, kz = self.k
+        k2 = kx ** 2 + ky ** 2 + kz ** 2
+        keep = k2 > 0
+        for d, N in enumerate(modes):
+            nyquist = np.abs(m[d]) == N // 2
+            shape = [1, 1, 1]
+            shape[d] = N
+            keep = keep & ~nyquist.reshape(shape)
+        if k_max is not None:
+            keep = keep & (k2 <= k_max ** 2)
+        self.safe = np.where(keep, k2, 1.0)
+        self.w = np.where(keep, wave_weights(self.safe, box, gamma0, a, xi), 0.0)
+        options = dict(n_trans=3, eps=eps, modeord=1, nthreads=NUFFT_THREADS)
+        self.spread = finufft.Plan(1, tuple(modes), isign=-1, **options)
+        self.interpolate = finufft.Plan(2, tuple(modes), isign=1, **options)
+        self.points = None
+        self.box = box
+
+    def set_points(self, positions):
+        if self.points is not None and self.points.shape == positions.shape \
+                and np.array_equal(self.points, positions):
+            return
+        self.points = positions.copy()
+        x = [np.ascontiguousarray(2 * np.pi * np.mod(positions[:, d], self.box[d])
+                                  / self.box[d]) for d in range(3)]
+        self._x = x  # finufft keeps pointers to the points: hold them
+        self.spread.setpts(*x)
+        self.interpolate.setpts(*x)
+
+    def product(self, positions, forces):
+        self.set_points(positions)
+        c = np.ascontiguousarray(np.asarray(forces, dtype=float).T).astype(np.complex128)
+        f_hat = self.spread.execute(c)
+        kx, ky, kz = self.k
+        kdotf = (kx * f_hat[0] + ky * f_hat[1] + kz * f_hat[2]) / self.safe
+        u_hat = np.empty_like(f_hat)
+        for d, kd in enumerate(self.k):
+            u_hat[d] = self.w * (f_hat[d] - kd * kdotf)
+        u = self.interpolate.execute(u_hat)
+        return np.ascontiguousarray(u.real.T)
+
+
+def _wave_space(box, gamma0, a, xi, modes, eps, k_max) -> _WaveSpace:
+    key = (tuple(box), float(gamma0), float(a), float(xi), tuple(modes), float(eps),
+           None if k_max is None else float(k_max))
+    plan = _PLANS.pop(key, None) or _WaveSpace(box, gamma0, a, xi, modes, eps, k_max)
+    _PLANS[key] = plan  # most recent last
+    while len(_PLANS) > PLAN_CACHE_SIZE:
+        _PLANS.pop(next(iter(_PLANS)))
+    return plan
+
+
 def wave_space_product(positions, forces, box, gamma0, a, xi, modes, eps, k_max=None):
     """The wave-space part of ``M F`` ``(n, 3)``: three type-1 NUFFTs (``F_hat(k) = sum_j F_j
     e^{-i k.x_j}``), the kernel ``w(k) (I - k k^T/k^2)`` (``k = 0``, the unpaired Nyquist modes
     and ``|k| > k_max`` zeroed), three type-2 NUFFTs back (``e^{+i k.x_i}``). Points are
-    scaled to ``2 pi x / L`` per axis; modes in FFT order (``modeord=1``)."""
-    finufft = _finufft()
+    scaled to ``2 pi x / L`` per axis; modes in FFT order (``modeord=1``). The plans and the
+    kernel of a grid are kept (``_WaveSpace``): the same inputs give the same bits whether or
+    not a plan was cached."""
     box = _box(box)
-    x = [np.ascontiguousarray(2 * np.pi * np.mod(positions[:, d], box[d]) / box[d])
-         for d in range(3)]
-    c = np.ascontiguousarray(np.asarray(forces, dtype=float).T).astype(np.complex128)
-    f_hat = finufft.nufft3d1(x[0], x[1], x[2], c, modes, isign=-1, eps=eps, modeord=1)
-    m = [np.fft.fftfreq(N, 1.0 / N) for N in modes]
-    k = [2 * np.pi * m[d] / box[d] for d in range(3)]
-    kx, ky, kz = np.meshgrid(k[0], k[1], k[2], indexing="ij", sparse=True)
-    k2 = kx ** 2 + ky ** 2 + kz ** 2
-    keep = k2 > 0
-    for d, N in enumerate(modes):
-        nyquist = np.abs(m[d]) == N // 2
-        shape = [1, 1, 1]
-        shape[d] = N
-        keep = keep & ~nyquist.reshape(shape)
-    if k_max is not None:
-        keep = keep & (k2 <= k_max ** 2)
-    safe = np.where(keep, k2, 1.0)
-    w = np.where(keep, wave_weights(safe, box, gamma0, a, xi), 0.0)
-    kdotf = (kx * f_hat[0] + ky * f_hat[1] + kz * f_hat[2]) / safe
-    u_hat = np.empty_like(f_hat)
-    for d, kd in enumerate((kx, ky, kz)):
-        u_hat[d] = w * (f_hat[d] - kd * kdotf)
-    u = finufft.nufft3d2(x[0], x[1], x[2], u_hat, isign=1, eps=eps, modeord=1)
-    return np.ascontiguousarray(u.real.T)
+    positions = np.ascontiguousarray(positions, dtype=float)
+    return _wave_space(box, gamma0, a, xi, modes, eps, k_max).product(positions, forces)
 
 
 def periodic_product(positions, forces, box, gamma0, a, tol, params=None, timings=None):

@@ -14,6 +14,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 from .system import FilamentSystem
+from . import suspension  # noqa: F401  (registers scene "suspension")
 from .scenes import (CLOUD_MAX_VOLUME_FRACTION, DEFAULT_CLOUD_RTOL, INITIAL_BOND_RTOL,  # noqa: F401
                      MAX_FILAMENTS, RADIUS_RANGE, SCENES, Scene)
 from .fields import (CONTACT_MODES, INTEGRATOR_NAMES, MAX_BEADS_PER_FILAMENT,  # noqa: F401
@@ -54,6 +55,11 @@ class SimulationConfig(config_fields()):
     """
 
     def __post_init__(self):
+        for f in FIELDS:  # several numbers (``box``): a tuple of floats, from a list or a tuple
+            value = getattr(self, f.name)
+            if f.nargs and isinstance(value, (list, tuple)) \
+                    and all(is_number(x) for x in value):
+                object.__setattr__(self, f.name, tuple(float(x) for x in value))
         if self.order is None:
             object.__setattr__(self, "order",
                                1 if self.thermal and self.integrator == "implicit" else 2)
@@ -86,6 +92,11 @@ class SimulationConfig(config_fields()):
         return SCENES.get(self.scene) or Scene(str(self.scene), 1, "", ())
 
     @property
+    def scene_fields(self) -> tuple:
+        """The fields some scene owns (``Scene.fields``), unset (``None``) outside it."""
+        return tuple(name for scene in SCENES.values() for name in scene.fields)
+
+    @property
     def adaptive(self) -> bool:
         """Adaptive steps: the implicit scheme without a fixed ``dt``."""
         return self.integrator == "implicit" and self.dt is None
@@ -108,9 +119,6 @@ class SimulationConfig(config_fields()):
             fixed = DEFAULT_DT[self.integrator] if self.integrator != "implicit" else 0.0
             return min(self.t_end, max(self.t_end / 100.0, 2.0 * (self.dt or fixed)))
         return float(self.output_interval)
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -180,7 +188,8 @@ class SimulationConfig(config_fields()):
 
     def _validate_kinds(self) -> None:
         for f in FIELDS:
-            if f.choices is not None:
+            if f.choices is not None and not (f.default is None and getattr(self, f.name) is None
+                                              and f.name in self.scene_fields):
                 choice(f.name, getattr(self, f.name), f.allowed())
         if self.summation == "fmm":
             from ..model.summation import FMM_MISSING, fmm_available
@@ -268,11 +277,13 @@ class SimulationConfig(config_fields()):
         if scene.needs_distance:
             centres = positions.reshape(2, self.N, 3).mean(axis=1)
             separation = tuple(float(x) for x in centres[1] - centres[0])
+        box = getattr(scene, "box", None) or None
         system = FilamentSystem(
             n_fil=scene.n_fil, N=self.N, B=float(self.B), L=float(self.L),
             gamma0=float(self.gamma0), force=self.force, mobility=self.mobility,
             pin_separation=bool(self.pin_separation), separation_target=separation,
-            bead_mass=self.bead_mass, kT=float(self.kT), no_field=bool(self.no_field))
+            bead_mass=self.bead_mass, kT=float(self.kT), no_field=bool(self.no_field),
+            box=None if box is None else tuple(float(x) * float(self.L) for x in box))
         if self.contact == "repel":
             stiffness = self.steric_strength * system.total_force / self.N / system.a
             system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})

@@ -128,8 +128,20 @@ radius : float or None
     Required unless ``initial`` is given (then unset means the largest distance of a
     filament centre from the cloud's centre); ``n_left`` counts filaments farther than
     ``observables.LEFT_FACTOR R`` from the cloud's centre.
+box : tuple of 3 floats or None
+    Scene ``suspension`` (docs/suspensions.md): the edges ``(Lx, Ly, Lz)`` in L of the
+    triply periodic box (RPY by spectral Ewald, ``model.ewald``). Given, or set from
+    ``number_density`` when the config is made (then both are held and must agree).
+number_density : float or None
+    Scene ``suspension``: ``n L^3 = M L^3 / (Lx Ly Lz)``; with ``filaments`` and ``aspect``
+    it sets the box.
+aspect : tuple of 3 floats or None
+    Scene ``suspension`` with ``number_density``: edge ratios of the box (``None``: a cube).
+orientation : {"isotropic", "horizontal"} or None
+    Scene ``suspension``: directions of the straight starting filaments, uniform on the
+    sphere or in the horizontal plane (``None`` is resolved to ``isotropic``).
 initial : str or None
-    Scene ``cloud`` only: an ``.npy`` file, or an ``.h5`` file with the dataset
+    Scene ``cloud`` or ``suspension``: an ``.npy`` file, or an ``.h5`` file with the dataset
     ``/positions``, of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
     ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``; no non-bonded beads closer than ``2a``;
     finite). Replaces the random placement (``perturbation`` still applies). The path,
@@ -154,9 +166,12 @@ SOLVERS = ("dense", "krylov", "auto")
 SUMMATIONS = ("direct", "fmm", "auto")
 #: How the steric repulsion enters the implicit step (``SimulationConfig.repulsion``).
 REPULSION_MODES = ("explicit", "implicit")
+#: Starting directions of a suspension's filaments (``SimulationConfig.orientation``).
+ORIENTATIONS = ("isotropic", "horizontal")
 
 
 def _scene_names():
+    from . import suspension  # noqa: F401  (registers scene "suspension")
     from .scenes import SCENES
 
     return tuple(SCENES)
@@ -193,6 +208,9 @@ class Field:
     sweep_only: bool = False
     label: object = None
     label_last: bool = False
+    #: a field of several numbers (``box``: 3 edges): the option takes this many, the config
+    #: holds them as a tuple of floats
+    nargs: int | None = None
 
     def allowed(self) -> tuple | None:
         return self.choices() if callable(self.choices) else self.choices
@@ -321,13 +339,29 @@ FIELDS = (
           "steps below about gamma0/k once beads touch) or implicit (its stiffness inside the "
           "step's solve); unset: implicit for a deterministic cloud, explicit otherwise "
           "(docs/numerics.md)", numerics=True, choices=REPULSION_MODES, identity="explicit"),
+    Field("box", tuple | None, None, "L",
+          "scene suspension: edges LX LY LZ in L of the triply periodic box, each in [0.5, "
+          "1e3] (or give --number-density)", identity=None, nargs=3,
+          metavar=("LX", "LY", "LZ")),
+    Field("number_density", float | None, None, "L^-3",
+          "scene suspension: filaments per volume n L^3, in [1e-6, 100]; sets the box from "
+          "--filaments and --aspect (unset: from --box)", identity=None,
+          axis=("number_density",), label=_given("-n{:g}")),
+    Field("aspect", tuple | None, None, "1",
+          "scene suspension with --number-density: the box's edge ratios AX AY AZ, each > 0 "
+          "(unset: a cube)", identity=None, nargs=3, metavar=("AX", "AY", "AZ")),
+    Field("orientation", str | None, None, "1",
+          "scene suspension: the filaments' starting directions, isotropic (uniform on the "
+          "sphere) or horizontal (perpendicular to gravity, random azimuth); unset: isotropic",
+          choices=ORIENTATIONS, identity=None),
 )
 FIELD = {f.name: f for f in FIELDS}
 
 #: Order of the options of ``simulate --help`` in their groups (a field not listed follows
 #: the listed ones of its group, in ``FIELDS`` order).
 CLI_ORDER = ("scene", "B", "d", "N", "mobility", "t_end", "L", "gamma0", "force", "tilt",
-             "pin_separation", "contact", "filaments", "radius", "initial", "steric_strength",
+             "pin_separation", "contact", "filaments", "radius", "box", "number_density", "aspect",
+             "orientation", "initial", "steric_strength",
              "repulsion", "perturbation", "seed", "kT", "no_field", "integrator", "order",
              "solver", "summation", "dt", "rtol", "output_interval", "bead_mass", "trajectory")
 #: The options that say which system runs, shared by ``simulate`` and ``convergence``.

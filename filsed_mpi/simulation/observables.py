@@ -28,6 +28,17 @@ Thermal runs (``kT > 0`` or ``no_field``; docs/thermal.md) add, per sample:
 
 ``thermal_summary`` turns the series into the run's equilibrium results with their errors.
 
+Scene ``suspension`` (docs/suspensions.md), ``M`` filaments in a periodic box: per filament
+``A``, ``v`` and ``tilt`` (the elevation, as for a cloud), and of the whole suspension
+
+- ``v_mean``: mean settling speed of the filaments, relative to zero volume flux;
+- ``v_rms_z``, ``v_rms_h``: rms deviation of the filaments' vertical velocities from
+  ``v_mean``, and of one horizontal component from the horizontal mean;
+- ``cos2``: ``<cos^2 theta>`` of the end-to-end vectors with gravity (1/3 isotropic, 0
+  horizontal, 1 aligned); its distribution is that of ``sin(tilt)``;
+- ``S_h``: the horizontal structure factor of the filament centres at the smallest wave
+  vectors (``horizontal_structure_factor``), the streamers' measure.
+
 Scene ``cloud`` (docs/clouds.md), ``M`` filaments: per filament ``A``, ``v`` and ``tilt``, the
 last being the angle of the end-to-end vector to the horizontal plane,
 ``atan2(dz, sqrt(dx^2 + dy^2))`` (their azimuth is random; for a filament in the ``x-z`` plane
@@ -54,6 +65,7 @@ UNITS = {
     "tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee": "L", "com": "L",
     "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
     "v_mean": "L/tau_c", "R_g": "L", "centre": "L", "n_left": "1",
+    "v_rms_z": "L/tau_c", "v_rms_h": "L/tau_c", "cos2": "1", "S_h": "1",
 }
 #: A cloud's filament has left it when its centre is farther than this many initial radii
 #: from the cloud's centre (``n_left``).
@@ -157,7 +169,7 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray,
     if "D" in wanted:
         values["D"] = np.array([deformation_asymmetry(f, system.L) for f in filaments])
     if "tilt" in wanted:
-        if scene.cloud_observables:
+        if scene.cloud_observables or scene.box_observables:
             values["tilt"] = elevation_angle(filaments)
         else:
             values["tilt"] = np.array([tilt_angle(f) for f in filaments])
@@ -178,7 +190,40 @@ def measure(scene, system, positions: np.ndarray, velocities: np.ndarray,
                                           np.zeros(3) if origin is None else origin))
     if scene.cloud_observables:
         values.update(cloud_observables(scene, system, filaments, com_velocity, origin))
+    if scene.box_observables:
+        values.update(suspension_observables(system, filaments, com_velocity))
     return values
+
+
+def suspension_observables(system, filaments, com_velocity) -> dict:
+    """A suspension's ``v_mean``, ``v_rms_z``, ``v_rms_h``, ``cos2`` and ``S_h`` (module
+    docstring) from its filaments ``(M, N, 3)`` and their centre-of-mass velocities ``(M, 3)``
+    in ``L/tau_c``, in the periodic ``system.box`` (velocities relative to zero volume flux)."""
+    v = -com_velocity[:, 2]
+    horizontal = com_velocity[:, :2] - com_velocity[:, :2].mean(axis=0)
+    end_to_end = filaments[:, -1] - filaments[:, 0]
+    cos_z = end_to_end[:, 2] / np.linalg.norm(end_to_end, axis=1)
+    return {"v_mean": float(v.mean()), "v_rms_z": float(np.sqrt(np.mean((v - v.mean()) ** 2))),
+            "v_rms_h": float(np.sqrt(np.mean(horizontal**2))),
+            "cos2": float(np.mean(cos_z**2)),
+            "S_h": horizontal_structure_factor(filaments.mean(axis=1), system.box)}
+
+
+#: The horizontal wave vectors of ``S_h``, in units of ``(2 pi / Lx, 2 pi / Ly)``.
+S_H_MODES = ((1, 0), (0, 1), (1, 1), (1, -1))
+
+
+def horizontal_structure_factor(centres, box) -> float:
+    """``S_h = < |sum_f exp(i k . c_f)|^2 > / M`` over the smallest horizontal wave vectors
+    ``S_H_MODES`` (``k_z = 0``) of the filament centres ``c_f`` in ``box``: 1 on average for
+    independent uniform centres, above 1 when filaments gather in vertical columns (streamers),
+    below 1 when they keep apart. Periodic in the box, so unwrapped centres give the same."""
+    M = centres.shape[0]
+    total = 0.0
+    for mx, my in S_H_MODES:
+        phase = 2.0 * np.pi * (mx * centres[:, 0] / box[0] + my * centres[:, 1] / box[1])
+        total += np.cos(phase).sum() ** 2 + np.sin(phase).sum() ** 2
+    return float(total / (len(S_H_MODES) * M))
 
 
 def cloud_observables(scene, system, filaments, com_velocity, origin=None) -> dict:

@@ -46,9 +46,9 @@ def isolated_speed(N, B, mobility, L=1.0, gamma0=5.0):
 
 
 def cloud_extras(config) -> dict:
-    """``{"v_single": ...}`` for a cloud (``isolated_speed`` of its N, B, mobility, L,
-    gamma0); empty for any other scene."""
-    if config.scene != "cloud":
+    """``{"v_single": ...}`` for a cloud or a suspension (``isolated_speed`` of its N, B,
+    mobility, L, gamma0: one filament in an unbounded fluid); empty for any other scene."""
+    if config.scene not in ("cloud", "suspension"):
         return {}
     return {"v_single": isolated_speed(int(config.N), float(config.B), config.mobility,
                                        float(config.L), float(config.gamma0))}

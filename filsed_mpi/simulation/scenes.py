@@ -42,6 +42,8 @@ class Scene:
     #: Observables of the whole cloud (scene ``cloud``), and its initial radius in L.
     cloud_observables: tuple = ()
     radius: float = 0.0
+    #: Observables of the whole suspension in a periodic box (scene ``suspension``).
+    box_observables: tuple = ()
 
     #: Config fields of this scene only (every other scene refuses them).
     fields: ClassVar[tuple] = ()
@@ -91,7 +93,7 @@ class Scene:
             if scene.name == self.name:
                 continue
             for name in scene.fields:
-                if getattr(config, name) is not None:
+                if name not in self.fields and getattr(config, name) is not None:
                     raise ConfigError(name, f"is for scene {scene.name!r} only (got scene "
                                             f"{config.scene!r})")
 
@@ -338,11 +340,12 @@ class CloudScene(Scene):
         return cloud_scene(M, R), positions, rng
 
 
-def check_initial_positions(beads, config, path: str) -> None:
+def check_initial_positions(beads, config, path: str, box=None) -> None:
     """``ConfigError`` (field ``initial``, or ``filaments``) unless ``beads`` are a start of
     ``config``: shape ``(M, N, 3)`` with the config's ``N``, ``M`` filaments (the config's
     ``filaments`` if set), finite, bonds ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``, no
-    non-bonded beads closer than ``2a``. ``path`` names the file in the messages."""
+    non-bonded beads closer than ``2a`` (in a periodic ``box``, edges in L: under the minimum
+    image). ``path`` names the file in the messages."""
     from ..model.contacts import closest_pair
 
     if beads.ndim != 3 or beads.shape[2] != 3 or beads.shape[0] < 1:
@@ -371,7 +374,7 @@ def check_initial_positions(beads, config, path: str) -> None:
                                      f"within {INITIAL_BOND_RTOL:g} relative (worst "
                                      f"{worst:.3g})")
     flat = np.ascontiguousarray(beads.reshape(M * N, 3))
-    distance, i, j = closest_pair(flat, M, N, b)
+    distance, i, j = closest_pair(flat, M, N, b, box=box)
     if distance < b:
         raise ConfigError("initial", f"{path}: beads {i} and {j} (filaments {i // N}, "
                                      f"{j // N}) are {distance:.4g} L apart, closer than "

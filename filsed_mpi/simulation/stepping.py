@@ -36,7 +36,6 @@ import math
 
 import numpy as np
 
-from ..model.contacts import closest_pair
 from .integrators import IntegrationFailure, largest_bead_norm
 from .observables import ObservableSeries
 
@@ -272,13 +271,13 @@ class RichardsonShadow:
 def first_contact(integrator, system):
     """The closest non-bonded beads ``(i, j)`` if they are closer than ``2a`` (they touch),
     else ``None``."""
-    distance, i, j = closest_pair(integrator.positions, system.n_fil, system.N, 2.0 * system.a)
+    distance, i, j = system.closest_pair(integrator.positions, 2.0 * system.a)
     return (int(i), int(j)) if distance < 2.0 * system.a else None
 
 
 def check_repulsion(integrator, system) -> None:
     """With steric repulsion, beads may touch but not pass through each other."""
-    distance, i, j = closest_pair(integrator.positions, system.n_fil, system.N, 2.0 * system.a)
+    distance, i, j = system.closest_pair(integrator.positions, 2.0 * system.a)
     if distance < system.a:  # deeper than half a bead: the repulsion is too weak for the step
         raise IntegrationFailure(f"beads {i} and {j} overlap by more than a radius "
                                  f"({distance / system.a:.3g} a apart) despite the repulsion")

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.bending import bending_stiffness
-from ..model.contacts import add_steric_force
-from ..model.hydrodynamics import FreeSpace
+from ..model.contacts import add_steric_force, closest_pair, steric_contacts
+from ..model.hydrodynamics import FreeSpace, PeriodicBox
 from ..model.krylov import Filaments
 from ..model.mobility import MOBILITY_KINDS
 
@@ -53,6 +53,10 @@ class FilamentSystem:
         simulation units.
     no_field : bool
         No external force; ``F_e`` still sets the units.
+    box : tuple of float or None
+        Edges ``(Lx, Ly, Lz)`` of a triply periodic box, in length units (``None``: an
+        unbounded fluid). The state keeps unwrapped positions; the hydrodynamics
+        (``PeriodicBox``) and the contacts take the minimum image.
     """
 
     n_fil: int
@@ -68,6 +72,7 @@ class FilamentSystem:
     steric_stiffness: float = 0.0
     kT: float = 0.0
     no_field: bool = False
+    box: tuple | None = None
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -124,13 +129,17 @@ class FilamentSystem:
         return MOBILITY_KINDS[self.mobility]
 
     @property
-    def hydrodynamics(self) -> FreeSpace:
-        """The hydrodynamics of these beads (``model.hydrodynamics``): free space, the
-        ``mobility`` at ``gamma0`` and ``a``, direct summation (``build_integrator`` gives the
+    def hydrodynamics(self) -> FreeSpace | PeriodicBox:
+        """The hydrodynamics of these beads (``model.hydrodynamics``): free space (or the
+        periodic ``box``, RPY only), the ``mobility`` at ``gamma0`` and ``a``, direct summation (``build_integrator`` gives the
         Krylov step the config's summation with ``FreeSpace.summed``). Every use of the
         mobility goes through it."""
         if "hydrodynamics" not in self._cache:
-            self._cache["hydrodynamics"] = FreeSpace(self.mobility_kind, self.gamma0, self.a)
+            if self.box is None:
+                fluid = FreeSpace(self.mobility_kind, self.gamma0, self.a)
+            else:
+                fluid = PeriodicBox.named(self.mobility, self.gamma0, self.a, self.box)
+            self._cache["hydrodynamics"] = fluid
         return self._cache["hydrodynamics"]
 
     @property
@@ -167,8 +176,17 @@ class FilamentSystem:
         if self.steric_stiffness == 0.0:
             return self.external_forces
         forces = self.external_forces.copy()
-        add_steric_force(positions, self.n_fil, self.N, self.a, self.steric_stiffness, forces)
+        add_steric_force(positions, self.n_fil, self.N, self.a, self.steric_stiffness, forces,
+                         self.box)
         return forces
+
+    def closest_pair(self, positions, cutoff: float, interfilament_only: bool = False):
+        """``model.contacts.closest_pair`` of these beads (the minimum image in a box)."""
+        return closest_pair(positions, self.n_fil, self.N, cutoff, interfilament_only, self.box)
+
+    def steric_contacts(self, positions):
+        """``model.contacts.steric_contacts`` of these beads (the minimum image in a box)."""
+        return steric_contacts(positions, self.n_fil, self.N, self.a, self.box)
 
     @property
     def thermal_energy(self) -> float:

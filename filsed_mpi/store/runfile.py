@@ -23,7 +23,10 @@ twice::
     /h5md             attrs version = [1, 1]; author/ (name), creator/ (name = "filsed_mpi",
                       version): fixed-length strings
     /particles/filaments/
-        box/          attrs dimension = 3, boundary = ["none", "none", "none"] (free space)
+        box/          attrs dimension = 3, boundary = ["none", "none", "none"] (free space),
+                      or ["periodic"] * 3 with edges/ (value (frames, 3) in L, step, time:
+                      the time-dependent form MDAnalysis reads; scene suspension; positions
+                      unwrapped)
         position/value  (frames, n_beads, 3) float64 in L, laboratory frame, gzip + shuffle
         position/step   (frames,) int64: accepted main steps at each frame (per frame, as
                         MDAnalysis needs); position/time (frames,) in tau_c
@@ -214,12 +217,20 @@ def _write_h5md(h5, record: RunRecord) -> None:
         particles = h5.create_group(PARTICLES)
         box = particles.create_group("box")
         box.attrs["dimension"] = np.int32(3)
-        box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S4")
+        edges = getattr(config, "box", None)
+        box.attrs["boundary"] = np.array([b"none" if edges is None else b"periodic"] * 3,
+                                         dtype="S8" if edges is not None else "S4")
         position = particles.create_group("position")
         frames = record.frames
         _unit(position.create_dataset(
             "value", data=frames, chunks=(min(len(frames), 64) or 1,) + frames.shape[1:],
             compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True), "L")
+        if edges is not None:
+            # a periodic box: its edges in L at every kept frame (the time-dependent form, the
+            # one MDAnalysis' H5MDReader reads); positions stay unwrapped (no jumps)
+            edge = box.create_group("edges")
+            _unit(edge.create_dataset("value", data=np.tile(np.asarray(edges, dtype=float),
+                                                            (len(frames), 1))), "L")
         error = particles.create_group("position_error")
         errors = h5["errors/position_error"]
         if record.trajectory_mode == "every":
@@ -231,6 +242,8 @@ def _write_h5md(h5, record: RunRecord) -> None:
             _unit(position.create_dataset("time", data=time[last]), "tau_c")
             _unit(error.create_dataset("value", data=errors[last]), "L")
         error["step"], error["time"] = position["step"], position["time"]
+        if edges is not None:
+            edge["step"], edge["time"] = position["step"], position["time"]
         filament = np.repeat(np.arange(record.n_fil, dtype=np.int32), record.N)
         _unit(particles.create_dataset("filament", data=filament), "1")
         connectivity = h5.create_group("connectivity")

@@ -17,8 +17,7 @@ from scipy.sparse import coo_matrix, identity
 from scipy.sparse.linalg import spsolve
 
 from ...model.bending import bending_stiffness
-from ...model.contacts import (contact_stiffness_entries, contact_stiffness_times,
-                               steric_contacts)
+from ...model.contacts import contact_stiffness_entries, contact_stiffness_times
 from .base import IntegrationFailure, Integrator, largest_bead_norm
 from .saddle import (GUESS_HISTORY, KRYLOV_CROSSOVER_BEADS, KRYLOV_ERROR_GAIN,  # noqa: F401
                      KRYLOV_MIN_FILAMENTS, KRYLOV_TOLERANCE_FACTOR, KRYLOV_TOLERANCE_FLOOR,
@@ -118,7 +117,7 @@ class ImplicitIntegrator(Integrator):
         m = self.system
         if not self.implicit_repulsion or h == 0.0:
             return None, external
-        first, second, normals = steric_contacts(r_star, m.n_fil, m.N, m.a)
+        first, second, normals = m.steric_contacts(r_star)
         if first.shape[0] == 0:
             return None, external
         contacts = (first, second, normals, m.steric_stiffness)
