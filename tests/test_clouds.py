@@ -128,11 +128,31 @@ def test_paper_scenes_refuse_cloud_fields():
     assert caught.value.field == "filaments"
 
 
-def test_a_jammed_placement_is_one_config_error_naming_radius():
-    config = cloud(filaments=300, radius=0.6)  # passes the volume bound (0.54 < 0.64), jams
+@pytest.mark.parametrize("fields", [dict(filaments=300, radius=0.6),  # volume 0.54 < 0.64
+                                    dict(filaments=1000, radius=0.5, N=30)])  # issue 22: 98 s
+def test_a_jammed_placement_is_refused_before_any_placement(fields, monkeypatch):
+    """Packings the volume bound passes but random placement cannot reach are refused when the
+    config is validated (the excluded-volume estimate), before a single candidate is drawn."""
+    from filsed_mpi.simulation import scenes
+
+    def never(*args, **kwargs):
+        raise AssertionError("placement was attempted")
+
+    monkeypatch.setattr(scenes, "cloud_positions", never)
     with pytest.raises(ConfigError) as caught:
-        Simulation(config)
-    assert caught.value.field == "radius" and "fraction" in str(caught.value)
+        Simulation(SimulationConfig(**{**dict(scene="cloud", N=8, B=100.0), **fields}))
+    assert caught.value.field == "radius" and "tries" in str(caught.value)
+
+
+def test_a_placement_that_runs_out_of_tries_is_one_config_error_naming_radius(monkeypatch):
+    """The per-filament bound on candidates still ends a placement that jams (the estimate
+    switched off here) in one ConfigError naming the radius."""
+    from filsed_mpi.simulation import scenes
+
+    monkeypatch.setattr(scenes, "expected_tries", lambda *args: 1.0)
+    with pytest.raises(ConfigError) as caught:
+        Simulation(cloud(filaments=300, radius=0.6))
+    assert caught.value.field == "radius" and "random placement failed" in str(caught.value)
 
 
 @pytest.mark.parametrize("suffix", [".npy", ".h5"])

@@ -19,6 +19,7 @@ new scene is a ``Scene`` subclass registered by name (``register_scene``) with t
 fields it owns (``fields``: other scenes refuse them) and its own checks; ``CloudScene`` is the
 example.
 """
+import math
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
@@ -157,6 +158,9 @@ def register_scene(scene: Scene) -> Scene:
 
 #: Random placement of a cloud: most candidate centres drawn per filament before giving up.
 CLOUD_TRIES_PER_FILAMENT = 1000
+#: A random placement is refused up front when ``expected_tries`` exceeds the tries allowed a
+#: filament divided by this (the estimate is optimistic by about this much, measured).
+PLACEMENT_MARGIN = 20.0
 #: Densest packing a cloud may ask for: the beads' volume over that of the sphere holding
 #: them (radius ``R + L/2 + a``); random close packing of spheres is 0.64, and random
 #: sequential placement of rods jams far below it.
@@ -172,6 +176,30 @@ INITIAL_BOND_RTOL = 1e-8
 #: decorrelate within a few tau_c whatever the tolerance, docs/clouds.md), and the issue's
 #: budget is stated at it.
 DEFAULT_CLOUD_RTOL = 1e-3
+
+
+def excluded_volume(L: float, D: float, mean_sin: float) -> float:
+    """Onsager's excluded volume of two spherocylinders of length ``L`` and diameter ``D``
+    whose directions make an angle with mean ``|sin|`` ``mean_sin`` (``pi / 4`` isotropic,
+    ``2 / pi`` for random directions in a plane): ``2 L^2 D <|sin g|> + 2 pi D^2 L +
+    (4 pi / 3) D^3``."""
+    return 2.0 * L * L * D * mean_sin + 2.0 * math.pi * D * D * L + 4.0 * math.pi / 3.0 * D**3
+
+
+#: ``<|sin gamma|>`` of two directions uniform on the sphere and in a plane.
+MEAN_SIN = {"isotropic": math.pi / 4.0, "horizontal": 2.0 / math.pi}
+
+
+def expected_tries(number_density: float, N: int, orientation: str) -> float:
+    """Expected candidates for the last filament of a random placement among others at number
+    density ``n L^3``: a candidate lands clear of them with probability ``exp(-n V_excl)``
+    (independent centres, ``excluded_volume`` of rods of diameter ``2a = L / (N - 1)``).
+    Sequential placement correlates the centres, so the true count is larger: measured, 200
+    isotropic filaments of 16 beads in a periodic box placed at ``n L^3 = 30`` (estimate 54,
+    83 s) and jammed at 40 (estimate 206) with 1000 tries a filament; hence a config is
+    refused when the estimate exceeds ``PLACEMENT_MARGIN`` times fewer tries than allowed."""
+    v = excluded_volume(1.0, 1.0 / (N - 1), MEAN_SIN[orientation])
+    return math.exp(min(number_density * v, 700.0))
 
 
 def cloud_scene(n_fil: int, radius: float) -> Scene:
@@ -295,6 +323,18 @@ class CloudScene(Scene):
                                         f"{config.radius:g} L: bead volume fraction "
                                         f"{fraction:.3g} > {CLOUD_MAX_VOLUME_FRACTION:g}; give "
                                         f"radius > {max(smallest, 0.0):.3g} L or fewer "
+                                        f"filaments")
+        density = (M - 1) / (4.0 / 3.0 * math.pi * R**3)  # the others' centres per L^3
+        tries = expected_tries(density, N, "horizontal")
+        if tries > CLOUD_TRIES_PER_FILAMENT / PLACEMENT_MARGIN:
+            raise ConfigError("radius", f"{M} filaments of {N} beads cannot be placed at random "
+                                        f"in radius {config.radius:g} L ({density:.3g} "
+                                        f"centres per L^3): the last would need about {tries:.3g} "
+                                        f"tries by the estimate, over the "
+                                        f"{CLOUD_TRIES_PER_FILAMENT / PLACEMENT_MARGIN:g} that "
+                                        f"placement reaches "
+                                        f"(excluded-volume estimate, bead volume fraction "
+                                        f"{fraction:.3g}); give a larger radius or fewer "
                                         f"filaments")
 
     def validate_initial(self, config) -> None:

@@ -22,8 +22,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .scenes import (DEFAULT_CLOUD_RTOL, MAX_FILAMENTS, PackingError, Scene,
-                     check_initial_positions, register_scene)
+from .scenes import (DEFAULT_CLOUD_RTOL, MAX_FILAMENTS, PLACEMENT_MARGIN, PackingError, Scene,
+                     check_initial_positions, expected_tries, register_scene)
 from .validation import ConfigError, in_range, is_number
 
 #: Box edges in L.
@@ -34,26 +34,6 @@ DENSITY_RANGE = (1e-6, 100.0)
 TRIES_PER_FILAMENT = 1000
 #: Relative tolerance within which a given box and a given number density must agree.
 DENSITY_RTOL = 1e-9
-
-
-def excluded_volume(L: float, D: float, mean_sin: float) -> float:
-    """Onsager's excluded volume of two spherocylinders of length ``L`` and diameter ``D``
-    whose directions make an angle with mean ``|sin|`` ``mean_sin`` (``pi / 4`` isotropic,
-    ``2 / pi`` for random directions in a plane): ``2 L^2 D <|sin g|> + 2 pi D^2 L +
-    (4 pi / 3) D^3``."""
-    return 2.0 * L * L * D * mean_sin + 2.0 * math.pi * D * D * L + 4.0 * math.pi / 3.0 * D**3
-
-
-#: ``<|sin gamma|>`` of two directions uniform on the sphere and in a plane.
-MEAN_SIN = {"isotropic": math.pi / 4.0, "horizontal": 2.0 / math.pi}
-
-
-def expected_tries(number_density: float, N: int, orientation: str) -> float:
-    """Expected candidates for the last filament of a random placement at ``n L^3``: a
-    candidate lands clear of the others with probability ``exp(-n V_excl)`` (independent
-    centres, ``excluded_volume`` of rods of diameter ``2a = L / (N - 1)``)."""
-    v = excluded_volume(1.0, 1.0 / (N - 1), MEAN_SIN[orientation])
-    return math.exp(min(number_density * v, 700.0))
 
 
 def box_of(filaments: int, number_density: float, aspect=None) -> tuple:
@@ -199,13 +179,15 @@ class SuspensionScene(Scene):
                                                 f"{config.number_density:g}: give --box or "
                                                 f"--number-density, not both")
         if config.initial is None:
-            tries = expected_tries(density, config.N, config.orientation)
-            if tries > TRIES_PER_FILAMENT:
+            tries = expected_tries((M - 1) / float(np.prod(config.box)), config.N,
+                                   config.orientation)
+            if tries > TRIES_PER_FILAMENT / PLACEMENT_MARGIN:
                 raise ConfigError("box", f"{M} filaments of {config.N} beads cannot be placed "
                                          f"at random in the box {_edges(config.box)} "
                                          f"(n L^3 = {density:.3g}): the last would need about "
-                                         f"{tries:.3g} tries, more than {TRIES_PER_FILAMENT} "
-                                         f"(excluded-volume estimate); give a larger box, a "
+                                         f"{tries:.3g} tries by the excluded-volume estimate, "
+                                         f"over the {TRIES_PER_FILAMENT / PLACEMENT_MARGIN:g} "
+                                         f"that placement reaches; give a larger box, a "
                                          f"lower density or fewer filaments")
 
     def validate_initial(self, config) -> None:
