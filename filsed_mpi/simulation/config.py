@@ -72,11 +72,19 @@ class SimulationConfig(config_fields()):
         hands them over, ``with_initial_positions``); ``None`` before."""
         return self.__dict__.get("_initial_positions")
 
-    def with_initial_positions(self, beads) -> "SimulationConfig":
-        """This config holding ``beads``, its ``initial`` file's content: not a field, so its
-        identity, equality and ``as_dict`` stay those of the path."""
+    @property
+    def initial_sha256(self):
+        """SHA-256 (hex) of the ``initial`` file's bytes, once read (``store.initial``); part
+        of a task's identity (``sweep.spec.canonical_json``); ``None`` before."""
+        return self.__dict__.get("_initial_sha256")
+
+    def with_initial_positions(self, beads, sha256=None) -> "SimulationConfig":
+        """This config holding ``beads``, its ``initial`` file's content, and ``sha256``, the
+        digest of that file's bytes: not fields, so equality and ``as_dict`` stay those of the
+        path; the digest joins the task's identity."""
         config = dataclasses.replace(self)
         object.__setattr__(config, "_initial_positions", beads)
+        object.__setattr__(config, "_initial_sha256", sha256)
         return config
 
     @property

@@ -132,8 +132,8 @@ initial : str or None
     Scene ``cloud`` only: an ``.npy`` file, or an ``.h5`` file with the dataset
     ``/positions``, of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
     ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``; no non-bonded beads closer than ``2a``;
-    finite). Replaces the random placement (``perturbation`` still applies). The path,
-    not the file's content, is part of a task's identity.
+    finite). Replaces the random placement (``perturbation`` still applies). The path
+    and the SHA-256 of the file's bytes are part of a task's identity (``store.initial``).
 """
 import math
 from dataclasses import dataclass, field as dataclass_field, make_dataclass

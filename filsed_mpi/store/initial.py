@@ -6,47 +6,263 @@ A cloud may start from the beads of a file instead of a random placement (docs/c
 ``api.simulate``, the sweep's tasks) call :func:`with_initial`, which reads the file and gives
 the config its beads (``SimulationConfig.with_initial_positions``); the config then checks
 their content (``scenes.check_initial_positions``: shape, ``N``, bonds, overlaps) in
-``validate()``. The path, not the content, stays the config's field and part of a task's
-identity.
+``validate()``.
+
+The file is untrusted input (it may sit on a shared file system, come from a colleague or be
+planted). It is read once, whole, into memory, and only if it is a regular file of at most
+``MAX_INITIAL_BYTES`` (a directory, FIFO, device or socket is named as such and never opened
+for reading: a FIFO would block). Its shape, dtype and layout are read from its metadata (the
+``.npy`` header, the HDF5 dataset's ``shape``, ``dtype``, links and storage) before any of its
+data, and refused in one line unless they are a possible start: ``(M, N, 3)`` with
+``1 <= M <= MAX_FILAMENTS``, ``N <= MAX_BEADS_PER_FILAMENT``, a real floating-point dtype of
+at most 8 bytes, and (HDF5) a dataset stored in the file itself: no external link, no soft link
+to one, no virtual dataset, no external raw storage. What is checked is what is read (the
+bytes in memory), and the SHA-256 of those bytes becomes part of the task's identity
+(``SimulationConfig.initial_sha256``, ``sweep.spec.canonical_json``): two different files at
+the same path are two different tasks.
 """
+import hashlib
+import io
 import os
+import stat
 
 import numpy as np
 
-from ..simulation.validation import ConfigError
+from ..simulation.scenes import MAX_FILAMENTS
+from ..simulation.validation import MAX_BEADS_PER_FILAMENT, ConfigError
 
 #: Dataset of an ``.h5`` initial-positions file.
 INITIAL_DATASET = "positions"
 
+#: Largest positions array a config may hold: ``MAX_FILAMENTS`` filaments of
+#: ``MAX_BEADS_PER_FILAMENT`` beads, 3 float64 coordinates each (240 MB).
+MAX_INITIAL_DATA_BYTES = MAX_FILAMENTS * MAX_BEADS_PER_FILAMENT * 3 * 8
+#: Largest initial file read: the largest array plus 16 MiB for the ``.npy`` header or the HDF5
+#: metadata (a file this large is refused from its size, before a byte of it is read).
+MAX_INITIAL_BYTES = MAX_INITIAL_DATA_BYTES + 16 * 2 ** 20
+#: Soft links followed from ``/positions`` to the dataset (each within the file).
+MAX_SOFT_LINKS = 8
+_CHUNK = 2 ** 20
+
+
+class InitialFileError(ValueError):
+    """An initial file refused before its data are used; the message says why, in one line."""
+
+
+def file_kind(mode: int) -> str:
+    """What a file of this ``st_mode`` is, in words (for "is not a regular file")."""
+    for test, word in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return word
+    return "a special file"
+
+
+def read_bytes(path: str, limit: int = MAX_INITIAL_BYTES) -> bytes:
+    """The bytes of the regular file ``path`` (links followed), at most ``limit`` of them;
+    ``InitialFileError`` for a missing file, a directory, a FIFO, a device or a socket (none
+    of them is opened for reading), and for a file larger than ``limit`` (from its size, and
+    again while reading: a file that grows is cut off, not read without end)."""
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        dangling = os.path.islink(path)
+        raise InitialFileError("no such file" + (" (a symbolic link to a missing target)"
+                                                 if dangling else "")) from None
+    except OSError as error:
+        raise InitialFileError(f"cannot be read ({error.strerror or error})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise InitialFileError("is a directory, not a positions file")
+    if not stat.S_ISREG(info.st_mode):
+        raise InitialFileError(f"is not a regular file ({file_kind(info.st_mode)})")
+    if info.st_size > limit:
+        raise InitialFileError(f"is {info.st_size} bytes, more than the {limit} bytes an "
+                               f"initial file may have ({MAX_FILAMENTS} filaments of "
+                               f"{MAX_BEADS_PER_FILAMENT} beads)")
+    try:  # O_NONBLOCK: if the name became a FIFO since the stat, open does not wait for it
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as error:
+        raise InitialFileError(f"cannot be read ({error.strerror or error})") from None
+    with os.fdopen(descriptor, "rb", buffering=0) as handle:
+        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+            raise InitialFileError(f"is not a regular file "
+                                   f"({file_kind(os.fstat(descriptor).st_mode)})")
+        data = bytearray()
+        while True:
+            chunk = handle.read(_CHUNK)
+            if not chunk:
+                break
+            data += chunk
+            if len(data) > limit:
+                raise InitialFileError(f"holds more than the {limit} bytes an initial file "
+                                       f"may have")
+    return bytes(data)
+
+
+def _check_layout(shape, dtype) -> None:
+    """``InitialFileError`` unless ``shape`` and ``dtype`` (metadata, nothing read yet) can
+    be the positions of a start."""
+    dtype = np.dtype(dtype)
+    if dtype.fields is not None or dtype.subdtype is not None:
+        raise InitialFileError(f"positions have the compound dtype {dtype}: must be real "
+                               f"floating point")
+    if dtype.kind == "c":
+        raise InitialFileError(f"positions are complex ({dtype}): must be real floating point")
+    if dtype.kind == "O":
+        raise InitialFileError("positions are Python objects: must be real floating point")
+    if dtype.kind != "f" or dtype.itemsize > 8:
+        raise InitialFileError(f"positions have dtype {dtype}: must be real floating point "
+                               f"(float16, float32 or float64)")
+    shape = tuple(int(n) for n in shape)
+    if len(shape) != 3 or shape[2] != 3:
+        raise InitialFileError(f"positions must have shape (M, N, 3) (got {shape})")
+    M, N = shape[0], shape[1]
+    if not 1 <= M <= MAX_FILAMENTS:
+        raise InitialFileError(f"positions have shape {shape}: M = {M} filaments, must be in "
+                               f"[1, {MAX_FILAMENTS}]")
+    if not 3 <= N <= MAX_BEADS_PER_FILAMENT:
+        raise InitialFileError(f"positions have shape {shape}: N = {N} beads per filament, "
+                               f"must be in [3, {MAX_BEADS_PER_FILAMENT}]")
+
+
+def _from_npy(data: bytes) -> np.ndarray:
+    stream = io.BytesIO(data)
+    try:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        else:
+            raise ValueError(f"unknown .npy format version {version}")
+    except ValueError as error:
+        raise InitialFileError(f"not an .npy file ({error})".replace("\n", " ")) from None
+    _check_layout(shape, dtype)
+    count = int(np.prod(shape))
+    offset = stream.tell()
+    if len(data) - offset < count * dtype.itemsize:
+        raise InitialFileError(f"truncated: its header declares {count * dtype.itemsize} bytes "
+                               f"of positions, it holds {len(data) - offset}")
+    beads = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
+    return beads.reshape(shape, order="F" if fortran else "C")
+
+
+def _resolve(h5, path: str):
+    """The object at ``path`` of an open file, found link by link without following any link
+    out of the file: a soft link (a path inside the file) is followed, at most
+    ``MAX_SOFT_LINKS`` of them; an external or user-defined link is refused, unopened."""
+    from h5py import h5l
+
+    hops = 0
+    parts = [part for part in path.split("/") if part]
+    node, where = h5["/"], ""
+    while parts:
+        name = parts.pop(0)
+        key = name.encode()
+        if not node.id.links.exists(key):  # this link only: its target is not opened
+            return None
+        kind = node.id.links.get_info(key).type
+        here = f"{where}/{name}"
+        if kind == h5l.TYPE_EXTERNAL:
+            filename, target = node.id.links.get_val(key)
+            raise InitialFileError(f"'{here}' is an external link (to {filename.decode()}:"
+                                   f"{target.decode()}): positions must be stored in the "
+                                   f"file itself")
+        if kind == h5l.TYPE_SOFT:
+            hops += 1
+            if hops > MAX_SOFT_LINKS:
+                raise InitialFileError(f"'/{INITIAL_DATASET}' is a chain of more than "
+                                       f"{MAX_SOFT_LINKS} soft links")
+            target = node.id.links.get_val(key).decode()
+            if not target.startswith("/"):
+                target = f"{where}/{target}"
+            parts = [part for part in target.split("/") if part] + parts
+            node, where = h5["/"], ""
+            continue
+        if kind != h5l.TYPE_HARD:
+            raise InitialFileError(f"'{here}' is a user-defined link: positions must be "
+                                   f"stored in the file itself")
+        if parts and not hasattr(node[name], "keys"):
+            return None
+        node, where = node[name], here
+    return node
+
+
+def _positions_dataset(h5):
+    """``/positions`` of an open file, refused unless it is a dataset stored in the file."""
+    import h5py
+
+    dataset = _resolve(h5, "/" + INITIAL_DATASET)
+    if dataset is None:
+        raise InitialFileError(f"no dataset '/{INITIAL_DATASET}'")
+    if not isinstance(dataset, h5py.Dataset):
+        raise InitialFileError(f"'/{INITIAL_DATASET}' is not a dataset")
+    if dataset.is_virtual:
+        raise InitialFileError(f"'/{INITIAL_DATASET}' is a virtual dataset (its data live in "
+                               f"other files): positions must be stored in the file itself")
+    if dataset.external:
+        raise InitialFileError(f"'/{INITIAL_DATASET}' has external raw storage (in "
+                               f"{dataset.external[0][0]!r}): positions must be stored in the "
+                               f"file itself")
+    return dataset
+
+
+def _from_h5(data: bytes) -> np.ndarray:
+    import h5py
+
+    try:
+        h5 = h5py.File(io.BytesIO(data), "r")
+    except OSError as error:
+        raise InitialFileError(f"not an HDF5 file ({error})".replace("\n", " ")) from None
+    with h5:
+        dataset = _positions_dataset(h5)
+        if dataset.shape is None:
+            raise InitialFileError(f"'/{INITIAL_DATASET}' is empty (no shape)")
+        _check_layout(dataset.shape, dataset.dtype)
+        try:
+            return dataset[()]
+        except (OSError, ValueError, RuntimeError) as error:
+            raise InitialFileError(f"'/{INITIAL_DATASET}' cannot be read (damaged: "
+                                   f"{error})".replace("\n", " ")) from None
+
+
+def read_initial_file(path: str) -> tuple:
+    """``(positions, sha256)``: the bead positions ``(M, N, 3)`` in L (float64) of an ``.npy``
+    file or of the dataset ``/positions`` of an ``.h5`` file, and the SHA-256 (hex) of the
+    file's bytes. ``InitialFileError`` (module docstring) before any data for a file that
+    cannot be a start."""
+    data = read_bytes(path)
+    digest = hashlib.sha256(data).hexdigest()
+    if str(path).lower().endswith((".h5", ".hdf5")):
+        beads = _from_h5(data)
+    else:
+        beads = _from_npy(data)
+    return np.array(beads, dtype=np.float64), digest
+
 
 def read_initial(path: str) -> np.ndarray:
     """Bead positions ``(M, N, 3)`` in L from an ``.npy`` file or the dataset
-    ``INITIAL_DATASET`` (``/positions``) of an ``.h5`` file (as float64)."""
-    if str(path).lower().endswith((".h5", ".hdf5")):
-        import h5py
-
-        with h5py.File(path, "r") as h5:
-            if INITIAL_DATASET not in h5:
-                raise KeyError(f"no dataset '/{INITIAL_DATASET}'")
-            return np.asarray(h5[INITIAL_DATASET][()], dtype=float)
-    return np.asarray(np.load(path, allow_pickle=False), dtype=float)
+    ``INITIAL_DATASET`` (``/positions``) of an ``.h5`` file (as float64); see
+    ``read_initial_file``."""
+    return read_initial_file(path)[0]
 
 
 def with_initial(config):
-    """``config`` holding the beads of its ``initial`` file, or ``config`` itself when it has
-    none (or holds them already, or has a scene that takes none, or a path that is not a
-    string: ``validate()`` says why). ``ConfigError`` (field ``initial``) for a missing or
-    unreadable file."""
+    """``config`` holding the beads of its ``initial`` file and their file's SHA-256, or
+    ``config`` itself when it has none (or holds them already, or has a scene that takes none,
+    or a path that is not a string: ``validate()`` says why). ``ConfigError`` (field
+    ``initial``), one line naming the file and the reason, for a file that cannot be read or
+    cannot be a start (module docstring)."""
     path = config.initial
     if path is None or "initial" not in config.scene_type.fields or not isinstance(path, str) \
             or not path or config.initial_positions is not None:
         return config
-    if not os.path.isfile(path):
-        raise ConfigError("initial", f"{path}: no such file")
     try:
-        beads = read_initial(path)
+        beads, digest = read_initial_file(path)
+    except InitialFileError as error:
+        raise ConfigError("initial", f"{path}: {error}".replace("\n", " ")) from None
     except Exception as error:  # noqa: BLE001 (any unreadable file is the user's input)
         raise ConfigError("initial", f"{path}: not readable as .npy or as .h5 with dataset "
                                      f"/{INITIAL_DATASET} ({type(error).__name__}: "
                                      f"{error})".replace("\n", " ")) from None
-    return config.with_initial_positions(beads)
+    return config.with_initial_positions(beads, sha256=digest)

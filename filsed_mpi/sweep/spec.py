@@ -149,9 +149,12 @@ IDENTITY_OPTIONAL = _IDENTITY_OPTIONAL
 
 def canonical_json(config: SimulationConfig) -> str:
     """The config as JSON with sorted keys and exact floats (``repr`` round-trips), without the
-    later fields of ``IDENTITY_OPTIONAL`` that hold their default."""
+    later fields of ``IDENTITY_OPTIONAL`` that hold their default, with the SHA-256 of its
+    initial file's bytes (``initial_sha256``) when it has read one (``store.initial``)."""
     values = {key: value for key, value in config.as_dict().items()
               if not (key in IDENTITY_OPTIONAL and value == IDENTITY_OPTIONAL[key])}
+    if config.initial_sha256 is not None:  # the initial file's content, not only its path
+        values["initial_sha256"] = config.initial_sha256
     return json.dumps(values, sort_keys=True, separators=(",", ":"))
 
 
