@@ -284,7 +284,7 @@ def _config_from_args(args) -> SimulationConfig:
 
 def simulate(args) -> int:
     from .simulation.solver import Simulation
-    from .store.runfile import run_summary, write_run
+    from .store.runfile import run_file_image, run_summary
 
     from .store.initial import with_initial
 
@@ -294,8 +294,11 @@ def simulate(args) -> int:
     except ConfigError as error:
         return _config_error("simulate", error)
     if args.out is not None:
+        from .store.integrity import summary_path_of
+
         try:
             check_output_file(args.out, create_parents=False)
+            check_output_file(summary_path_of(args.out), create_parents=False)
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
     if not args.json:
@@ -310,8 +313,10 @@ def simulate(args) -> int:
             simulation.observers.append(ProgressLine(simulation, every=60.0))
     report = simulation.run()
     record = simulation.record()
-    if args.out:
-        write_run(args.out, record)
+    if args.out:  # the run file and its sealed summary beside it (readers check the seal)
+        from .store.integrity import write_sealed_run
+
+        write_sealed_run(args.out, run_file_image(record), run_summary(record))
     if args.json:
         print(json.dumps(run_summary(record)))
     else:
@@ -599,25 +604,46 @@ def gather(args) -> int:
 
 
 def movie(args) -> int:
-    from .analysis.movie import MissingPackage, default_output, make_movie
+    import io
+
+    from .analysis.frames import load_trajectory
+    from .analysis.movie import MissingPackage, default_output, make_movie, mp4_or_gif
+    from .store.integrity import RunFileError, read_sealed
 
     fmt = args.format or ("gif" if (args.out or "").lower().endswith(".gif") else "mp4")
     out = args.out or default_output(args.run_file, fmt)
     if args.fps < 1 or args.stride < 1 or args.dpi < 10:
         return _error("movie", "--fps and --stride must be >= 1, --dpi >= 10")
-    if not os.path.isfile(args.run_file):
-        return _error("movie", f"{args.run_file}: no such run file")
+    try:
+        data, sealed = read_sealed(args.run_file)  # its seal before a byte is drawn
+    except RunFileError as error:
+        return _error("movie", error)
+    fmt, out, notice = mp4_or_gif(fmt, out)
     try:
         check_output_file(out)
     except OutputPathError as error:
         return _error("movie", f"--out: {error}")
     try:
-        frames, trajectory = make_movie(args.run_file, out, fmt=fmt, window=args.window,
-                                        fps=args.fps, stride=args.stride, dpi=args.dpi)
+        trajectory = load_trajectory(io.BytesIO(data))
+    except Exception as error:  # noqa: BLE001 (any unreadable content of the user's file)
+        reason = f"{type(error).__name__}: {error}".splitlines()[0]
+        return _error("movie", f"{args.run_file}: not a readable run file ({reason})")
+    if not sealed:
+        print(f"filsed_mpi movie: note: {args.run_file} was written before run files were "
+              f"sealed: its content is not checked", file=sys.stderr)
+    if notice:
+        print(f"filsed_mpi movie: note: {notice}", file=sys.stderr)
+    try:
+        frames, trajectory = make_movie(args.run_file, out, trajectory=trajectory, fmt=fmt,
+                                        window=args.window, fps=args.fps, stride=args.stride,
+                                        dpi=args.dpi)
     except MissingPackage as error:
         return _error("movie", error)
-    except KeyError as error:
-        return _error("movie", f"{args.run_file}: not a run file (no {error})")
+    except OSError as error:
+        return _error("movie", describe_os_error(error))
+    except (KeyError, IndexError, TypeError, ValueError) as error:  # content the drawing refuses
+        return _error("movie", f"{args.run_file}: not a readable run file "
+                               f"({type(error).__name__}: {error})".splitlines()[0])
     note = (" (this run file holds the final positions only: one frame)"
             if trajectory.get("final_only") else "")
     print(f"wrote {out}: {frames} frame(s){note}")

@@ -34,7 +34,7 @@ from .simulation.observables import UNITS
 from .simulation.solver import Simulation
 from .store.runfile import (read_final_positions, read_record, read_series, read_trajectory,
                             run_file_image, run_summary)
-from .store.atomic import write_bytes
+from .store.integrity import read_sealed, write_sealed_run
 from .store.initial import with_initial
 
 __all__ = ["simulate", "SimulationResult", "mobility_product", "ProgressLine",
@@ -129,8 +129,30 @@ class SimulationResult:
 
     @classmethod
     def read(cls, path) -> "SimulationResult":
-        """The result of a run file (``store.runfile.read_record``)."""
-        return cls(read_record(path))
+        """The result of a run file (``store.runfile.read_record``).
+
+        A path is read only once its seal verifies (``store.integrity.read_sealed``: the
+        summary ``NAME.json`` beside ``NAME.h5``; a file of a format before seals is read with
+        a warning); a file object is the caller's bytes, read as they are. ``ValueError`` in
+        one line naming the file for a damaged file, a file whose seal does not verify and a
+        file that is not a run file.
+        """
+        if hasattr(path, "read"):
+            source, name = path, "the file object"
+        else:
+            data, sealed = read_sealed(path)  # RunFileError, a ValueError, names the file
+            source, name = io.BytesIO(data), str(path)
+        try:
+            record = read_record(source)
+        except Exception as error:  # noqa: BLE001 (any content that is not a run file's)
+            reason = f"{type(error).__name__}: {error}".splitlines()[0]
+            raise ValueError(f"{name}: not a run file ({reason})") from None
+        if not hasattr(path, "read") and not sealed:
+            import warnings
+
+            warnings.warn(f"{path}: written before run files were sealed: its content is not "
+                          f"checked", stacklevel=2)
+        return cls(record)
 
     def __repr__(self):
         return (f"<SimulationResult {self.config.scene} B={self.config.B:g}: "
@@ -138,8 +160,9 @@ class SimulationResult:
                 f"{len(self.series['t'])} samples, {len(self.trajectory['time'])} frames>")
 
     def write(self, path: str) -> str:
-        """Write the run file (``store.runfile``, H5MD inside) to ``path``; returns it."""
-        write_bytes(path, self.image)
+        """Write the run file (``store.runfile``, H5MD inside) to ``path`` and its sealed
+        summary beside it (``NAME.json``, what ``read`` checks); returns ``path``."""
+        write_sealed_run(path, self.image, self.summary)
         return path
 
     def to_xarray(self):

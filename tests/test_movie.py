@@ -67,11 +67,15 @@ def test_the_command_on_a_run_file_with_final_positions_only(tmp_path, capsys):
     assert not list(tmp_path.glob(".*partial*"))
 
 
-def test_a_missing_imageio_ffmpeg_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+def test_a_missing_imageio_ffmpeg_falls_back_to_a_gif_with_a_notice(tmp_path, capsys,
+                                                                      monkeypatch):
     run = tmp_path / "run.h5"
     _final_only_run_file(run)
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import fails
-    assert main(["movie", str(run), "--out", str(tmp_path / "run.mp4")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "imageio-ffmpeg" in err and "--format gif" in err
+    with pytest.raises(movie.MissingPackage):  # the renderer itself still says it
+        movie.render(_trajectory(), tmp_path / "direct.mp4", fmt="mp4")
+    assert main(["movie", str(run), "--out", str(tmp_path / "run.mp4")]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "imageio-ffmpeg" in line]
+    assert len(notes) == 1 and "GIF" in notes[0] and str(tmp_path / "run.gif") in notes[0]
     assert not (tmp_path / "run.mp4").exists()
+    assert (tmp_path / "run.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")

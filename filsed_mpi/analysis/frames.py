@@ -28,11 +28,12 @@ _NONE_FIELDS = ("d", "force", "dt", "rtol", "output_interval", "bead_mass")
 
 
 def load_trajectory(path) -> dict:
-    """Every stored frame of the run file ``path`` (module docstring)."""
+    """Every stored frame of the run file ``path`` (a path, or a file object holding its bytes:
+    ``store.integrity.read_sealed``'s) (module docstring)."""
     reader = getattr(runfile, "read_trajectory", None)
     if reader is not None:
         try:
-            out = dict(reader(str(path)))
+            out = dict(reader(path if hasattr(path, "read") else str(path)))
         except (KeyError, ValueError):  # a run file from before trajectories
             out = None
         if out is not None and len(out["time"]) > 0:  # (trajectory "none": no frames)

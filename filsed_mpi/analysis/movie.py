@@ -12,8 +12,13 @@ of mass over the run plus a margin, so the scale never changes) or holds every f
 MP4 is written through matplotlib's ``FFMpegWriter`` with the ffmpeg binary of the
 ``imageio-ffmpeg`` package (``imageio_ffmpeg.get_ffmpeg_exe()``; no system ffmpeg needed), GIF
 through the ``PillowWriter`` (Pillow comes with matplotlib). A missing ``imageio-ffmpeg`` is
-``MissingPackage`` with a one-line message naming it (and ``--format gif``).
+``MissingPackage`` with a one-line message naming it (and ``--format gif``) for ``render``;
+the ``movie`` command falls back to a GIF with a one-line notice (``mp4_or_gif``).
+
+The run file is untrusted until its seal verifies (``store.integrity.read_sealed``): a
+damaged file is one line, never a movie.
 """
+import io
 import logging
 import os
 
@@ -24,6 +29,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..store.atomic import atomic_write
+from ..store.integrity import read_sealed
 from .frames import describe, load_trajectory
 
 logger = logging.getLogger(__name__)
@@ -133,11 +139,15 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
     return len(time)
 
 
-def make_movie(path, out, **options):
-    """The movie of the run file ``path``; returns ``(frames, trajectory)``. Written through
-    ``store.atomic.atomic_write`` (a temporary beside ``out``, fsynced, renamed): a failed
-    render leaves no half movie."""
-    trajectory = load_trajectory(path)
+def make_movie(path, out, trajectory=None, **options):
+    """The movie of the run file ``path``; returns ``(frames, trajectory)``. The file's seal is
+    checked first (``store.integrity.read_sealed``: ``RunFileError`` for a damaged file), and
+    the bytes checked are those drawn; ``trajectory`` (a ``load_trajectory`` dict of them)
+    skips the reading. Written through ``store.atomic.atomic_write`` (a temporary beside
+    ``out``, fsynced, renamed): a failed render leaves no half movie."""
+    if trajectory is None:
+        data, _ = read_sealed(path)
+        trajectory = load_trajectory(io.BytesIO(data))
     out = os.path.abspath(str(out))
     suffix = os.path.splitext(out)[1]
     frames = []
@@ -155,11 +165,27 @@ def make_movie(path, out, **options):
     return frames[0], trajectory
 
 
+def mp4_or_gif(fmt, out) -> tuple:
+    """``(fmt, out, notice)``: ``fmt`` and ``out`` as asked, or, for an mp4 without the
+    optional ``imageio-ffmpeg``, a GIF (Pillow, which matplotlib brings) beside it,
+    ``NAME.gif`` for ``NAME.mp4``, with a one-line ``notice`` saying so (else ``None``)."""
+    if fmt != "mp4":
+        return fmt, out, None
+    try:
+        ffmpeg_path()
+    except MissingPackage:
+        stem, suffix = os.path.splitext(str(out))
+        gif = (stem if suffix.lower() == ".mp4" else str(out)) + ".gif"
+        return "gif", gif, (f"mp4 needs the optional package imageio-ffmpeg (pip install "
+                            f"'filsed_mpi[view]'): writing a GIF instead, {gif}")
+    return fmt, out, None
+
+
 def default_output(path, fmt):
     stem = str(path)
     stem = stem[:-3] if stem.endswith(".h5") else stem
     return f"{stem}.{fmt}"
 
 
-__all__ = ["render", "make_movie", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
+__all__ = ["render", "make_movie", "mp4_or_gif", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
            "default_output"]

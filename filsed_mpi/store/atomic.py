@@ -51,6 +51,17 @@ def check_output_file(path: str, create_parents: bool = True) -> str:
     return real
 
 
+def file_kind(mode: int) -> str:
+    """What a file of this ``st_mode`` is, in words ("a directory", "a FIFO" ...)."""
+    for test, word in ((stat.S_ISDIR, "a directory"), (stat.S_ISREG, "a regular file"),
+                       (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return word
+    return "a special file"
+
+
 def temporary_path(path: str) -> str:
     """Where ``atomic_write`` writes ``path`` before the rename."""
     directory = os.path.dirname(os.path.abspath(path))

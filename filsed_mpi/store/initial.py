@@ -30,6 +30,7 @@ import numpy as np
 
 from ..simulation.scenes import MAX_FILAMENTS
 from ..simulation.validation import MAX_BEADS_PER_FILAMENT, ConfigError
+from .atomic import file_kind
 
 #: Dataset of an ``.h5`` initial-positions file.
 INITIAL_DATASET = "positions"
@@ -47,15 +48,6 @@ _CHUNK = 2 ** 20
 
 class InitialFileError(ValueError):
     """An initial file refused before its data are used; the message says why, in one line."""
-
-
-def file_kind(mode: int) -> str:
-    """What a file of this ``st_mode`` is, in words (for "is not a regular file")."""
-    for test, word in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return word
-    return "a special file"
 
 
 def read_bytes(path: str, limit: int = MAX_INITIAL_BYTES) -> bytes:

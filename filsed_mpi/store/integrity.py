@@ -97,3 +97,101 @@ def strict_document(value: dict) -> dict:
     if found:
         clean[NON_FINITE] = found
     return clean
+
+
+# ---------------------------------------------------------------------------------------------
+# every reader of a run file: its seal first
+
+class RunFileError(ValueError):
+    """A run file that cannot be read or whose seal does not verify; one line naming it."""
+
+
+def summary_path_of(run_path: str) -> str:
+    """The sealed summary beside a run file: ``NAME.h5`` -> ``NAME.json`` (a sweep's tasks,
+    ``simulate --out``, ``SimulationResult.write``); another name gets ``.json`` appended."""
+    run_path = str(run_path)
+    stem = run_path[:-3] if run_path.endswith(".h5") else run_path
+    return stem + ".json"
+
+
+def sealed_summary_text(summary: dict, result_bytes: bytes) -> str:
+    """The summary file of a run file's bytes: strict JSON, sealed, one key a line."""
+    def plain(value):
+        if hasattr(value, "tolist"):
+            return value.tolist()
+        raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+    body = strict_document(json.loads(json.dumps(summary, default=plain)))
+    return json.dumps(seal(body, result_bytes), indent=1, allow_nan=False) + "\n"
+
+
+def write_sealed_run(path: str, result_bytes: bytes, summary: dict) -> None:
+    """The run file ``path`` and its sealed summary beside it (``summary_path_of``), each
+    atomically: the summary first, the run file last (as a sweep's task is finished)."""
+    from .atomic import write_bytes, write_text
+
+    write_text(summary_path_of(path), sealed_summary_text(summary, result_bytes))
+    write_bytes(path, result_bytes)
+
+
+def read_sealed(path: str) -> tuple:
+    """``(bytes, sealed)`` of the run file ``path``, its seal checked first.
+
+    With a summary beside it (``summary_path_of``) the file's bytes must match its seal
+    (``verify``); without one, only a run file of a format before seals (``format_version``
+    below ``runfile.SEALED_SINCE_FORMAT``, or none) is read, with ``sealed`` False: a later
+    one's damage could not be seen. ``RunFileError`` in one line otherwise (a missing file, a
+    directory, a FIFO or device (never opened), a damaged or unsealed file). The bytes are
+    those checked: read them (``io.BytesIO``), not the path again.
+    """
+    import io
+    import os
+    import stat
+
+    from .atomic import file_kind
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise RunFileError(f"{path}: no such run file") from None
+    except OSError as error:
+        raise RunFileError(f"{path}: cannot be read ({error.strerror or error})") from None
+    if stat.S_ISDIR(mode):
+        raise RunFileError(f"{path}: is a directory, not a run file")
+    if not stat.S_ISREG(mode):
+        raise RunFileError(f"{path}: is not a regular file ({file_kind(mode)})")
+    summary = summary_path_of(path)
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read()
+        text = None
+        if os.path.lexists(summary):
+            if not os.path.isfile(summary):
+                raise RunFileError(f"{path}: its summary {summary} is not a regular file")
+            with open(summary, encoding="utf-8", errors="replace") as handle:
+                text = handle.read()
+    except OSError as error:
+        raise RunFileError(f"{path}: cannot be read ({error.strerror or error})") from None
+    if text is not None:
+        problem = verify(text, data)
+        if problem is not None:
+            raise RunFileError(f"{path}: {problem} (its seal is in {summary})")
+        return data, True
+    import h5py
+
+    from .runfile import SEALED_SINCE_FORMAT
+
+    try:
+        with h5py.File(io.BytesIO(data), "r") as h5:
+            version = h5.attrs.get("format_version")
+    except Exception:  # noqa: BLE001 (any damage: the message says what is known)
+        raise RunFileError(f"{path}: not an HDF5 file (damaged or truncated), and no sealed "
+                           f"summary {summary} beside it") from None
+    try:
+        legacy = version is None or int(version) < SEALED_SINCE_FORMAT
+    except (TypeError, ValueError):
+        legacy = False
+    if not legacy:
+        raise RunFileError(f"{path}: no sealed summary {summary} beside it, so its content "
+                           f"cannot be checked (simulate --out and sweeps write one)")
+    return data, False
