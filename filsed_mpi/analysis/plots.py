@@ -67,10 +67,10 @@ SAVE_RC = {"pdf.fonttype": 42, "ps.fonttype": 42}
 def save_figure(fig, path, formats=("png", "pdf")):
     """Write ``fig`` to ``path`` with each suffix in ``formats``; returns the paths. Log axes
     spanning under a decade get readable ticks first (``tidy_log_axes``); PDF fonts are
-    TrueType (``SAVE_RC``). Each file is written through ``store.atomic.atomic_write``."""
+    TrueType (``SAVE_RC``). Each file is written through ``store.atomic.atomic_savefig``."""
     import matplotlib
 
-    from ..store.atomic import atomic_write
+    from ..store.atomic import atomic_savefig
 
     stem = Path(path)
     stem = stem.with_suffix("") if stem.suffix in {"." + f for f in formats} else stem
@@ -80,8 +80,7 @@ def save_figure(fig, path, formats=("png", "pdf")):
     with matplotlib.rc_context(SAVE_RC):
         for fmt in formats:
             target = stem.parent / f"{stem.name}.{fmt}"
-            atomic_write(str(target), lambda temporary, fmt=fmt: fig.savefig(
-                temporary, format=fmt, dpi=300 if fmt == "png" else None))
+            atomic_savefig(fig, str(target), format=fmt, dpi=300 if fmt == "png" else None)
             written.append(target)
             logger.info("wrote %s", target)
     return written

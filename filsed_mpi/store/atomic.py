@@ -127,6 +127,16 @@ def write_bytes(path: str, data: bytes, keep_previous: str | None = None) -> Non
     atomic_write(path, write, keep_previous=keep_previous)
 
 
+def atomic_savefig(fig, path: str, **options) -> None:
+    """``fig.savefig`` to ``path`` through ``atomic_write``: drawn under the temporary name
+    beside it, renamed once whole (a figure that fails, or a process killed while drawing,
+    leaves no part of it under ``path``). ``options`` go to ``savefig``; give ``format`` (the
+    temporary name's suffix does not say it)."""
+    if "format" not in options:
+        options["format"] = os.path.splitext(str(path))[1].lstrip(".") or "png"
+    atomic_write(str(path), lambda temporary: fig.savefig(temporary, **options))
+
+
 def hdf5_image(fill, libver=None) -> bytes:
     """The bytes of an HDF5 file that ``fill(h5file)`` writes, built in memory (``libver``:
     h5py's bounds of the file format, default the earliest)."""
