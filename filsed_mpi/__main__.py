@@ -235,6 +235,11 @@ def _gather_options(p):
     _directory_option(p)
     p.add_argument("--table-only", action="store_true",
                    help="only results.csv and results.h5 (no fits, figures, report)")
+    p.add_argument("--figures", default="report", choices=("report", "all"),
+                   help="report: the figures the report rests on, PNG; all: also the "
+                        "snapshots of every pair run and the distribution of every ensemble "
+                        "observable, PNG and PDF")
+    p.add_argument("--pdf", action="store_true", help="a PDF beside every PNG figure")
 
 
 def _movie_options(p):
@@ -599,7 +604,8 @@ def gather(args) -> int:
     if not args.table_only:
         from .analysis.report import print_summary, write_report
 
-        print_summary(write_report(args.directory), args.directory)
+        print_summary(write_report(args.directory, figures=args.figures,
+                                   pdf=args.pdf or args.figures == "all"), args.directory)
     return 0
 
 

@@ -205,10 +205,16 @@ def _claims_section(claim_list):
     return md
 
 
-def write_report(directory, tol=0.1):
+def write_report(directory, tol=0.1, figures="all", pdf=True):
     """Write ``exponents.csv``, ``phase_diagram.csv``, ``threshold.csv``, ``figures/`` and
     ``report.md`` into ``directory``; returns a dict with ``missing``, ``failed``,
-    ``exponents``, ``brackets``, ``claims``, ``figures``, ``points``."""
+    ``exponents``, ``brackets``, ``claims``, ``figures``, ``points``.
+
+    ``figures``: ``"all"`` or ``"report"`` (``report_figures.FIGURE_SETS``: without the
+    snapshots of every pair run and the distributions of every ensemble observable, which
+    ``gather`` leaves out unless asked); ``pdf``: a PDF beside every PNG.
+    """
+    figures_set, formats = figures, ("png", "pdf") if pdf else ("png",)
     sweep = SweepDirectory(directory)
     rows = collect(directory)
     runs = Runs(rows)
@@ -222,33 +228,39 @@ def write_report(directory, tol=0.1):
                          resolved=b.resolved, monotone=b.monotone) for d, b in brackets.items()]
     write_text(sweep.file("phase_diagram.csv"), _csv(PHASE_COLUMNS, points))
     write_text(sweep.file("threshold.csv"), _csv(THRESHOLD_COLUMNS, bracket_rows))
-    figures = make_figures(runs, exponents, points, brackets, sweep.figures)
+    figures = make_figures(runs, exponents, points, brackets, sweep.figures, figures_set,
+                           formats)
+
+    def save(fig, stem):
+        plots.save_figure(fig, os.path.join(sweep.figures, stem), formats=formats)
+
     claim_list = claims(runs, exponents, points, brackets)
     ensemble_rows = ensembles.ensemble_rows(rows)
     if ensemble_rows:
         _write_ensemble_tables(sweep, ensemble_rows)
-        for stem, fig, caption in ensemble_figures.distribution_figures(rows):
-            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+        for stem, fig, caption in (ensemble_figures.distribution_figures(rows)
+                                   if figures_set == "all" else ()):
+            save(fig, stem)
             figures[stem] = (fig, caption)
         fig = ensemble_figures.phase_diagram_figure(ensemble_rows, points)
         if fig is not None:
             stem = "III_phase_diagram_Pe"
-            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            save(fig, stem)
             figures[stem] = (fig, "scene III: B-d phase diagram with a Peclet axis, one panel "
                                   "per Pe (Pe = infinity: the deterministic runs), colour: "
                                   "probability that the pair comes together over the seeds")
         for stem, fig, caption in ensemble_figures.together_figures(ensemble_rows, points):
-            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            save(fig, stem)
             figures[stem] = (fig, caption)
         fig = ensemble_figures.shape_fraction_figure(ensemble_rows)
         if fig is not None:
             stem = "single_shape_fractions"
-            plots.save_figure(fig, os.path.join(sweep.figures, stem))
+            save(fig, stem)
             figures[stem] = (fig, "single filament, perturbed ensembles: fraction of W and U "
                                   "final shapes against B (95% Wilson intervals)")
         fig, caption = ensemble_figures.shape_examples_figure(rows)
         if fig is not None:
-            plots.save_figure(fig, os.path.join(sweep.figures, "single_W_and_U_shapes"))
+            save(fig, "single_W_and_U_shapes")
             figures["single_W_and_U_shapes"] = (fig, caption)
     cloud_rows = clouds.cloud_rows(rows)
     if cloud_rows:
@@ -262,7 +274,8 @@ def write_report(directory, tol=0.1):
                 ("cloud_leakage", clouds.leakage_figure,
                  "clouds: fraction of filaments farther than 2 R from the centre at t_end, "
                  "against B")):
-            fig = make(cloud_rows, os.path.join(sweep.figures, stem))
+            fig = make(cloud_rows)
+            save(fig, stem)
             figures[stem] = (fig, caption)
 
     n_sweeps = len(find_sweep_directories(directory))
@@ -284,6 +297,12 @@ def write_report(directory, tol=0.1):
         md += [""] + clouds.report_section(cloud_rows)
     md += [""] + _appendix_section()
     md += ["", "## Figures", ""]
+    if figures_set != "all":
+        md += [f"The {len(figures)} figures the report rests on (PNG"
+               f"{' and PDF' if pdf else ''}); the snapshots of every pair run and the "
+               f"distribution of every ensemble observable come with `gather "
+               f"{os.path.basename(os.path.abspath(directory))} --figures all` (PNG and "
+               f"PDF).", ""]
     for stem, (_, caption) in figures.items():
         md += [f"### {caption}", "", f"![{caption}](figures/{stem}.png)", ""]
     write_text(sweep.file("report.md"), "\n".join(md) + "\n")

@@ -183,13 +183,15 @@ def _outcome_map_figure(runs, points):
             "pair's final shape (x-z, scaled to fit the cell)")
 
 
-def shape_figures(runs, points=None):
-    """The figures of the filaments themselves: ``[(stem, Figure, caption)]``."""
+def shape_figures(runs, points=None, snapshots=True):
+    """The figures of the filaments themselves: ``[(stem, Figure, caption)]`` (the snapshots
+    of every pair run only with ``snapshots``)."""
     out = []
     single = _single_shapes_figure(runs)
     if single is not None:
         out.append(single)
-    out += _snapshot_figures(runs)
+    if snapshots:
+        out += _snapshot_figures(runs)
     if points is not None:
         drawn = _outcome_map_figure(runs, points)
         if drawn is not None:
@@ -197,9 +199,10 @@ def shape_figures(runs, points=None):
     return out
 
 
-def write_shape_figures(directory, which=("shapes_single",)):
+def write_shape_figures(directory, which=("shapes_single",), formats=("png",)):
     """Write the shape figures that need no fits (by default ``shapes_single`` alone: what the
-    end of ``run``/``default`` draws) into ``DIR/figures``; returns the paths written."""
+    end of ``run``/``default`` draws) into ``DIR/figures`` in ``formats`` (PNG: a PDF is
+    ``gather --pdf``'s); returns the paths written."""
     sweep = SweepDirectory(directory)
     runs = Runs(collect(directory, write_table=False, recursive=False))
     written = []
@@ -207,17 +210,30 @@ def write_shape_figures(directory, which=("shapes_single",)):
         [f for f in shape_figures(runs) if f[0] in which]
     for item in drawn:
         if item is not None:
-            written += plots.save_figure(item[1], os.path.join(sweep.figures, item[0]))
+            written += plots.save_figure(item[1], os.path.join(sweep.figures, item[0]),
+                                         formats=formats)
     return written
 
 
-def make_figures(runs, exponents, points, brackets, outdir):
-    """Write every figure; returns ``{stem: (Figure, caption)}``."""
+#: Which figures ``gather`` draws: ``report``, the figures the report rests on (one per fitted
+#: law, v(t), the B dependences, the steady shapes, the outcome map, the phase diagrams, the
+#: ensembles' and clouds' summaries); ``all`` adds one per run (the snapshots of every pair run)
+#: and one per observable of every ensemble (its distribution over the members).
+FIGURE_SETS = ("report", "all")
+
+
+def make_figures(runs, exponents, points, brackets, outdir, figures_set="all",
+                 formats=("png", "pdf")):
+    """Write the figures of ``figures_set`` (``FIGURE_SETS``) in ``formats``; returns
+    ``{stem: (Figure, caption)}``."""
+    if figures_set not in FIGURE_SETS:
+        raise ValueError(f"figures must be one of {', '.join(FIGURE_SETS)} "
+                         f"(got {figures_set!r})")
     figures = {}
     os.makedirs(outdir, exist_ok=True)
 
     def keep(stem, fig, caption):
-        plots.save_figure(fig, os.path.join(outdir, stem))
+        plots.save_figure(fig, os.path.join(outdir, stem), formats=formats)
         figures[stem] = (fig, caption)
 
     for result in exponents:
@@ -238,7 +254,7 @@ def make_figures(runs, exponents, points, brackets, outdir):
     for drawn in _B_dependence_figures(runs):
         keep(*drawn)
 
-    for drawn in shape_figures(runs, points):
+    for drawn in shape_figures(runs, points, snapshots=figures_set == "all"):
         keep(*drawn)
 
     if points:

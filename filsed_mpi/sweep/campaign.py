@@ -221,7 +221,7 @@ def _draw_shapes(directory):
               flush=True)
         return
     if written:
-        print(f"filsed_mpi: steady shapes -> {written[0]}; the report, fits and every figure: "
+        print(f"filsed_mpi: steady shapes -> {written[0]}; the report, fits and figures: "
               f"python -m filsed_mpi gather {directory}", flush=True)
 
 
