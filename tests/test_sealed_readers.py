@@ -130,3 +130,26 @@ def test_a_directory_or_fifo_is_named(tmp_path, capsys, kind):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and ("is a directory" if kind == "directory"
                                 else "is not a regular file (a FIFO)") in err
+
+
+def test_a_task_finished_before_seals_is_drawn_with_a_note(tmp_path, capsys):
+    """A format-1 run file with its unsealed summary (what ``SweepDirectory.is_finished``
+    accepts as legacy) is read, with a one-line note; the same summary beside a later run
+    file is damage."""
+    path = tmp_path / "old.h5"
+    with h5py.File(path, "w") as h5:
+        h5.attrs["format_version"] = 1
+        h5.attrs["scene"] = "single"
+        for key, value in dict(scene="single", B=10.0, N=4, L=1.0).items():
+            h5.attrs[f"param_{key}"] = value
+        h5.attrs["t_final_tau_c"] = 1.0
+        h5["final/positions"] = np.c_[np.linspace(-0.5, 0.5, 4), np.zeros(4), np.zeros(4)]
+    open(summary_path_of(path), "w").write('{"outcome": "completed"}\n')
+    assert read_sealed(str(path))[1] is False
+    assert main(["movie", str(path), "--format", "gif", "--dpi", "20"]) == 0
+    notes = capsys.readouterr().err.strip().splitlines()
+    assert len(notes) == 1 and "not checked" in notes[0]
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["format_version"] = 3
+    with pytest.raises(RunFileError, match="summary unsealed"):
+        read_sealed(str(path))

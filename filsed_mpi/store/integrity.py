@@ -144,7 +144,6 @@ def read_sealed(path: str) -> tuple:
     directory, a FIFO or device (never opened), a damaged or unsealed file). The bytes are
     those checked: read them (``io.BytesIO``), not the path again.
     """
-    import io
     import os
     import stat
 
@@ -174,9 +173,27 @@ def read_sealed(path: str) -> tuple:
         raise RunFileError(f"{path}: cannot be read ({error.strerror or error})") from None
     if text is not None:
         problem = verify(text, data)
-        if problem is not None:
+        if problem is None:
+            return data, True
+        if not (problem.startswith("summary unsealed") and _before_seals(data) is True):
             raise RunFileError(f"{path}: {problem} (its seal is in {summary})")
-        return data, True
+        return data, False  # a task finished before seals, with its unsealed summary
+    legacy = _before_seals(data)
+    if legacy is None:
+        raise RunFileError(f"{path}: not an HDF5 file (damaged or truncated), and no sealed "
+                           f"summary {summary} beside it")
+    if not legacy:
+        raise RunFileError(f"{path}: no sealed summary {summary} beside it, so its content "
+                           f"cannot be checked (simulate --out and sweeps write one)")
+    return data, False
+
+
+def _before_seals(data: bytes):
+    """True for the bytes of an HDF5 file of a run-file format before seals (its
+    ``format_version`` below ``runfile.SEALED_SINCE_FORMAT``, or none), False for a later one,
+    None for bytes HDF5 cannot open."""
+    import io
+
     import h5py
 
     from .runfile import SEALED_SINCE_FORMAT
@@ -184,14 +201,9 @@ def read_sealed(path: str) -> tuple:
     try:
         with h5py.File(io.BytesIO(data), "r") as h5:
             version = h5.attrs.get("format_version")
-    except Exception:  # noqa: BLE001 (any damage: the message says what is known)
-        raise RunFileError(f"{path}: not an HDF5 file (damaged or truncated), and no sealed "
-                           f"summary {summary} beside it") from None
+    except Exception:  # noqa: BLE001 (any damage: the caller says what is known)
+        return None
     try:
-        legacy = version is None or int(version) < SEALED_SINCE_FORMAT
+        return version is None or int(version) < SEALED_SINCE_FORMAT
     except (TypeError, ValueError):
-        legacy = False
-    if not legacy:
-        raise RunFileError(f"{path}: no sealed summary {summary} beside it, so its content "
-                           f"cannot be checked (simulate --out and sweeps write one)")
-    return data, False
+        return False
