@@ -267,11 +267,13 @@ def mdanalysis_universe(path: str):
     file's reduced units (``L``, ``tau_c``; no conversion).
 
     MDAnalysis's ``H5MDReader`` refuses units it does not know (``L``, ``tau_c``) even with
-    ``convert_units=False``; the reader used here is a subclass that knows them.
+    ``convert_units=False``; the reader used here is a subclass that knows them. The run
+    file's seal is checked first (``store.integrity.read_sealed``: a one-line ``ValueError``
+    for a damaged file).
     """
     import MDAnalysis
 
-    info = read_trajectory(path)
+    info = read_trajectory(io.BytesIO(read_sealed(path)[0]))
     n_beads = len(info["filament"])
     universe = MDAnalysis.Universe.empty(n_beads, n_residues=info["n_filaments"],
                                          atom_resindex=info["filament"], trajectory=False)

@@ -15,7 +15,8 @@ from filsed_mpi.api import ProgressLine, kernels_cached, simulate
 from filsed_mpi.simulation.config import ConfigError, SimulationConfig
 from filsed_mpi.simulation.solver import Simulation
 from filsed_mpi.store.runfile import (FORMAT_VERSION, read_series, read_trajectory,
-                                      run_file_image, write_run)
+                                      run_file_image, run_summary)
+from filsed_mpi.store.integrity import write_sealed_run
 from filsed_mpi.sweep.spec import task_identity
 
 PAIR = dict(scene="III", B=1000.0, d=0.5, N=30, t_end=0.05)
@@ -32,7 +33,8 @@ def pair_files(tmp_path_factory):
         simulation = Simulation(SimulationConfig(**PAIR, trajectory=mode))
         simulation.run()
         paths[mode] = str(folder / f"{mode}.h5")
-        write_run(paths[mode], simulation.record())
+        record = simulation.record()  # sealed, as simulate --out writes it (readers check)
+        write_sealed_run(paths[mode], run_file_image(record), run_summary(record))
     return paths
 
 
