@@ -51,6 +51,17 @@ def check_output_file(path: str, create_parents: bool = True) -> str:
     return real
 
 
+def file_kind(mode: int) -> str:
+    """What a file of this ``st_mode`` is, in words ("a directory", "a FIFO" ...)."""
+    for test, word in ((stat.S_ISDIR, "a directory"), (stat.S_ISREG, "a regular file"),
+                       (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return word
+    return "a special file"
+
+
 def temporary_path(path: str) -> str:
     """Where ``atomic_write`` writes ``path`` before the rename."""
     directory = os.path.dirname(os.path.abspath(path))
@@ -114,6 +125,16 @@ def write_bytes(path: str, data: bytes, keep_previous: str | None = None) -> Non
             handle.write(data)
 
     atomic_write(path, write, keep_previous=keep_previous)
+
+
+def atomic_savefig(fig, path: str, **options) -> None:
+    """``fig.savefig`` to ``path`` through ``atomic_write``: drawn under the temporary name
+    beside it, renamed once whole (a figure that fails, or a process killed while drawing,
+    leaves no part of it under ``path``). ``options`` go to ``savefig``; give ``format`` (the
+    temporary name's suffix does not say it)."""
+    if "format" not in options:
+        options["format"] = os.path.splitext(str(path))[1].lstrip(".") or "png"
+    atomic_write(str(path), lambda temporary: fig.savefig(temporary, **options))
 
 
 def hdf5_image(fill, libver=None) -> bytes:
