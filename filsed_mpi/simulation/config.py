@@ -43,6 +43,19 @@ MAX_STEPS = 1e9
 MAX_SAMPLES = 1e6
 
 
+def _hold_tuples(config) -> None:
+    """A field of several numbers (``box``) given as a list or tuple holds a tuple of floats."""
+    for f in FIELDS:
+        value = getattr(config, f.name)
+        if f.nargs and isinstance(value, (list, tuple)) and all(is_number(x) for x in value):
+            object.__setattr__(config, f.name, tuple(float(x) for x in value))
+
+
+def _scene_fields() -> tuple:
+    """The fields some scene owns (``Scene.fields``), unset (``None``) outside it."""
+    return tuple(name for scene in SCENES.values() for name in scene.fields)
+
+
 @dataclass(frozen=True)
 class SimulationConfig(config_fields()):
     """One simulation: the fields of ``fields.FIELDS`` (lengths in ``L``, times in ``tau_c``,
@@ -55,11 +68,7 @@ class SimulationConfig(config_fields()):
     """
 
     def __post_init__(self):
-        for f in FIELDS:  # several numbers (``box``): a tuple of floats, from a list or a tuple
-            value = getattr(self, f.name)
-            if f.nargs and isinstance(value, (list, tuple)) \
-                    and all(is_number(x) for x in value):
-                object.__setattr__(self, f.name, tuple(float(x) for x in value))
+        _hold_tuples(self)
         if self.order is None:
             object.__setattr__(self, "order",
                                1 if self.thermal and self.integrator == "implicit" else 2)
@@ -98,11 +107,6 @@ class SimulationConfig(config_fields()):
         """The scene this config names (the plain ``Scene`` defaults for an unknown name,
         which ``validate()`` refuses)."""
         return SCENES.get(self.scene) or Scene(str(self.scene), 1, "", ())
-
-    @property
-    def scene_fields(self) -> tuple:
-        """The fields some scene owns (``Scene.fields``), unset (``None``) outside it."""
-        return tuple(name for scene in SCENES.values() for name in scene.fields)
 
     @property
     def adaptive(self) -> bool:
@@ -197,7 +201,7 @@ class SimulationConfig(config_fields()):
     def _validate_kinds(self) -> None:
         for f in FIELDS:
             if f.choices is not None and not (f.default is None and getattr(self, f.name) is None
-                                              and f.name in self.scene_fields):
+                                              and f.name in _scene_fields()):
                 choice(f.name, getattr(self, f.name), f.allowed())
         if self.summation == "fmm":
             from ..model.summation import FMM_MISSING, fmm_available
