@@ -36,22 +36,31 @@ def error_method(order: int, denominator: float) -> str:
 
 
 @functools.lru_cache(maxsize=None)
-def isolated_speed(N, B, mobility, L=1.0, gamma0=5.0):
-    """Settling speed of one straight horizontal filament, L/tau_c (exact, instantaneous):
-    what a cloud's speed is compared with (docs/clouds.md)."""
+def isolated_speed(N, B, mobility, L=1.0, gamma0=5.0, vertical=False):
+    """Settling speed of one straight horizontal (or ``vertical``) filament in an unbounded
+    fluid, L/tau_c (exact, instantaneous): what a cloud's or a suspension's speed is compared
+    with (docs/clouds.md, docs/suspensions.md)."""
     config = SimulationConfig(scene="cloud", filaments=1, radius=1e-3, N=int(N), B=float(B),
                               mobility=mobility, L=float(L), gamma0=float(gamma0))
     system, _, positions = config.validate().build()
+    if vertical:  # along z instead of in the horizontal plane
+        positions = np.zeros_like(positions)
+        positions[:, 2] = np.linspace(-0.5, 0.5, int(N)) * float(L)
     return float(-overdamped_velocity(system, positions)[:, 2].mean() / system.velocity_unit)
 
 
 def cloud_extras(config) -> dict:
     """``{"v_single": ...}`` for a cloud or a suspension (``isolated_speed`` of its N, B,
-    mobility, L, gamma0: one filament in an unbounded fluid); empty for any other scene."""
+    mobility, L, gamma0: one horizontal filament in an unbounded fluid), and ``v_vertical``
+    (the same filament vertical) for a suspension; empty for any other scene."""
     if config.scene not in ("cloud", "suspension"):
         return {}
-    return {"v_single": isolated_speed(int(config.N), float(config.B), config.mobility,
-                                       float(config.L), float(config.gamma0))}
+    key = (int(config.N), float(config.B), config.mobility, float(config.L),
+           float(config.gamma0))
+    extras = {"v_single": isolated_speed(*key)}
+    if config.scene == "suspension":  # and one falling vertically (docs/suspensions.md)
+        extras["v_vertical"] = isolated_speed(*key, vertical=True)
+    return extras
 
 
 @dataclass
