@@ -137,7 +137,7 @@ def _stability_options(p):
 
 
 #: What ``bench --mode`` measures, and the implicit steps ``--mode krylov`` can time.
-BENCH_MODES = ("all", "krylov", "products", "runner")
+BENCH_MODES = ("all", "krylov", "products", "runner", "periodic")
 KRYLOV_BENCH_SOLVERS = ("dense", "krylov", "krylov-fmm")
 
 
@@ -152,7 +152,8 @@ def _bench_options(p):
                         "'Many filaments: the Krylov step'); products: the mobility products, "
                         "direct and FMM, against the bead count (docs/numerics.md 'Fast mobility "
                         "products'); runner: the sweep runner's parallel efficiency and "
-                        "checkpoint overhead (jobs/BENCHMARKS.md)")
+                        "checkpoint overhead (jobs/BENCHMARKS.md); periodic: the periodic RPY "
+                        "product against free space (docs/suspensions.md)")
     p.add_argument("--products", action="store_true",
                    help="the same as --mode products")
     p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
@@ -402,6 +403,21 @@ def bench(args) -> int:
             return _error("bench", f"--sizes must be >= 30 beads each, not {min(args.sizes)}")
         out = args.out or "bench/products.json"
         run_products(out_path=out, sizes=args.sizes)
+        print(f"wrote {out}")
+        return 0
+    if mode == "periodic":
+        from .model.ewald import FINUFFT_MISSING, finufft_available
+        from .tools.periodic_bench import DEFAULT_SIZES, periodic_products
+
+        if args.sizes is not None and min(args.sizes) < 16:
+            return _error("bench", f"--sizes must be >= 16 beads each, not {min(args.sizes)}")
+        if not finufft_available():
+            return _error("bench", FINUFFT_MISSING)
+        result = periodic_products(args.sizes or DEFAULT_SIZES)
+        out = args.out or "bench/periodic.json"
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        with open(out, "w") as handle:
+            json.dump(result, handle, indent=1)
         print(f"wrote {out}")
         return 0
     if mode == "runner":
