@@ -325,6 +325,7 @@ def simulate(args) -> int:
               f"after {report.steps} steps ({report.rejected} rejected), "
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
+        print(f"cost: {_cost(report)}")
         thermal = record.thermal
         if thermal:
             shown = ", ".join(
@@ -335,6 +336,21 @@ def simulate(args) -> int:
                   f"({thermal['samples']} samples; +- standard error, dt bias = shadow at 2 dt "
                   f"minus main): {shown}")
     return 0 if report.outcome in ("completed", "collide") else 1
+
+
+def _cost(report) -> str:
+    """The run's cost counters in words (``RunReport``, ``integrators.saddle.SolveCounters``)."""
+    solves = max(report.solves, 1)
+    if report.mobility_products == 0 and report.mobility_matrices:  # the dense path
+        return (f"{report.mobility_matrices} dense mobility matrices (no products), contacts "
+                f"{report.contact_seconds:.3g} s")
+    return (f"{report.mobility_products} mobility products ({report.product_seconds:.3g} s, "
+            f"{report.mobility_products / solves:.3g} per step solve, the samples' velocity "
+            f"solves included), "
+            f"{report.gmres_iterations} GMRES iterations, preconditioner "
+            f"{report.preconditioner_seconds:.3g} s, contacts {report.contact_seconds:.3g} s"
+            + (f", {report.mobility_matrices} dense mobility matrices"
+               if report.mobility_matrices else ""))
 
 
 def _fmt(value):

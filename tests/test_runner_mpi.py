@@ -52,8 +52,9 @@ dt = 0.01
 every = "0.25s"
 """
 
-IGNORED_ATTRIBUTES = {"wall_time_s", "created", "code_version"}
-IGNORED_COLUMNS = {"wall_time_s", "code_version"}
+SECONDS = {"product_seconds", "preconditioner_seconds", "contact_seconds"}  # cost counters
+IGNORED_ATTRIBUTES = {"wall_time_s", "created", "code_version"} | SECONDS
+IGNORED_COLUMNS = {"wall_time_s", "code_version"} | SECONDS
 
 
 def _sweep(tmp_path, name, text):

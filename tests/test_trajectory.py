@@ -20,7 +20,9 @@ from filsed_mpi.sweep.spec import task_identity
 
 PAIR = dict(scene="III", B=1000.0, d=0.5, N=30, t_end=0.05)
 SMALL = dict(scene="II", B=100.0, d=0.5, N=10, t_end=0.2)
-IGNORED = {"wall_time_s", "created", "code_version"}
+#: wall times (the cost counters in seconds among them), dates and versions differ run to run
+IGNORED = {"wall_time_s", "created", "code_version", "product_seconds",
+           "preconditioner_seconds", "contact_seconds"}
 
 
 @pytest.fixture(scope="module")

@@ -45,6 +45,7 @@ import numpy as np
 
 from ..simulation.config import SimulationConfig
 from ..simulation.fields import FIELD_UNITS
+from ..simulation.integrators.saddle import COUNTER_UNITS
 from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 from ..store.sweepdir import SweepDirectory
 
@@ -56,7 +57,8 @@ SCENE_ORDER = {"single": 0, "I": 1, "II": 2, "III": 3}
 #: the config fields' from the field registry, and the run's outcome columns.
 COLUMN_UNITS = dict(FIELD_UNITS, **{"t_final": "tau_c", "contact_time": "tau_c",
                                     "wall_time_s": "s", "max_bond_error": "L",
-                                    "errors.position_error": "L"})
+                                    "errors.position_error": "L"},
+                    **{name: unit for name, unit in COUNTER_UNITS.items() if unit != "1"})
 
 
 class ResultsTable:

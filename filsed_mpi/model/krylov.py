@@ -23,6 +23,7 @@ how strongly the filaments interact, not on their number or on the bending stiff
 ``h = 0`` gives the exact instantaneous velocity of a state (``instantaneous_velocity``'s
 problem). Arrays and callables in, arrays out; numpy and numba only.
 """
+import time as wallclock
 from collections import namedtuple
 
 import numpy as np
@@ -286,10 +287,15 @@ class SaddlePointOperator:
         self.n3 = 3 * n_fil * N
         self.apply_mobility = apply_mobility
         self.products = 0
+        #: wall time inside the mobility products, s (the run's ``product_seconds``)
+        self.product_seconds = 0.0
 
     def mobility(self, force):
         self.products += 1
-        return np.asarray(self.apply_mobility(force.reshape(-1, 3)), dtype=float).reshape(-1)
+        start = wallclock.perf_counter()
+        out = np.asarray(self.apply_mobility(force.reshape(-1, 3)), dtype=float).reshape(-1)
+        self.product_seconds += wallclock.perf_counter() - start
+        return out
 
     def force(self, x):
         """``h K u + h C u - G^T lambda``: the force the operator's mobility product acts on."""
@@ -336,7 +342,9 @@ def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynami
     stiffness ``C`` taken implicitly, as ``constrained_velocity``'s ``contact_matrix``. Returns
     ``(u (n, 3), tensions, info)``, ``info`` a dict with ``iterations``, ``products`` (mobility
     products: one per iteration, one for the right-hand side or the guess's residual, one per
-    restart), ``residual`` (relative) and ``reference`` (the norm it is relative to).
+    restart), ``residual`` (relative), ``reference`` (the norm it is relative to),
+    ``product_seconds`` (wall time inside the products) and ``preconditioner_seconds`` (wall
+    time building and applying the preconditioner), s.
     """
     n_fil, N, bending_scale, pin_separation = filaments
     restart = gmres_options.pop("restart", 40)
@@ -352,24 +360,51 @@ def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynami
     force = _force_on_manifold(np.ascontiguousarray(psi, dtype=float), bending_scale,
                                np.ascontiguousarray(external, dtype=float), n_fil, N)
     size = n3 + constraint_count(n_fil, N, pin_separation)
+    start = wallclock.perf_counter()
     if preconditioner is None:
         preconditioner = FilamentPreconditioner(
             r_star, h, bending_scale, n_fil, N, hydrodynamics.self_blocks(r_star, n_fil, N),
             contacts)
+    timed = _TimedPreconditioner(preconditioner, wallclock.perf_counter() - start)
     reference = 0.0 if x0 is None else float(np.linalg.norm(x0[:n3]))
-    if reference == 0.0:  # cold: the right-hand side M f, and the tolerance relative to it
-        b = np.zeros(size)
-        b[:n3] = operator.mobility(force)
-        reference = float(np.linalg.norm(b))
-        x, iterations, residual = gmres(operator, b, preconditioner.apply, tol, restart,
-                                        max_iterations)
-    else:
-        x, iterations, residual = gmres(operator, None, preconditioner.apply, tol, restart,
-                                        max_iterations, x0=x0, reference=reference,
-                                        residual_of=lambda x: operator.residual(x, force))
+    try:
+        if reference == 0.0:  # cold: the right-hand side M f, and the tolerance relative to it
+            b = np.zeros(size)
+            b[:n3] = operator.mobility(force)
+            reference = float(np.linalg.norm(b))
+            x, iterations, residual = gmres(operator, b, timed.apply, tol, restart,
+                                            max_iterations)
+        else:
+            x, iterations, residual = gmres(operator, None, timed.apply, tol, restart,
+                                            max_iterations, x0=x0, reference=reference,
+                                            residual_of=lambda x: operator.residual(x, force))
+    except np.linalg.LinAlgError as error:
+        # what the failed solve cost, for the run's counters (``error.info``; its iterations
+        # at most: the restarts' residuals are products too)
+        error.info = {"iterations": operator.products - 1, "products": operator.products,
+                      "residual": float("nan"), "reference": reference,
+                      "product_seconds": operator.product_seconds,
+                      "preconditioner_seconds": timed.seconds}
+        raise
     info = {"iterations": iterations, "products": operator.products, "residual": residual,
-            "reference": reference}
+            "reference": reference, "product_seconds": operator.product_seconds,
+            "preconditioner_seconds": timed.seconds}
     return x[:n3].reshape((n, 3)), x[n3:], info
+
+
+class _TimedPreconditioner:
+    """A preconditioner's ``apply`` that adds its wall time to ``seconds`` (which starts at the
+    time its factorisation took)."""
+
+    def __init__(self, preconditioner, seconds=0.0):
+        self.preconditioner = preconditioner
+        self.seconds = float(seconds)
+
+    def apply(self, x):
+        start = wallclock.perf_counter()
+        out = self.preconditioner.apply(x)
+        self.seconds += wallclock.perf_counter() - start
+        return out
 
 
 def krylov_instantaneous_velocity(positions, external, filaments, hydrodynamics, tol,

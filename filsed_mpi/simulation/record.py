@@ -20,6 +20,7 @@ import numpy as np
 
 from .config import SimulationConfig
 from .integrators.base import overdamped_velocity
+from .integrators.saddle import COUNTER_UNITS, SolveCounters
 
 
 def derived_units(system) -> dict:
@@ -55,11 +56,20 @@ def cloud_extras(config) -> dict:
 
 
 @dataclass
-class RunReport:
+class RunReport(SolveCounters):
     """How a run ended and what it cost. Times in ``tau_c``, wall time in seconds.
 
     ``steps`` counts accepted steps of the main integrator, ``rejected`` the macro steps that
     were retried, ``solves`` all integrator steps including the shadow's and rejected ones.
+
+    The cost counters (the fields of ``integrators.saddle.SolveCounters``, units
+    ``COUNTER_UNITS``): ``mobility_products``, ``product_seconds``, ``gmres_iterations``,
+    ``preconditioner_seconds``, ``contact_seconds``, ``mobility_matrices``, summed over every
+    solve of main and shadow (rejected steps and the samples' velocities included). The
+    implicit scheme's strategies count into the report itself (``Simulation``), so a
+    checkpoint carries them and a continued run goes on counting. The dense path and the
+    explicit, inertial and Brownian schemes make no products (0; the dense implicit path
+    counts its dense mobilities in ``mobility_matrices``).
     """
 
     outcome: str = "running"
@@ -72,6 +82,11 @@ class RunReport:
     max_bond_error: float = 0.0
     contact_time: float = float("nan")
     contact_beads: tuple = (-1, -1)
+
+    @property
+    def counters(self) -> dict:
+        """The cost counters (``COUNTER_UNITS``) as a dict."""
+        return {name: getattr(self, name) for name in COUNTER_UNITS}
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -88,7 +103,8 @@ class RunReport:
                 value = tuple(int(x) for x in np.asarray(value))
             elif key in ("outcome", "reason"):
                 value = value.decode() if isinstance(value, bytes) else str(value)
-            elif key in ("steps", "rejected", "solves"):
+            elif key in ("steps", "rejected", "solves", "mobility_products",
+                         "gmres_iterations", "mobility_matrices"):
                 value = int(value)
             else:
                 value = float(value)

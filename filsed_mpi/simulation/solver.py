@@ -84,6 +84,11 @@ class Simulation:
         self.stop_wall_time = stop_wall_time
         self.stop_iteration = stop_iteration
         self.report = RunReport()
+        # the solves of main and shadow count into the report (its cost counters): one
+        # tally, carried by the checkpoint with the rest of the report
+        for integrator in (self.integrator, self.shadow.integrator):
+            if hasattr(integrator, "saddle_point"):
+                integrator.saddle_point.counters = self.report
         self._stop_at_contact = config.contact == "stop"
         self._stop_requested = False
         self._wall_start = None
@@ -147,12 +152,16 @@ class Simulation:
             main.step(0.5 * H)
             self.report.solves += 1
             local_errors.append(main.local_error)
-            if self._stop_at_contact:
-                beads = first_contact(main, self.system)
-                if beads is not None:
-                    return local_errors, beads
-            elif self.config.contact == "repel":
-                check_repulsion(main, self.system)
+            start = wallclock.perf_counter()
+            try:
+                if self._stop_at_contact:
+                    beads = first_contact(main, self.system)
+                    if beads is not None:
+                        return local_errors, beads
+                elif self.config.contact == "repel":
+                    check_repulsion(main, self.system)
+            finally:
+                self.report.contact_seconds += wallclock.perf_counter() - start
         if self.shadow.step(H):
             self.report.solves += 1
         return local_errors, None

@@ -5,7 +5,10 @@ groups below)::
 
     /                 attrs: format_version, code_version, created (UTC), scene, outcome,
                       reason, steps, wall_time_s, max_bond_error, t_final_tau_c, contact_time,
-                      contact_beads, every SimulationConfig field (prefix "param_"), derived
+                      contact_beads, the cost counters (mobility_products, product_seconds,
+                      gmres_iterations, preconditioner_seconds, contact_seconds,
+                      mobility_matrices; their units in counter_units, JSON), every
+                      SimulationConfig field (prefix "param_"), derived
                       units ("unit_"), the run's extras ("extra_": a cloud's v_single, L/tau_c)
     /timeseries/t     time in tau_c
     /timeseries/NAME  one dataset per observable of the scene; attrs: units; per-filament
@@ -65,6 +68,7 @@ from .atomic import hdf5_image, write_bytes
 from ..simulation.fields import FIELD_UNITS
 from ..simulation.observables import THERMAL_UNITS, UNITS
 from ..simulation.record import RunRecord, RunReport, derived_units  # noqa: F401 (derived_units: readers)
+from ..simulation.integrators.saddle import COUNTER_UNITS
 
 #: The H5MD particles group of the filaments' beads.
 PARTICLES = "particles/filaments"
@@ -115,6 +119,9 @@ def run_file_image(record: RunRecord) -> bytes:
         h5.attrs["t_final_tau_c"] = report.t_final
         h5.attrs["contact_time_tau_c"] = report.contact_time
         h5.attrs["contact_beads"] = np.asarray(report.contact_beads, dtype=np.int64)
+        for key, value in report.counters.items():  # the cost counters, COUNTER_UNITS
+            h5.attrs[key] = value
+        h5.attrs["counter_units"] = json.dumps(COUNTER_UNITS)
         for key, value in record.extras.items():  # e.g. a cloud's v_single, L/tau_c
             h5.attrs[f"extra_{key}"] = value
         h5.attrs["units"] = json.dumps({"t": "tau_c", **UNITS})
@@ -342,7 +349,8 @@ def read_record(path) -> RunRecord:
             rejected=int(attrs["rejected_steps"]), solves=int(attrs["solves"]),
             wall_time=float(attrs["wall_time_s"]), max_bond_error=float(attrs["max_bond_error"]),
             contact_time=float(attrs["contact_time_tau_c"]),
-            contact_beads=tuple(int(x) for x in attrs.get("contact_beads", (-1, -1))))
+            contact_beads=tuple(int(x) for x in attrs.get("contact_beads", (-1, -1))),
+            **{key: _scalar(attrs[key]) for key in COUNTER_UNITS if key in attrs})
         units = {key[len("unit_"):]: _scalar(value) for key, value in attrs.items()
                  if key.startswith("unit_")}
         extras = {key[len("extra_"):]: _scalar(value) for key, value in attrs.items()
@@ -422,6 +430,7 @@ def run_summary(record: RunRecord) -> dict:
         "outcome": report.outcome,
         "reason": report.reason,
         "contact_time": None if np.isnan(report.contact_time) else report.contact_time,
+        **report.counters,  # the cost counters (units: COUNTER_UNITS, count / s)
         "code_version": code_version(),
         **({"thermal": {name: _json_ready(value) for name, value in record.thermal.items()},
             "thermal_units": {name: _thermal_unit(name) for name in record.thermal}}

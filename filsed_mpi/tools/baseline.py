@@ -122,7 +122,7 @@ def save(d):
         import csv as _csv
         rows = list(_csv.DictReader(open(csv)))
         result["results.csv"] = {r["name"]: {k: v for k, v in r.items()
-                                             if k not in ("wall_time_s", "code_version", "integrity")}
+                                             if k not in COSTS and k != "wall_time_s"}
                                  for r in rows}
     with open(os.path.join(d, "baseline.json"), "w") as f:
         json.dump(result, f, indent=1, sort_keys=True)

@@ -11,6 +11,8 @@ BDF2, which keeps second order). The linearised constraint keeps bond lengths on
 them to round-off. ``velocities()`` reports the exact instantaneous velocity of a state
 (``overdamped_velocity``, the ``h = 0`` case).
 """
+import time as wallclock
+
 import numpy as np
 from scipy.linalg import solveh_banded
 from scipy.sparse import coo_matrix, identity
@@ -128,7 +130,9 @@ class ImplicitIntegrator(Integrator):
 
     def _solve(self, r_star, psi, h, time):
         m = self.system
+        start = wallclock.perf_counter()
         contacts, external = self._contacts(r_star, psi, h, m.forces_without_bending(r_star))
+        self.saddle_point.counters.contact_seconds += wallclock.perf_counter() - start
         self._step_contacts = contacts
         return self.saddle_point.solve(r_star, psi, h, time, external, contacts)
 

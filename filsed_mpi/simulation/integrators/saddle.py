@@ -11,13 +11,19 @@ integrator needs of a linear solver:
 - ``diagnose(positions, speed) -> str``: why the dynamics may be unresolvable here;
 - ``state()`` / ``load_state(state)``: its part of the integrator's checkpoint state
   (``guess_times``, ``guess_solutions``: the Krylov starting guesses);
-- ``krylov_info``: the counters of the last solve (``None`` for a direct one).
+- ``krylov_info``: the counters of the last solve (``None`` for a direct one);
+- ``counters``: what every solve so far cost (``SolveCounters``; ``Simulation`` gives the
+  main and the shadow strategy its ``RunReport``, which has the same fields, so the run's
+  report and its checkpoint carry them).
 
 ``DenseSaddlePoint`` factorises the whole matrix (``model.velocity``, the mobility from
 ``hydrodynamics.matrix``); ``KrylovSaddlePoint`` solves matrix-free by GMRES
 (``model.krylov``, products by ``hydrodynamics.product``, the preconditioner's blocks by
 ``hydrodynamics.self_blocks``). ``SADDLE_POINTS`` names them (``SimulationConfig.solver``).
 """
+import time as wallclock
+from dataclasses import dataclass
+
 import numpy as np
 
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
@@ -47,6 +53,41 @@ GUESS_HISTORY = 3
 KRYLOV_ERROR_GAIN = 5.0
 
 
+@dataclass
+class SolveCounters:
+    """What the solves of a run cost (units: count / s), summed over every solve: steps of
+    main and shadow, rejected ones, and the samples' velocity solves.
+
+    ``mobility_products``: mobility products ``M F`` (Krylov: one per GMRES iteration, one
+    for the right-hand side or the guess's residual, one per restart; dense: 0, it forms
+    ``mobility_matrices`` dense ``(3n)^2`` mobilities instead); ``product_seconds``: wall time
+    inside the products; ``gmres_iterations``; ``preconditioner_seconds``: wall time building
+    (self-mobility blocks, factorisation) and applying the Krylov preconditioner;
+    ``contact_seconds``: wall time finding contacts and their forces (the implicit step's
+    contact list and steric force, the loop's contact checks, ``stepping``)."""
+
+    mobility_products: int = 0
+    product_seconds: float = 0.0
+    gmres_iterations: int = 0
+    preconditioner_seconds: float = 0.0
+    contact_seconds: float = 0.0
+    mobility_matrices: int = 0
+
+    def count_krylov(self, info: dict) -> None:
+        """Add one Krylov solve's ``info`` (``model.krylov.krylov_constrained_velocity``)."""
+        self.mobility_products += int(info["products"])
+        self.gmres_iterations += int(info["iterations"])
+        self.product_seconds += float(info["product_seconds"])
+        self.preconditioner_seconds += float(info["preconditioner_seconds"])
+
+
+#: The counter fields, with their units (``RunReport`` has the same; the run file, the JSON
+#: summary and the printed summary report them).
+COUNTER_UNITS = {"mobility_products": "1", "product_seconds": "s", "gmres_iterations": "1",
+                 "preconditioner_seconds": "s", "contact_seconds": "s",
+                 "mobility_matrices": "1"}
+
+
 def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
     """``"dense"`` or ``"krylov"`` for a config's ``solver``, the bead and filament counts."""
     if solver == "auto":
@@ -70,11 +111,13 @@ class DenseSaddlePoint:
     def __init__(self, system, hydrodynamics=None, tol=None):
         self.system = system
         self.hydrodynamics = hydrodynamics or system.hydrodynamics
+        self.counters = SolveCounters()
 
     def solve(self, r_star, psi, h, time, external, contacts):
         m = self.system
         contact_matrix = None if contacts is None else contact_stiffness_matrix(
             *contacts[:3], contacts[3], m.n_beads)
+        self.counters.mobility_matrices += 1
         try:
             return constrained_velocity(r_star, psi, h, m.kappa / m.b**3, external, m.n_fil,
                                         m.N, self.hydrodynamics.matrix(r_star),
@@ -83,6 +126,7 @@ class DenseSaddlePoint:
             raise IntegrationFailure(f"saddle-point solve failed: {error}") from error
 
     def velocities(self, positions):
+        self.counters.mobility_matrices += 1
         return overdamped_velocity(self.system, positions, self.hydrodynamics)
 
     def step_error(self, h, u) -> float:
@@ -123,6 +167,7 @@ class KrylovSaddlePoint:
         self.tol = float(tol)
         #: GMRES iterations and mobility products of the last solve (benchmarks)
         self.krylov_info = None
+        self.counters = SolveCounters()
         #: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
         self.guesses = []
 
@@ -148,18 +193,31 @@ class KrylovSaddlePoint:
                 r_star, psi, h, external, m.filaments, self.hydrodynamics, self.tol,
                 x0=self.guess(time), contacts=contacts)
         except np.linalg.LinAlgError as error:
+            self._count_failure(error)
             raise IntegrationFailure(f"Krylov solve failed: {error}") from error
+        self.counters.count_krylov(self.krylov_info)
         solution = np.concatenate([u.reshape(-1), tensions])
         self.guesses = (self.guesses + [(time, solution)])[-GUESS_HISTORY:]
         return u, tensions
 
     def velocities(self, positions):
         m = self.system
+        start = wallclock.perf_counter()
+        forces = m.forces_without_bending(positions)
+        self.counters.contact_seconds += wallclock.perf_counter() - start
         try:
-            return krylov_instantaneous_velocity(positions, m.forces_without_bending(positions),
-                                                 m.filaments, self.hydrodynamics, self.tol)[0]
+            u, _, info = krylov_instantaneous_velocity(positions, forces, m.filaments,
+                                                       self.hydrodynamics, self.tol)
         except np.linalg.LinAlgError as error:
+            self._count_failure(error)
             raise IntegrationFailure(f"Krylov velocity solve failed: {error}") from error
+        self.counters.count_krylov(info)
+        return u
+
+    def _count_failure(self, error) -> None:
+        """A failed solve's cost (``error.info``, ``model.krylov``) counts too."""
+        if getattr(error, "info", None) is not None:
+            self.counters.count_krylov(error.info)
 
     def step_error(self, h, u) -> float:
         """The relative residual, as a relative velocity error (``KRYLOV_ERROR_GAIN``), on the
