@@ -339,7 +339,7 @@ def simulate(args) -> int:
 
 
 def _cost(report) -> str:
-    """The run's cost counters in words (``RunReport``, ``integrators.saddle.SolveCounters``)."""
+    """The run's cost counters in words (``RunReport``, ``simulation.counters``)."""
     solves = max(report.solves, 1)
     if report.mobility_products == 0 and report.mobility_matrices:  # the dense path
         return (f"{report.mobility_matrices} dense mobility matrices (no products), contacts "

@@ -10,7 +10,7 @@ import pytest
 
 from filsed_mpi.model.hydrodynamics import FreeSpace
 from filsed_mpi.simulation.config import SimulationConfig
-from filsed_mpi.simulation.integrators.saddle import COUNTER_UNITS, SolveCounters
+from filsed_mpi.simulation.counters import COUNTER_UNITS, SolveCounters
 from filsed_mpi.simulation.record import RunReport
 from filsed_mpi.simulation.solver import Simulation
 from filsed_mpi.store.runfile import read_record, run_file_image, run_summary

@@ -45,7 +45,7 @@ import numpy as np
 
 from ..simulation.config import SimulationConfig
 from ..simulation.fields import FIELD_UNITS
-from ..simulation.integrators.saddle import COUNTER_UNITS
+from ..simulation.counters import COUNTER_UNITS
 from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 from ..store.sweepdir import SweepDirectory
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from .config import SimulationConfig
 from .integrators.base import overdamped_velocity
-from .integrators.saddle import COUNTER_UNITS, SolveCounters
+from .counters import COUNTER_UNITS, SolveCounters
 
 
 def derived_units(system) -> dict:
@@ -62,7 +62,7 @@ class RunReport(SolveCounters):
     ``steps`` counts accepted steps of the main integrator, ``rejected`` the macro steps that
     were retried, ``solves`` all integrator steps including the shadow's and rejected ones.
 
-    The cost counters (the fields of ``integrators.saddle.SolveCounters``, units
+    The cost counters (the fields of ``counters.SolveCounters``, units
     ``COUNTER_UNITS``): ``mobility_products``, ``product_seconds``, ``gmres_iterations``,
     ``preconditioner_seconds``, ``contact_seconds``, ``mobility_matrices``, summed over every
     solve of main and shadow (rejected steps and the samples' velocities included). The

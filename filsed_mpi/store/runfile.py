@@ -68,7 +68,7 @@ from .atomic import hdf5_image, write_bytes
 from ..simulation.fields import FIELD_UNITS
 from ..simulation.observables import THERMAL_UNITS, UNITS
 from ..simulation.record import RunRecord, RunReport, derived_units  # noqa: F401 (derived_units: readers)
-from ..simulation.integrators.saddle import COUNTER_UNITS
+from ..simulation.counters import COUNTER_UNITS
 
 #: The H5MD particles group of the filaments' beads.
 PARTICLES = "particles/filaments"

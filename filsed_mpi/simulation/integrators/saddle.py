@@ -22,7 +22,6 @@ integrator needs of a linear solver:
 ``hydrodynamics.self_blocks``). ``SADDLE_POINTS`` names them (``SimulationConfig.solver``).
 """
 import time as wallclock
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,6 +29,7 @@ from ...model.constraints import constraint_jacobian_times, times_constraint_tra
 from ...model.contacts import contact_stiffness_matrix
 from ...model.krylov import krylov_constrained_velocity, krylov_instantaneous_velocity
 from ...model.velocity import constrained_velocity
+from ..counters import COUNTER_UNITS, SolveCounters  # noqa: F401 (COUNTER_UNITS: readers)
 from .base import IntegrationFailure, largest_bead_norm, overdamped_velocity
 
 #: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of the
@@ -51,41 +51,6 @@ GUESS_HISTORY = 3
 #: share of the position error is estimated as this times the residual times the fastest
 #: bead's displacement, summed over the steps (successive solves err alike).
 KRYLOV_ERROR_GAIN = 5.0
-
-
-@dataclass
-class SolveCounters:
-    """What the solves of a run cost (units: count / s), summed over every solve: steps of
-    main and shadow, rejected ones, and the samples' velocity solves.
-
-    ``mobility_products``: mobility products ``M F`` (Krylov: one per GMRES iteration, one
-    for the right-hand side or the guess's residual, one per restart; dense: 0, it forms
-    ``mobility_matrices`` dense ``(3n)^2`` mobilities instead); ``product_seconds``: wall time
-    inside the products; ``gmres_iterations``; ``preconditioner_seconds``: wall time building
-    (self-mobility blocks, factorisation) and applying the Krylov preconditioner;
-    ``contact_seconds``: wall time finding contacts and their forces (the implicit step's
-    contact list and steric force, the loop's contact checks, ``stepping``)."""
-
-    mobility_products: int = 0
-    product_seconds: float = 0.0
-    gmres_iterations: int = 0
-    preconditioner_seconds: float = 0.0
-    contact_seconds: float = 0.0
-    mobility_matrices: int = 0
-
-    def count_krylov(self, info: dict) -> None:
-        """Add one Krylov solve's ``info`` (``model.krylov.krylov_constrained_velocity``)."""
-        self.mobility_products += int(info["products"])
-        self.gmres_iterations += int(info["iterations"])
-        self.product_seconds += float(info["product_seconds"])
-        self.preconditioner_seconds += float(info["preconditioner_seconds"])
-
-
-#: The counter fields, with their units (``RunReport`` has the same; the run file, the JSON
-#: summary and the printed summary report them).
-COUNTER_UNITS = {"mobility_products": "1", "product_seconds": "s", "gmres_iterations": "1",
-                 "preconditioner_seconds": "s", "contact_seconds": "s",
-                 "mobility_matrices": "1"}
 
 
 def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
