@@ -24,6 +24,7 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 import typing  # noqa: E402
 
 from . import __version__  # noqa: E402
@@ -290,7 +291,7 @@ def simulate(args) -> int:
 
     config = _config_from_args(args)
     try:
-        simulation = Simulation(with_initial(config))
+        config = with_initial(config).validate()
     except ConfigError as error:
         return _config_error("simulate", error)
     if args.out is not None:
@@ -299,15 +300,25 @@ def simulate(args) -> int:
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
     if not args.json:
-        from .api import ProgressLine, kernels_cached
+        from .api import compile_notice
 
-        if sys.stderr.isatty():
-            if not kernels_cached():
-                print("compiling numba kernels (first run only, ~15 s)", file=sys.stderr,
-                      flush=True)
-            simulation.observers.append(ProgressLine(simulation))
-        else:  # a log file or a batch job's output: a line a minute for long runs
-            simulation.observers.append(ProgressLine(simulation, every=60.0))
+        notice = compile_notice(config)
+        if notice:
+            print(notice, file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    try:
+        simulation = Simulation(config)
+    except ConfigError as error:
+        return _config_error("simulate", error)
+    if not args.json:
+        from .api import ProgressLine, start_line
+
+        print(start_line(simulation, time.perf_counter() - start), file=sys.stderr, flush=True)
+        # a terminal: a line every 3 s; a log file or a batch job's output: every 30 s (and
+        # always one after the first step)
+        progress = ProgressLine(simulation, every=3.0 if sys.stderr.isatty() else 30.0)
+        simulation.observers.append(progress)
+        simulation.step_observers.append(progress.after_step)
     report = simulation.run()
     record = simulation.record()
     if args.out:

@@ -191,8 +191,15 @@ THERMAL_DIMS = {"tangent_correlation_k": ("time", "bond_separation"),
 
 
 class ProgressLine:
-    """An observer that prints ``t = ... / t_end tau_c, N steps, ETA ...`` to ``stream`` at
-    most every ``every`` seconds (wall clock) at the samples of ``simulation``."""
+    """Prints ``t = ... / t_end tau_c (P%), N steps (R rejected), products per solve, ETA`` to
+    ``stream`` at most every ``every`` seconds (wall clock).
+
+    Call it as a sample observer (``simulation.observers``) and register ``after_step`` as a
+    step observer (``simulation.step_observers``): then a line comes after the first macro
+    step, and at most every ``every`` seconds of steps, whether or not the step reached a
+    sample (a short run of a large cloud has seconds between samples). The line carries the
+    cost counters (``RunReport``): mobility products per step solve and the last solve's
+    GMRES iterations on the Krylov path, which say when a step is expensive and why."""
 
     def __init__(self, simulation, stream=None, every: float = 3.0):
         self.simulation = simulation
@@ -200,31 +207,60 @@ class ProgressLine:
         self.every = every
         self._start = wallclock.perf_counter()
         self._last = self._start
+        self._stepped = False
         self.lines = 0
 
     def __call__(self, time, positions, observables) -> None:
+        self._maybe_print()
+
+    def after_step(self, simulation=None) -> None:
+        """A macro step was tried (accepted or not): a line after the first, then every
+        ``every`` seconds."""
+        first = not self._stepped
+        self._stepped = True
+        self._maybe_print(force=first)
+
+    def _maybe_print(self, force: bool = False) -> None:
         now = wallclock.perf_counter()
-        if now - self._last < self.every:
+        if not force and now - self._last < self.every:
             return
         self._last = now
-        t_end = self.simulation.config.t_end
+        simulation = self.simulation
+        time, t_end = simulation.time, simulation.config.t_end
         elapsed = now - self._start
         eta = elapsed * (t_end - time) / time if time > 0 else float("nan")
+        report = simulation.report
+        cost = ""
+        if report.mobility_products:
+            info = getattr(simulation.integrator, "krylov_info", None)
+            cost = (f", {report.mobility_products / max(report.solves, 1):.2g} products per "
+                    f"solve" + (f" (last: {info['iterations']} GMRES iterations)"
+                                if info else ""))
         print(f"t = {time:.4g} / {t_end:g} tau_c ({100 * time / t_end:.0f}%), "
-              f"{self.simulation.integrator.iteration} steps, {elapsed:.0f} s, "
-              f"ETA {eta:.0f} s", file=self.stream, flush=True)
+              f"{simulation.integrator.iteration} steps ({report.rejected} rejected){cost}, "
+              f"{elapsed:.0f} s, ETA {eta:.0f} s", file=self.stream, flush=True)
         self.lines += 1
 
 
-def kernels_cached(model=None) -> bool:
+def _cache_folder(model: str) -> str:
+    """Where numba keeps the index files of ``model``'s kernels: ``__pycache__`` beside them,
+    or, with ``NUMBA_CACHE_DIR``, the folder's absolute path under it (numba's
+    ``_UserProvidedCacheLocator``)."""
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if root:
+        return os.path.join(root, os.path.abspath(model).lstrip(os.sep))
+    return os.path.join(model, "__pycache__")
+
+
+def kernels_cached(model=None, kernels=None) -> bool:
     """Whether numba's on-disk cache holds the package's kernels: every ``model/*.py`` with
-    ``cache=True`` kernels has index files (``__pycache__/MODULE.*.nbi``) newer than itself.
-    A guess that costs a few ``stat`` calls; ``NUMBA_CACHE_DIR`` moves the cache, then the
-    answer is True (nothing is announced). ``model``: the kernels' folder (tests)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return True
+    ``cache=True`` kernels has index files (``MODULE.*.nbi``) newer than itself, in
+    ``__pycache__`` or under ``NUMBA_CACHE_DIR`` (``_cache_folder``). ``kernels``: names
+    ``MODULE.FUNCTION`` whose own index files must be there too (``CLOUD_KERNELS``). A guess
+    that costs a few ``stat`` calls. ``model``: the kernels' folder (tests)."""
     if model is None:
         model = os.path.join(os.path.dirname(os.path.abspath(__file__)), "model")
+    folder = _cache_folder(model)
     for source in glob.glob(os.path.join(model, "*.py")):
         name = os.path.basename(source)[:-3]
         if name == "__init__":
@@ -232,10 +268,55 @@ def kernels_cached(model=None) -> bool:
         with open(source) as handle:
             if "cache=True" not in handle.read():
                 continue
-        index = glob.glob(os.path.join(model, "__pycache__", f"{name}.*.nbi"))
+        index = glob.glob(os.path.join(folder, f"{name}.*.nbi"))
         if not index or max(os.path.getmtime(p) for p in index) < os.path.getmtime(source):
             return False
+    for kernel in kernels or ():
+        if not glob.glob(os.path.join(folder, f"{kernel}-*.nbi")):
+            return False
     return True
+
+
+#: The kernels a cloud on the Krylov path compiles beyond a pair scene's, the slowest first
+#: (measured on a cold cache, 100 filaments of 30 beads, on the 2 shared cores: 83 s in all
+#: at load 2, 146 s at load 7, these six about 70% of it; docs/clouds.md "A fresh checkout").
+CLOUD_KERNELS = ("krylov.filament_parts", "krylov._factorise", "contacts.steric_force_cells",
+                 "summation.direct_product", "contacts.closest_pair_cells",
+                 "mobility.self_mobility_blocks")
+#: What a cold cache costs, seconds (the range measured on the 2 shared cores, above).
+COMPILE_SECONDS = {"cloud": "80-150", "other": "30-60"}
+
+
+def compile_notice(config) -> str:
+    """The line to print before a run whose kernels numba has not compiled yet ("" when they
+    are cached): what is compiled and about how long it takes."""
+    from .simulation.integrators import choose_solver
+
+    n_beads = int(config.N) * (int(config.filaments or 1) if config.scene == "cloud" else 2)
+    krylov = (config.integrator == "implicit" and config.scene == "cloud"
+              and choose_solver(config.solver, n_beads, int(config.filaments or 1)) == "krylov")
+    if kernels_cached(kernels=CLOUD_KERNELS if krylov else None):
+        return ""
+    seconds = COMPILE_SECONDS["cloud" if krylov else "other"]
+    what = "the cloud kernels (Krylov step, cell lists)" if krylov else "the numba kernels"
+    return (f"compiling {what} once, about {seconds} s on 2 cores (numba caches them for "
+            f"later runs)")
+
+
+def start_line(simulation, seconds: float) -> str:
+    """What was built before the first step: the beads (a cloud's placement), the solver, and
+    how long it took."""
+    config, system = simulation.config, simulation.system
+    integrator = simulation.integrator
+    solver = getattr(integrator, "solver", integrator.name)
+    beads = f"{system.n_fil} filaments of {system.N} beads"
+    if config.scene == "cloud" and config.radius is not None:
+        beads += f" placed in radius {config.radius:g} L"
+    step = (f"fixed dt {config.time_step:g} tau_c" if not simulation.control.adaptive
+            else f"adaptive, rtol {config.tolerance:g}")
+    return (f"{config.scene}: {beads} ({system.n_fil * system.N} beads), {integrator.name} "
+            f"{solver} solver, {step}; built in {seconds:.1f} s, first sample (velocity "
+            f"solves) and steps follow")
 
 
 def mdanalysis_universe(path: str):

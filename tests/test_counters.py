@@ -100,3 +100,20 @@ def test_the_printed_summary_states_the_cost(capsys):
     line = [x for x in out.splitlines() if x.startswith("cost:")]
     assert line and "mobility products" in line[0] and "GMRES iterations" in line[0]
     assert "preconditioner" in line[0] and "contacts" in line[0]
+
+
+def test_a_krylov_solve_over_its_iteration_cap_fails_the_fixed_step_in_words(monkeypatch):
+    """GMRES is bounded (``KRYLOV_MAX_ITERATIONS``): over it a fixed-step run ends ``failed``
+    at once, saying which step and what to do, and the failed solve's products count."""
+    from filsed_mpi.simulation.integrators import saddle
+
+    simulation = Simulation(SimulationConfig(**dict(CLOUD, dt=0.0005)), stop_iteration=2)
+    simulation.run()
+    before = simulation.report.mobility_products
+    monkeypatch.setattr(saddle, "KRYLOV_MAX_ITERATIONS", 0)  # any iteration is over it
+    simulation.stop_iteration = None
+    report = simulation.run()
+    assert report.outcome == "failed"
+    assert "GMRES did not converge in 0 iterations" in report.reason
+    assert "effective step h = " in report.reason and "smaller" in report.reason
+    assert report.mobility_products > before

@@ -27,7 +27,7 @@ import time as wallclock
 from collections import namedtuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .constraints import (constraint_count, constraint_jacobian, jacobian_times_bonds,
                           times_constraint_transpose, unit_bond_vectors)
@@ -99,16 +99,20 @@ def filament_blocks(positions, h, bending_scale, n_fil, N, self_mobility):
     return blocks
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def filament_parts(positions, h, bending_scale, n_fil, N, self_mobility):
     """The pieces of ``filament_blocks``: ``A_f = I + h M_ff K`` ``(n_fil, 3N, 3N)``,
-    ``W_f = M_ff G_f^T`` ``(n_fil, 3N, N - 1)`` and ``G_f`` ``(n_fil, N - 1, 3N)``; parallel
-    over filaments."""
+    ``W_f = M_ff G_f^T`` ``(n_fil, 3N, N - 1)`` and ``G_f`` ``(n_fil, N - 1, 3N)``.
+
+    Serial over filaments, as ``_factorise``: numba's parallel lowering of these two took
+    84 s of a cold cache's compilation (of 2.8 s serial), and on the 2 cores the serial
+    loops built the 100-filament preconditioner no slower (574 against 839 ms, loaded
+    machine) and to the same bits (docs/clouds.md, "A fresh checkout")."""
     n3 = 3 * N
     A = np.zeros((n_fil, n3, n3))
     W = np.empty((n_fil, n3, N - 1))
     G = np.empty((n_fil, N - 1, n3))
-    for f in prange(n_fil):
+    for f in range(n_fil):
         M = self_mobility[f]
         column = np.empty(N)
         second_difference = np.empty(N - 2)
@@ -127,15 +131,15 @@ def filament_parts(positions, h, bending_scale, n_fil, N, self_mobility):
     return A, W, G
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _factorise(A, W, G, identity):
-    """``(A^-1, Y = A^-1 W, S^-1 = (G Y)^-1)`` per filament, parallel over filaments (with
-    ``identity``, ``A`` is taken as the identity and ``A^-1`` returned empty)."""
+    """``(A^-1, Y = A^-1 W, S^-1 = (G Y)^-1)`` per filament, serially (``filament_parts``;
+    with ``identity``, ``A`` is taken as the identity and ``A^-1`` returned empty)."""
     n_fil, n3, nb = W.shape
     A_inverse = np.empty((0 if identity else n_fil, n3, n3))
     Y = np.empty((n_fil, n3, nb))
     S_inverse = np.empty((n_fil, nb, nb))
-    for f in prange(n_fil):
+    for f in range(n_fil):
         if identity:
             Y[f] = W[f]
         else:

@@ -80,6 +80,8 @@ class Simulation:
         self.sample_steps = []
         self.trajectory = Trajectory(config.trajectory, self.system.n_fil * self.system.N)
         self.observers = []
+        #: callables ``hook(simulation)`` after every macro step tried (progress lines)
+        self.step_observers = []
         self.stop_sim_time = self.system.from_tau_c(config.t_end)
         self.stop_wall_time = stop_wall_time
         self.stop_iteration = stop_iteration
@@ -256,6 +258,8 @@ class Simulation:
                 self._next_output = interval
             while self.proceed:
                 self._step_toward_output(interval)
+                for hook in self.step_observers:
+                    hook(self)
         except IntegrationFailure as failure:
             self.report.outcome = "failed"
             self.report.reason = str(failure)

@@ -46,6 +46,11 @@ KRYLOV_TOLERANCE_FLOOR = 1e-12
 #: The Krylov path starts GMRES from the solutions of this many earlier steps, extrapolated
 #: (polynomial in time) to the new one: docs/numerics.md "Starting guesses".
 GUESS_HISTORY = 3
+#: GMRES iterations one solve may take before the step counts as failed (an adaptive run
+#: retries it 4x smaller; a fixed step ends the run ``failed``, with the message saying so).
+#: Well-posed steps take 1-6 (docs/clouds.md); the old bound, 2000 iterations, let one
+#: ill-conditioned step of a large cloud run for hours at 1.5 s a product.
+KRYLOV_MAX_ITERATIONS = 300
 #: Largest ratio of a Krylov solution's relative velocity error to its relative residual,
 #: measured on seven configurations (0.3-5, docs/numerics.md "Error budget"): the solver's
 #: share of the position error is estimated as this times the residual times the fastest
@@ -156,10 +161,14 @@ class KrylovSaddlePoint:
         try:
             u, tensions, self.krylov_info = krylov_constrained_velocity(
                 r_star, psi, h, external, m.filaments, self.hydrodynamics, self.tol,
-                x0=self.guess(time), contacts=contacts)
+                x0=self.guess(time), contacts=contacts, max_iterations=KRYLOV_MAX_ITERATIONS)
         except np.linalg.LinAlgError as error:
             self._count_failure(error)
-            raise IntegrationFailure(f"Krylov solve failed: {error}") from error
+            raise IntegrationFailure(
+                f"Krylov solve failed at effective step h = {m.to_tau_c(h):.3g} tau_c: "
+                f"{error}; a "
+                f"smaller step converges faster (leave --dt unset for adaptive steps, or give "
+                f"a smaller one)") from error
         self.counters.count_krylov(self.krylov_info)
         solution = np.concatenate([u.reshape(-1), tensions])
         self.guesses = (self.guesses + [(time, solution)])[-GUESS_HISTORY:]
@@ -172,7 +181,8 @@ class KrylovSaddlePoint:
         self.counters.contact_seconds += wallclock.perf_counter() - start
         try:
             u, _, info = krylov_instantaneous_velocity(positions, forces, m.filaments,
-                                                       self.hydrodynamics, self.tol)
+                                                       self.hydrodynamics, self.tol,
+                                                       max_iterations=KRYLOV_MAX_ITERATIONS)
         except np.linalg.LinAlgError as error:
             self._count_failure(error)
             raise IntegrationFailure(f"Krylov velocity solve failed: {error}") from error
