@@ -117,3 +117,24 @@ def test_a_krylov_solve_over_its_iteration_cap_fails_the_fixed_step_in_words(mon
     assert "GMRES did not converge in 0 iterations" in report.reason
     assert "effective step h = " in report.reason and "smaller" in report.reason
     assert report.mobility_products > before
+
+
+def test_a_sample_velocity_starts_from_the_last_step_and_costs_fewer_products():
+    """After a step the Krylov velocity solve starts from that step's solution: fewer
+    products than a cold start, the same velocity to the solver's tolerance."""
+    from filsed_mpi.model.krylov import krylov_instantaneous_velocity
+
+    simulation = Simulation(SimulationConfig(**CLOUD), stop_iteration=4)
+    simulation.run()
+    main = simulation.integrator
+    saddle_point, system = main.saddle_point, simulation.system
+    positions = main.positions
+    before = saddle_point.counters.mobility_products
+    warm = saddle_point.velocities(positions)
+    warm_products = saddle_point.counters.mobility_products - before
+    cold, _, info = krylov_instantaneous_velocity(
+        positions, system.forces_without_bending(positions), system.filaments,
+        saddle_point.hydrodynamics, saddle_point.tol)
+    assert warm_products < info["products"]
+    scale = np.abs(cold).max()
+    assert np.abs(warm - cold).max() <= 10 * saddle_point.tol * scale

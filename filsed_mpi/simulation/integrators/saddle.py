@@ -179,9 +179,13 @@ class KrylovSaddlePoint:
         start = wallclock.perf_counter()
         forces = m.forces_without_bending(positions)
         self.counters.contact_seconds += wallclock.perf_counter() - start
+        # started from the last step's solution (at this state's time after an accepted
+        # step): the velocity differs from it by O(h), and GMRES then needs a product or two
+        # where a cold start took four to ten; the positions never see it
+        x0 = self.guesses[-1][1] if self.guesses else None
         try:
             u, _, info = krylov_instantaneous_velocity(positions, forces, m.filaments,
-                                                       self.hydrodynamics, self.tol,
+                                                       self.hydrodynamics, self.tol, x0=x0,
                                                        max_iterations=KRYLOV_MAX_ITERATIONS)
         except np.linalg.LinAlgError as error:
             self._count_failure(error)
