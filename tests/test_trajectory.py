@@ -270,7 +270,10 @@ def test_cli_trajectory_option(tmp_path):
                "--t-end", "0.05", "--trajectory", "none", "--out", str(out)]
     done = subprocess.run(command, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert done.stderr == ""  # not a TTY: no progress, no notice
+    # not a TTY: the progress lines still come, on stderr only (issue 20: from the first
+    # second), and nothing else
+    lines = done.stderr.splitlines()
+    assert lines and all(line.startswith(("compiling ", "single: ", "t = ")) for line in lines)
     assert read_trajectory(str(out))["positions"].shape == (0, 10, 3)
     bad = subprocess.run(command[:-4] + ["--trajectory", "some"], capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -104,10 +104,11 @@ def filament_parts(positions, h, bending_scale, n_fil, N, self_mobility):
     """The pieces of ``filament_blocks``: ``A_f = I + h M_ff K`` ``(n_fil, 3N, 3N)``,
     ``W_f = M_ff G_f^T`` ``(n_fil, 3N, N - 1)`` and ``G_f`` ``(n_fil, N - 1, 3N)``.
 
-    Serial over filaments, as ``_factorise``: numba's parallel lowering of these two took
-    84 s of a cold cache's compilation (of 2.8 s serial), and on the 2 cores the serial
-    loops built the 100-filament preconditioner no slower (574 against 839 ms, loaded
-    machine) and to the same bits (docs/clouds.md, "A fresh checkout")."""
+    Serial over filaments, as ``_factorise`` (the same bits as the parallel loops were): on
+    the 2 shared cores the serial loops built the 100-filament (N = 30) preconditioner in
+    574 ms against 839 ms threaded, and compiled in 2.8 s against 84 s alone on a fresh cache
+    (within a whole cold run, which compiles other parallel kernels too, 37 s against 40 s:
+    the machine's load differed; docs/clouds.md, "A fresh checkout")."""
     n3 = 3 * N
     A = np.zeros((n_fil, n3, n3))
     W = np.empty((n_fil, n3, N - 1))
