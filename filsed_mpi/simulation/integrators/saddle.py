@@ -51,6 +51,9 @@ GUESS_HISTORY = 3
 #: Well-posed steps take 1-6 (docs/clouds.md); the old bound, 2000 iterations, let one
 #: ill-conditioned step of a large cloud run for hours at 1.5 s a product.
 KRYLOV_MAX_ITERATIONS = 300
+#: A sample's velocity solve started from the last step's solution is solved to this
+#: fraction of the step tolerance (``KrylovSaddlePoint.velocities``).
+WARM_VELOCITY_TOLERANCE = 0.1
 #: Largest ratio of a Krylov solution's relative velocity error to its relative residual,
 #: measured on seven configurations (0.3-5, docs/numerics.md "Error budget"): the solver's
 #: share of the position error is estimated as this times the residual times the fastest
@@ -181,11 +184,14 @@ class KrylovSaddlePoint:
         self.counters.contact_seconds += wallclock.perf_counter() - start
         # started from the last step's solution (at this state's time after an accepted
         # step): the velocity differs from it by O(h), and GMRES then needs a product or two
-        # where a cold start took four to ten; the positions never see it
+        # where a cold start took four to ten; the positions never see it. A warm start
+        # stops just inside its tolerance where a cold one overshoots it, so it is asked for
+        # WARM_VELOCITY_TOLERANCE of it: the sampled velocities stay as accurate as before
         x0 = self.guesses[-1][1] if self.guesses else None
+        tol = self.tol if x0 is None else WARM_VELOCITY_TOLERANCE * self.tol
         try:
             u, _, info = krylov_instantaneous_velocity(positions, forces, m.filaments,
-                                                       self.hydrodynamics, self.tol, x0=x0,
+                                                       self.hydrodynamics, tol, x0=x0,
                                                        max_iterations=KRYLOV_MAX_ITERATIONS)
         except np.linalg.LinAlgError as error:
             self._count_failure(error)
