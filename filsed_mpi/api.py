@@ -228,17 +228,18 @@ class ProgressLine:
         simulation = self.simulation
         time, t_end = simulation.time, simulation.config.t_end
         elapsed = now - self._start
-        eta = elapsed * (t_end - time) / time if time > 0 else float("nan")
+        eta = (f"{elapsed * (t_end - time) / time:.0f} s" if time > 0
+               else "after the first step")
         report = simulation.report
         cost = ""
-        if report.mobility_products:
+        if report.mobility_products and report.solves:
             info = getattr(simulation.integrator, "krylov_info", None)
             cost = (f", {report.mobility_products / max(report.solves, 1):.2g} products per "
                     f"solve" + (f" (last: {info['iterations']} GMRES iterations)"
                                 if info else ""))
         print(f"t = {time:.4g} / {t_end:g} tau_c ({100 * time / t_end:.0f}%), "
               f"{simulation.integrator.iteration} steps ({report.rejected} rejected){cost}, "
-              f"{elapsed:.0f} s, ETA {eta:.0f} s", file=self.stream, flush=True)
+              f"{elapsed:.0f} s, ETA {eta}", file=self.stream, flush=True)
         self.lines += 1
 
 
