@@ -24,6 +24,7 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 import typing  # noqa: E402
 
 from . import __version__  # noqa: E402
@@ -298,7 +299,7 @@ def simulate(args) -> int:
 
     config = _config_from_args(args)
     try:
-        simulation = Simulation(with_initial(config))
+        config = with_initial(config).validate()
     except ConfigError as error:
         return _config_error("simulate", error)
     if args.out is not None:
@@ -310,15 +311,25 @@ def simulate(args) -> int:
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
     if not args.json:
-        from .api import ProgressLine, kernels_cached
+        from .api import compile_notice
 
-        if sys.stderr.isatty():
-            if not kernels_cached():
-                print("compiling numba kernels (first run only, ~15 s)", file=sys.stderr,
-                      flush=True)
-            simulation.observers.append(ProgressLine(simulation))
-        else:  # a log file or a batch job's output: a line a minute for long runs
-            simulation.observers.append(ProgressLine(simulation, every=60.0))
+        notice = compile_notice(config)
+        if notice:
+            print(notice, file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    try:
+        simulation = Simulation(config)
+    except ConfigError as error:
+        return _config_error("simulate", error)
+    if not args.json:
+        from .api import ProgressLine, start_line
+
+        print(start_line(simulation, time.perf_counter() - start), file=sys.stderr, flush=True)
+        # a terminal: a line every 3 s; a log file or a batch job's output: every 30 s (and
+        # always one after the first step)
+        progress = ProgressLine(simulation, every=3.0 if sys.stderr.isatty() else 30.0)
+        simulation.observers.append(progress)
+        simulation.step_observers.append(progress.after_step)
     report = simulation.run()
     record = simulation.record()
     if args.out:  # the run file and its sealed summary beside it (readers check the seal)
@@ -338,6 +349,7 @@ def simulate(args) -> int:
               f"after {report.steps} steps ({report.rejected} rejected), "
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
+        print(f"cost: {_cost(report)}")
         thermal = record.thermal
         if thermal:
             shown = ", ".join(
@@ -348,6 +360,21 @@ def simulate(args) -> int:
                   f"({thermal['samples']} samples; +- standard error, dt bias = shadow at 2 dt "
                   f"minus main): {shown}")
     return 0 if report.outcome in ("completed", "collide") else 1
+
+
+def _cost(report) -> str:
+    """The run's cost counters in words (``RunReport``, ``simulation.counters``)."""
+    solves = max(report.solves, 1)
+    if report.mobility_products == 0 and report.mobility_matrices:  # the dense path
+        return (f"{report.mobility_matrices} dense mobility matrices (no products), contacts "
+                f"{report.contact_seconds:.3g} s")
+    return (f"{report.mobility_products} mobility products ({report.product_seconds:.3g} s, "
+            f"{report.mobility_products / solves:.3g} per step solve, the samples' velocity "
+            f"solves included), "
+            f"{report.gmres_iterations} GMRES iterations, preconditioner "
+            f"{report.preconditioner_seconds:.3g} s, contacts {report.contact_seconds:.3g} s"
+            + (f", {report.mobility_matrices} dense mobility matrices"
+               if report.mobility_matrices else ""))
 
 
 def _fmt(value):
