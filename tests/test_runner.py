@@ -85,3 +85,71 @@ def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
     assert folder.clean(task.name for task in sweep.tasks) == 2
     assert sorted(os.listdir(folder.file("checkpoints"))) == [
         os.path.basename(folder.checkpoint_path(running.name))]
+
+
+def _gathered(directory):
+    """``results.csv`` and ``results.h5`` of a directory that ``_run`` filled (its manifest
+    written as ``run`` writes it), the run's wall-clock column blanked (it is no result)."""
+    import csv
+    import io
+
+    from filsed_mpi.analysis.table import gather
+    from filsed_mpi.sweep.campaign import manifest
+
+    folder = SweepDirectory(directory)
+    folder.create(manifest(parse_sweep(SWEEP)), SWEEP)
+    table = gather(directory)
+    rows = list(csv.reader(io.StringIO(open(folder.table_csv).read())))
+    timing = rows[0].index("wall_time_s")
+    for row in rows[1:]:
+        row[timing] = ""
+    return rows, table
+
+
+def test_a_killed_and_resumed_sweep_gathers_the_uninterrupted_table(tmp_path):
+    """Issue 22, item 8: the resumed run read its series back in the checkpoint's alphabetical
+    order, so its summary (and the table's columns v_1, v_2, separation ...) came in another
+    order than the uninterrupted run's."""
+    reference_dir, interrupted_dir = str(tmp_path / "ref"), str(tmp_path / "int")
+    _run(reference_dir)
+
+    class SignalAfterFirstCheckpoint(SimulationJob):
+        def checkpoint(self):
+            super().checkpoint()
+            os.kill(os.getpid(), signal.SIGUSR1)
+
+    assert _run(interrupted_dir, lambda task: SignalAfterFirstCheckpoint(
+        task, interrupted_dir))[1]["status"] == runner.EXIT_INTERRUPTED
+    assert _run(interrupted_dir)[1]["status"] == 0
+    reference, table = _gathered(reference_dir)
+    resumed, _ = _gathered(interrupted_dir)
+    assert "separation" in table.columns and "v_2" in table.columns
+    assert resumed[0] == reference[0]  # the header: same columns in the same order
+    assert resumed == reference
+    for task in parse_sweep(SWEEP).tasks:  # the summaries too, key for key
+        x, y = (SweepDirectory(d).read_summary(task.name) for d in (reference_dir,
+                                                                     interrupted_dir))
+        assert list(x["observables"]) == list(y["observables"])
+        assert list(x["errors"]) == list(y["errors"])
+
+
+def test_the_table_does_not_depend_on_the_order_of_a_summary(tmp_path):
+    """A summary written by older code after a resume (keys in alphabetical order) gives the
+    same results.csv and results.h5, byte for byte, as the uninterrupted run's."""
+    directory = str(tmp_path / "ref")
+    _run(directory)
+    folder = SweepDirectory(directory)
+    _gathered(directory)
+    before = [open(path, "rb").read() for path in (folder.table_csv, folder.table_h5)]
+    for task in parse_sweep(SWEEP).tasks:
+        path = folder.summary_path(task.name)
+        summary = json.load(open(path))
+        for key in ("observables", "errors", "units"):  # as a resumed run wrote them
+            summary[key] = dict(sorted(summary[key].items()))
+        with open(path, "w") as handle:  # (the seal is over sorted keys: still valid)
+            json.dump(summary, handle, indent=1)
+        assert folder.verify(task.name) is None
+    _gathered(directory)
+    after = [open(path, "rb").read() for path in (folder.table_csv, folder.table_h5)]
+    assert after[0] == before[0]
+    assert after[1] == before[1]

@@ -45,6 +45,7 @@ import numpy as np
 
 from ..simulation.config import SimulationConfig
 from ..simulation.fields import FIELD_UNITS
+from ..simulation.observables import schema_order
 from ..store.atomic import write_hdf5 as write_hdf5_atomically, write_text
 from ..store.sweepdir import SweepDirectory
 
@@ -188,13 +189,16 @@ def summary_row(summary: dict) -> dict:
     """One flat row from a task summary (see module docstring for the column names)."""
     row = {"name": summary.get("name"), "task_id": summary.get("task_id")}
     row.update(resolved_parameters(summary.get("parameters", {})))
-    for key, value in summary.get("observables", {}).items():
+    observables = summary.get("observables", {})
+    for key in schema_order(observables):  # the schema's order, not the file's (resumed runs)
         column = key if key not in row else f"final_{key}"
-        _flatten(column, value, row)
+        _flatten(column, observables[key], row)
     for key, value in summary.items():
         if key in ("name", "task_id", "parameters", "observables", "units", "integrity",
                    "thermal_units"):  # the thermal units are the units of thermal.*
             continue
+        if key == "errors" and isinstance(value, dict):
+            value = {name: value[name] for name in schema_order(value, suffix="_error")}
         _flatten(key, value, row)
     return row
 
@@ -218,7 +222,8 @@ def gather(directory, write: bool = True) -> ResultsTable:
         problem = sweep.verify(name)
         if problem is None or sweep.is_finished(name):  # (unsealed: finished by older code)
             summary = sweep.read_summary(name)
-            units.update(summary.get("units", {}))
+            observable_units = summary.get("units", {})
+            units.update({key: observable_units[key] for key in schema_order(observable_units)})
             units.update({f"thermal.{key}": unit
                           for key, unit in summary.get("thermal_units", {}).items()})
             rows.append(dict(summary_row(summary),

@@ -47,7 +47,8 @@ from ..model.brownian import projected_mobility_times
 from ..model.contacts import closest_interfilament_distance
 from .statistics import blocking
 
-#: Units of every observable, for result files.
+#: Units of every observable, for result files. Its order is the schema's: ``measure`` gives
+#: the observables in this order, and so do summaries and tables (``schema_order``).
 UNITS = {
     "A": "L", "v": "L/tau_c", "D": "1", "tilt": "rad", "omega": "1/tau_c",
     "v_r": "L/tau_c", "v_x": "L/tau_c", "separation": "L", "com_separation": "L",
@@ -55,6 +56,18 @@ UNITS = {
     "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
     "v_mean": "L/tau_c", "R_g": "L", "centre": "L", "n_left": "1",
 }
+
+
+def schema_order(names, suffix: str = "") -> list:
+    """``names`` (observables, or their ``NAME + suffix`` entries such as ``A_error``) in the
+    order of ``UNITS``; names outside it after them, in the order given. A run continued from
+    a checkpoint reads its series back in the file's (alphabetical) order: this puts them back
+    in the order of an uninterrupted run."""
+    names = list(names)
+    rank = {name + suffix: i for i, name in enumerate(UNITS)}
+    return sorted(names, key=lambda name: rank.get(name, len(rank)))
+
+
 #: A cloud's filament has left it when its centre is farther than this many initial radii
 #: from the cloud's centre (``n_left``).
 LEFT_FACTOR = 2.0
@@ -219,7 +232,7 @@ class ObservableSeries:
     def load(self, arrays: dict) -> None:
         """Restore from ``arrays()`` output (checkpoint restart)."""
         times = np.asarray(arrays["t"])
-        names = [k for k in arrays if k != "t"]
+        names = schema_order(k for k in arrays if k != "t")
         self.times = list(times)
         self.samples = [{name: np.asarray(arrays[name])[i] for name in names}
                         for i in range(len(times))]
