@@ -210,6 +210,7 @@ def write_report(directory, tol=0.1):
     ``report.md`` into ``directory``; returns a dict with ``missing``, ``failed``,
     ``exponents``, ``brackets``, ``claims``, ``figures``, ``points``."""
     sweep = SweepDirectory(directory)
+    sweep.guard()  # its tables, report and figures/ are written through no link
     rows = collect(directory)
     runs = Runs(rows)
     missing = [r for r in rows if r.get("outcome") in MISSING]

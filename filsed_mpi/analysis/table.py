@@ -215,7 +215,9 @@ def gather(directory, write: bool = True) -> ResultsTable:
     ``results.csv`` and ``results.h5`` there."""
     sweep = directory if isinstance(directory, SweepDirectory) else SweepDirectory(directory)
     rows, units = [], {}
-    for task_id, entry in sweep.read_manifest()["tasks"].items():
+    tasks = sweep.read_manifest()["tasks"]
+    sweep.guard(move_links=write)  # no link followed: refused, or moved aside before a write
+    for task_id, entry in tasks.items():
         name = entry["name"]
         # only what verifies against its seal is tabulated (store.integrity); a damaged or
         # half-present task is a row of its own, named, with the reason, and no values

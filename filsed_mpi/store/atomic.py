@@ -7,10 +7,18 @@ file or the new one under ``path``, never a part; the temporary file is removed 
 ``keep_previous`` renames an existing ``path`` to that name first (GROMACS' ``_prev``
 checkpoint rotation: at every instant one complete file exists under one of the two names).
 
-Temporary names are ``.NAME.tmpPID``: ``SweepDirectory.clean`` removes those a killed run left.
-A symbolic link is written through (the file it points to is replaced, the link stays); an
-existing directory, device, FIFO or socket is never replaced (``OutputPathError``).
+Temporary names are ``.NAME.tmpPID``, created afresh (``O_EXCL | O_NOFOLLOW``: a link planted
+under that name is never written through): ``SweepDirectory.clean`` removes those a killed run
+left. A symbolic link is written through (the file it points to is replaced, the link stays);
+an existing directory, device, FIFO or socket is never replaced (``OutputPathError``).
 ``check_output_file`` says so before any work, with the reason in one line.
+
+Confined directories (a sweep directory: ``confine``). Below a confined root no link is ever
+followed: a write whose target name is a link hands the link to the root's ``on_link`` (the
+sweep directory moves it to its quarantine, unresolved) and then writes a new file under the
+name; a directory between the root and the file that is a link is refused (``LinkRefused``).
+``open_no_follow`` opens a file with ``O_NOFOLLOW``: locks, logs and every read of the store.
+docs/clusters.md, "Links in a sweep directory", says the same.
 """
 import errno
 import io
@@ -20,6 +28,59 @@ import stat
 
 class OutputPathError(ValueError):
     """An output path that cannot or must not be written; the message says why, in one line."""
+
+
+class LinkRefused(OutputPathError):
+    """A symbolic link inside a confined directory where a file or directory must be."""
+
+
+#: Confined roots (absolute, lexical paths) -> what to do with a link found at a target name.
+_CONFINED = {}
+
+
+def confine(root: str, on_link=None) -> None:
+    """From now on, no write below ``root`` follows a symbolic link (module docstring).
+
+    ``on_link(path)`` is called with a link found where a file is to be written (it must move
+    the link away without following it); None refuses the write instead (``LinkRefused``).
+    """
+    _CONFINED[os.path.abspath(root)] = on_link
+
+
+def confinement(path: str):
+    """``(root, on_link)`` of the innermost confined root holding ``path``, or None."""
+    absolute = os.path.abspath(path)
+    roots = [root for root in _CONFINED if absolute.startswith(root.rstrip(os.sep) + os.sep)]
+    if not roots:
+        return None
+    root = max(roots, key=len)
+    return root, _CONFINED[root]
+
+
+def check_no_link_between(root: str, path: str) -> None:
+    """``LinkRefused`` if a directory between ``root`` (excluded) and ``path``'s parent is a
+    symbolic link (lexical: ``path`` itself is not looked at)."""
+    here = os.path.abspath(root)
+    parts = os.path.relpath(os.path.abspath(path), here).split(os.sep)[:-1]
+    for part in parts:
+        here = os.path.join(here, part)
+        if os.path.islink(here):
+            raise LinkRefused(f"{here} is a symbolic link inside {root}: refusing to follow it "
+                              f"(make it a real directory)")
+
+
+def open_no_follow(path: str, flags: int = os.O_RDONLY, mode: int = 0o644) -> int:
+    """``os.open`` that never follows a link at ``path`` (``O_NOFOLLOW``) nor, below a
+    confined root, one between the root and ``path``; a link is ``LinkRefused``."""
+    confined = confinement(path)
+    if confined is not None:
+        check_no_link_between(confined[0], path)
+    try:
+        return os.open(path, flags | os.O_NOFOLLOW, mode)
+    except OSError as error:
+        if error.errno == errno.ELOOP and os.path.islink(path):
+            raise LinkRefused(f"{path} is a symbolic link: refusing to follow it") from None
+        raise
 
 
 def check_output_file(path: str, create_parents: bool = True) -> str:
@@ -78,11 +139,16 @@ def atomic_write(path: str, write, keep_previous: str | None = None) -> None:
         If given and ``path`` exists, it is renamed to this name before the new file takes its
         place.
     """
-    path = check_output_file(path)  # through symbolic links; never over a special file
+    confined = confinement(path)
+    if confined is None:
+        path = check_output_file(path)  # through symbolic links; never over a special file
+    else:
+        path = _check_confined(path, *confined)  # never through a link
     directory = os.path.dirname(path)
     os.makedirs(directory, exist_ok=True)
     temporary = temporary_path(path)
     try:
+        _create_afresh(temporary)
         try:
             write(temporary)
         except OSError as error:  # name the file the user knows, not the temporary one
@@ -96,6 +162,35 @@ def atomic_write(path: str, write, keep_previous: str | None = None) -> None:
     finally:
         if os.path.exists(temporary):
             os.remove(temporary)
+
+
+def _check_confined(path, root, on_link):
+    """``path`` (absolute, links not resolved) below a confined ``root``: a link among its
+    directories is refused, a link at ``path`` (or ``keep_previous``) goes to ``on_link``."""
+    path = os.path.abspath(path)
+    check_no_link_between(root, path)
+    if os.path.islink(path):
+        if on_link is None:
+            raise LinkRefused(f"{path} is a symbolic link: refusing to write through it")
+        on_link(path)
+        if os.path.lexists(path):
+            raise LinkRefused(f"{path} is a symbolic link that could not be moved away")
+    if os.path.lexists(path):
+        mode = os.lstat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise OutputPathError(f"{path} is a directory: name a file")
+        if not stat.S_ISREG(mode):
+            raise OutputPathError(f"{path} exists and is not a regular file (a device, FIFO or "
+                                  f"socket): refusing to replace it")
+    return path
+
+
+def _create_afresh(temporary):
+    """The temporary file, new and empty: whatever had its name (a stale temporary of a dead
+    process with the same pid, or a planted link) is removed, never followed."""
+    if os.path.lexists(temporary):
+        os.remove(temporary)  # (removes a link itself, not what it points to)
+    os.close(os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666))
 
 
 def write_text(path: str, text: str) -> None:

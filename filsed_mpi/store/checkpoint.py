@@ -109,6 +109,8 @@ def write_checkpoint(path: str, state: dict, task_id: str, parameters: dict) -> 
 
 def load_checkpoint(path: str, task_id: str | None = None) -> dict:
     """Read and verify one checkpoint file; returns the state dict. ``CheckpointError`` if bad."""
+    if os.path.islink(path):  # a planted link is never followed, not even to read
+        raise CheckpointError(f"{path}: a symbolic link, not a checkpoint (not followed)")
     if not os.path.exists(path):
         raise CheckpointError(f"{path}: no such checkpoint")
     try:

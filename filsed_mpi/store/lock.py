@@ -12,6 +12,8 @@ lock the server arbitrates, so it holds across nodes; Lustre does so when mounte
 (``ENOLCK``, ``EOPNOTSUPP``), the lock falls back to the holder line alone, created with
 ``O_EXCL``: a line naming this host and a dead pid is stale and taken over; a line from another
 host is trusted (remove ``.lock`` by hand if that host is gone). docs/clusters.md says the same.
+``.lock`` is opened without following a symbolic link (``store.atomic.open_no_follow``): a
+planted link is refused, its target never truncated.
 """
 import datetime
 import errno
@@ -19,6 +21,8 @@ import fcntl
 import os
 import socket
 import sys
+
+from .atomic import open_no_follow
 
 LOCK_NAME = ".lock"
 
@@ -42,11 +46,15 @@ def _parse(line: str) -> dict:
     return fields
 
 
+def _read_holder(path: str) -> dict:
+    with os.fdopen(open_no_follow(path), encoding="utf-8", errors="replace") as handle:
+        return _parse(handle.readline())
+
+
 def _describe(path: str) -> str:
     try:
-        with open(path) as handle:
-            fields = _parse(handle.readline())
-    except OSError:
+        fields = _read_holder(path)
+    except (OSError, ValueError):
         fields = {}
     if not fields:
         return f"another process (lock {path})"
@@ -65,7 +73,7 @@ class DirectoryLock:
 
     def acquire(self) -> "DirectoryLock":
         """Take the lock or raise ``LockHeld`` naming the holder (host, pid, since)."""
-        descriptor = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        descriptor = open_no_follow(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -86,15 +94,15 @@ class DirectoryLock:
         """No ``flock`` here: the holder line alone, stale when its pid is gone on this host."""
         fields = {}
         try:
-            with open(self.path) as handle:
-                fields = _parse(handle.readline())
+            fields = _read_holder(self.path)
         except OSError:
             pass
         if fields.get("pid"):
             alive = fields.get("host") != socket.gethostname() or _alive(int(fields["pid"]))
             if alive and int(fields["pid"]) != os.getpid():
                 raise LockHeld(f"{self.directory} is in use by {_describe(self.path)}")
-        with open(self.path, "w") as handle:
+        with os.fdopen(open_no_follow(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC),
+                       "w") as handle:
             handle.write(_holder_line())
         self._pid_file = True
         return self

@@ -16,16 +16,26 @@
     report.md, *.csv, figures/ what ``gather`` derives (``analysis.report``)
 
 Task names are the file stems; ``NAME`` is ``sweep.spec.Task.name``.
+
+No link is followed inside a sweep directory (``guard``; docs/clusters.md, "Links in a sweep
+directory"): a sub-directory of ``LINK_FREE`` that is a symbolic link is refused; a link among
+the files of ``tasks/``, ``checkpoints/``, ``logs/`` or at ``.lock`` is moved to
+``quarantine/`` unresolved, with its reason in ``quarantine/README.txt``; every later write
+below the directory is confined (``store.atomic.confine``): a link found at a name about to be
+written goes to quarantine the same way, and every read opens with ``O_NOFOLLOW``.
 """
 import datetime
 import json
 import os
+import logging
 import re
 
 from . import integrity
-from .atomic import is_temporary, write_text
+from .atomic import LinkRefused, confine, is_temporary, open_no_follow, write_text
 from .checkpoint import previous_path
 from .lock import LOCK_NAME, DirectoryLock
+
+logger = logging.getLogger(__name__)
 
 #: What a task name may look like: ``sweep.spec.Task.name`` (label and identity). Names come
 #: from ``sweep.json``, a file anyone can edit: a name with a path separator or a leading dot
@@ -46,6 +56,10 @@ def check_name(name) -> str:
 
 #: Sub-directories of a sweep directory that hold no nested sweep.
 SUBDIRECTORIES = ("tasks", "checkpoints", "logs", "figures")
+#: Sub-directories that must never be symbolic links (``guard`` refuses the directory).
+LINK_FREE = ("checkpoints", "logs", "tasks", "quarantine", "figures")
+#: Sub-directories whose links ``guard`` moves to quarantine (the runner's own files).
+LINKS_MOVED_FROM = ("tasks", "checkpoints", "logs")
 
 
 class SweepDirectory:
@@ -128,15 +142,81 @@ class SweepDirectory:
         stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         moved = []
         for path in (self.result_path(name), self.summary_path(name)):
-            if os.path.exists(path):
+            if os.path.lexists(path):
+                if os.path.islink(self.file("quarantine")):
+                    raise LinkRefused(f"{self.file('quarantine')} is a symbolic link: "
+                                      f"refusing to move {path} through it")
                 os.makedirs(self.file("quarantine"), exist_ok=True)
                 target = self.file("quarantine", f"{os.path.basename(path)}.{stamp}")
                 os.replace(path, target)
                 moved.append(target)
         if moved:
-            with open(self.file("quarantine", "README.txt"), "a") as handle:
-                handle.write(f"{stamp} {name}: {reason}\n")
+            self._note_quarantine(f"{stamp} {name}: {reason}")
         return moved
+
+    def guard(self, move_links: bool = True) -> list:
+        """Refuse linked sub-directories, move planted links aside, confine later writes.
+
+        A sub-directory of ``LINK_FREE`` that is a symbolic link is ``SweepDirectoryError``
+        (one line: nothing is read or written through it). With ``move_links``, a link at
+        ``.lock`` or among the files of ``LINKS_MOVED_FROM`` goes to ``quarantine/``
+        (``quarantine_link``); returns the links moved (their old paths). From then on every
+        write of this process below the directory follows no link (``store.atomic.confine``).
+        """
+        for sub in LINK_FREE:
+            if os.path.islink(self.file(sub)):
+                raise SweepDirectoryError(
+                    f"{self.file(sub)} is a symbolic link: a sweep directory's {sub}/ must be "
+                    f"a real directory (nothing is read or written through a link); replace "
+                    f"it with a directory")
+        confine(self.path, on_link=self.quarantine_link)
+        moved = []
+        if not move_links:
+            return moved
+        candidates = [self.file(LOCK_NAME)]
+        for sub in LINKS_MOVED_FROM:
+            folder = self.file(sub)
+            if os.path.isdir(folder):
+                candidates += [os.path.join(folder, entry) for entry in sorted(os.listdir(folder))]
+        for path in candidates:
+            if os.path.islink(path):
+                self.quarantine_link(path)
+                moved.append(path)
+        return moved
+
+    def quarantine_link(self, path: str) -> str:
+        """Move the symbolic link ``path`` (inside the directory) to ``quarantine/`` without
+        following it, say why in ``quarantine/README.txt`` and on the log; returns the new
+        path."""
+        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        relative = os.path.relpath(path, self.path)
+        target = self.file("quarantine", f"{relative.replace(os.sep, '_')}.link.{stamp}")
+        quarantine = self.file("quarantine")
+        if os.path.islink(quarantine):
+            raise LinkRefused(f"{quarantine} is a symbolic link: refusing to move {path} "
+                              f"through it")
+        os.makedirs(quarantine, exist_ok=True)
+        points_to = os.readlink(path)  # (the link's text, not resolved)
+        os.replace(path, target)  # a rename moves the link itself
+        reason = (f"{relative} was a symbolic link (to {points_to!r}); moved here unfollowed: "
+                  f"nothing in a sweep directory is read or written through a link")
+        self._note_quarantine(f"{stamp} {reason}")
+        logger.warning("%s: %s", self.path, reason)
+        return target
+
+    def _note_quarantine(self, line: str) -> None:
+        flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT
+        readme = self.file("quarantine", "README.txt")
+        if os.path.islink(readme):  # a planted README.txt goes aside too (never appended to)
+            stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+            os.replace(readme, self.file("quarantine", f"README.txt.link.{stamp}"))
+        with os.fdopen(open_no_follow(readme, flags), "a") as handle:
+            handle.write(line + "\n")
+
+    def open_log(self, rank: int):
+        """``logs/rank<R>.log`` opened for appending (text), never through a link."""
+        flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT
+        return os.fdopen(open_no_follow(self.log_path(rank), flags), "a", encoding="utf-8")
 
     def has_checkpoint(self, name: str) -> bool:
         path = self.checkpoint_path(name)
@@ -161,7 +241,7 @@ class SweepDirectory:
         safe ``name`` and a ``parameters`` object. ``SweepDirectoryError`` in one line if not."""
         path = self.manifest_path
         try:
-            with open(path) as handle:
+            with _open_text(path) as handle:
                 manifest = json.load(handle)
         except FileNotFoundError:
             raise SweepDirectoryError(f"{self.path}: not a sweep directory (no "
@@ -180,11 +260,11 @@ class SweepDirectory:
         return manifest
 
     def read_spec(self) -> str:
-        with open(self.spec_path) as handle:
+        with _open_text(self.spec_path) as handle:
             return handle.read()
 
     def read_summary(self, name: str) -> dict:
-        with open(self.summary_path(name)) as handle:
+        with _open_text(self.summary_path(name)) as handle:
             return json.load(handle)
 
     def summary_names(self) -> list:
@@ -286,14 +366,25 @@ def find_sweep_directories(root: str, recursive: bool = True) -> list:
     return found
 
 
+def _open_text(path):
+    """``path`` opened for reading as text (as ``open(path)`` would), never through a link
+    (``OSError`` ``ELOOP``)."""
+    return os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW))
+
+
 def _read(path, text):
     try:
-        with open(path, "r" if text else "rb", **({"encoding": "utf-8"} if text else {})) as f:
-            return f.read()
+        descriptor = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
     except FileNotFoundError:
         return None
+    except OSError:
+        return "" if text else b""  # unreadable or a link: verify() reports it as damaged
+    try:
+        with os.fdopen(descriptor, "r" if text else "rb",
+                       **({"encoding": "utf-8"} if text else {})) as f:
+            return f.read()
     except (OSError, UnicodeDecodeError):
-        return "" if text else b""  # unreadable: verify() reports it as damaged
+        return "" if text else b""
 
 
 def _legacy_run_file(path) -> bool:

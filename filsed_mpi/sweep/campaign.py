@@ -16,7 +16,7 @@ import sys
 
 from .. import code_version
 from ..analysis.table import format_table, gather
-from ..store.atomic import describe_os_error
+from ..store.atomic import OutputPathError, describe_os_error
 from ..store.lock import LockHeld
 from ..store.sweepdir import SweepDirectory, SweepDirectoryError
 from .job import SimulationJob
@@ -74,7 +74,7 @@ def _log_to_file(folder, rank, verbose):
     for handler in logging.getLogger().handlers:
         if handler.level == logging.NOTSET:
             handler.setLevel(logging.INFO if verbose else logging.WARNING)
-    handler = logging.FileHandler(folder.log_path(rank))
+    handler = logging.StreamHandler(folder.open_log(rank))  # (never through a link)
     handler.setFormatter(logging.Formatter(
         f"%(asctime)s rank {rank} %(name)s %(levelname)s: %(message)s"))
     package.addHandler(handler)
@@ -95,7 +95,12 @@ def _open_directory(sweep, folder, comm):
             problem, lock = _prepare(sweep, folder)
         except OSError as error:
             problem = describe_os_error(error)
-    return comm.bcast(problem), lock
+        except (SweepDirectoryError, OutputPathError) as error:  # a link where none may be
+            problem = str(error)
+    problem = comm.bcast(problem)
+    if problem is None and comm.Get_rank() != 0:
+        folder.guard(move_links=False)  # rank 0 moved the links; here: confine the writes
+    return problem, lock
 
 
 def _prepare(sweep, folder):
@@ -107,6 +112,7 @@ def _prepare(sweep, folder):
     if problem is not None:
         return problem, None
     os.makedirs(folder.path, exist_ok=True)
+    folder.guard()  # before the lock: a planted .lock link goes to quarantine, unopened
     try:
         lock = folder.lock().acquire()
     except LockHeld as held:
@@ -194,6 +200,7 @@ def _run_in(sweep, folder, comm, verbose, threads=None) -> int:
     finally:
         logging.getLogger("filsed_mpi").removeHandler(handler)
         handler.close()
+        handler.stream.close()
 
 
 def _print_gathered(directory):
