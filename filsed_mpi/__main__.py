@@ -30,7 +30,8 @@ from . import __version__  # noqa: E402
 from .model.mobility import MOBILITY_KINDS  # noqa: E402
 from .simulation.config import ConfigError, SimulationConfig  # noqa: E402
 from .simulation.fields import FIELD, SYSTEM_OPTIONS, cli_fields  # noqa: E402
-from .store.atomic import OutputPathError, check_output_file, describe_os_error  # noqa: E402
+from .store.atomic import OutputPathError, check_output_file, describe_os_error, \
+    one_line  # noqa: E402
 
 logger = logging.getLogger("filsed_mpi")
 
@@ -48,11 +49,71 @@ GROUP_TITLES = {"system": "system (docs/model.md; lengths in L, times in tau_c)"
                 "numerics": "numerics (docs/numerics.md)", "output": "output"}
 
 
+def _strict_number(kind):
+    """``kind`` (int or float) of a command-line value written with ASCII digits only: Python
+    also reads ``1_000`` and full-width or other Unicode digits (``'１'``), which a command
+    line should not take silently."""
+    def convert(text):
+        if not text.isascii() or "_" in text:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a plain {'integer' if kind is int else 'number'} (ASCII "
+                f"digits, no '_' separators)")
+        return kind(text)
+
+    convert.__name__ = kind.__name__  # argparse names the type in its "invalid ..." message
+    return convert
+
+
 class OneLineErrorParser(argparse.ArgumentParser):
-    """argparse that reports a bad option in one line and exits with status 2."""
+    """argparse that reports a bad option in one line and exits with status 2; an option
+    given twice (other than the repeatable ``append`` ones) and a number with ``_`` or
+    non-ASCII digits are bad options too."""
 
     def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)}\n")
+
+    def add_argument(self, *args, **kwargs):
+        if kwargs.get("type") in (int, float):
+            kwargs["type"] = _strict_number(kwargs["type"])
+        return super().add_argument(*args, **kwargs)
+
+    def add_argument_group(self, *args, **kwargs):
+        group = super().add_argument_group(*args, **kwargs)
+        add = group.add_argument
+
+        def strict_add(*a, **k):
+            if k.get("type") in (int, float):
+                k["type"] = _strict_number(k["type"])
+            return add(*a, **k)
+
+        group.add_argument = strict_add
+        return group
+
+    def parse_known_args(self, args=None, namespace=None):
+        self._refuse_repeated(sys.argv[1:] if args is None else list(args))
+        return super().parse_known_args(args, namespace)
+
+    def _refuse_repeated(self, tokens):
+        """``--B 1 --B 2`` kept the last value silently: refuse it, naming the option."""
+        seen = {}
+        for token in tokens:
+            if token == "--":
+                break
+            if not token.startswith("-") or token in ("-", ):
+                continue
+            parsed = self._parse_optional(token)
+            if isinstance(parsed, list):  # Python 3.12+: a list of candidates
+                parsed = parsed[0] if len(parsed) == 1 else None
+            if not parsed or parsed[0] is None:
+                continue
+            action = parsed[0]
+            if isinstance(action, (argparse._AppendAction, argparse._CountAction,
+                                   argparse._HelpAction, argparse._VersionAction)):
+                continue
+            if action in seen:
+                self.error(f"{action.option_strings[-1]} given more than once (the last value "
+                           f"would silently win): give it once")
+            seen[action] = token
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -60,7 +121,7 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescript
 
 
 def _error(command, message) -> int:
-    print(f"filsed_mpi {command}: error: {message}", file=sys.stderr)
+    print(f"filsed_mpi {command}: error: {one_line(message)}", file=sys.stderr)
     return EXIT_USAGE
 
 
@@ -229,6 +290,9 @@ def _directory_option(p):
 def _resume_options(p):
     _directory_option(p)
     _threads_option(p)
+    p.add_argument("--repair-manifest", action="store_true",
+                   help="rebuild a damaged or missing DIR/sweep.json from DIR/sweep.toml "
+                        "(finished tasks are kept; the damaged file goes to quarantine/)")
 
 
 def _gather_options(p):
@@ -560,7 +624,7 @@ def resume(args) -> int:
     if args.threads is not None and args.threads < 1:
         return _refuse_on_rank0(comm, "resume", f"--threads must be >= 1, not {args.threads}")
     return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume",
-                     threads=args.threads)
+                     threads=args.threads, repair_manifest=args.repair_manifest)
 
 
 def status(args) -> int:
@@ -743,7 +807,8 @@ def _dispatch(argv) -> int:
     except OSError as error:
         if isinstance(error, BrokenPipeError) or _ranks() > 1 or args.verbose:
             raise  # several ranks: abort_on_exception ends the job; -v: the whole traceback
-        print(f"filsed_mpi {args.command}: error: {describe_os_error(error)}", file=sys.stderr)
+        print(f"filsed_mpi {args.command}: error: {one_line(describe_os_error(error))}",
+              file=sys.stderr)
         return EXIT_ENVIRONMENT if _environmental(error) else EXIT_USAGE
 
 

@@ -235,6 +235,15 @@ def write_hdf5(path: str, fill, keep_previous: str | None = None) -> bytes:
     return image
 
 
+def one_line(message) -> str:
+    """``message`` on one line: line breaks and other control characters (a path may hold
+    them) written as Python escapes, the way ``repr`` shows them."""
+    text = str(message)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def describe_os_error(error: OSError) -> str:
     """One line for an ``OSError``: the path, what went wrong, and what it means here."""
     number = error.errno

@@ -55,7 +55,7 @@ def verify(summary_text: str | None, result_bytes: bytes | None) -> str | None:
         return "summary missing (the run file alone is not trusted)"
     try:
         summary = json.loads(summary_text)
-    except ValueError:
+    except (ValueError, RecursionError):  # (deep nesting: json recurses once per level)
         return "summary unreadable (not JSON: truncated or damaged)"
     if not isinstance(summary, dict):
         return "summary damaged (not a JSON object)"
@@ -65,7 +65,7 @@ def verify(summary_text: str | None, result_bytes: bytes | None) -> str | None:
     try:
         if summary_digest(summary) != stamp.get("summary_sha256"):
             return "summary checksum mismatch (edited or damaged)"
-    except ValueError:
+    except (ValueError, RecursionError):
         return "summary damaged (non-finite numbers)"
     if result_bytes is None:
         return "run file missing"

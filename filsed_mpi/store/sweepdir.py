@@ -246,18 +246,41 @@ class SweepDirectory:
         except FileNotFoundError:
             raise SweepDirectoryError(f"{self.path}: not a sweep directory (no "
                                       f"{self.MANIFEST})") from None
-        except (OSError, UnicodeDecodeError, ValueError) as error:
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as error:
             raise SweepDirectoryError(f"{path}: unreadable ({type(error).__name__}: "
-                                      f"{str(error).splitlines()[0]})") from None
+                                      f"{str(error).splitlines()[0]}){self.repair_hint()}") \
+                from None
         tasks = manifest.get("tasks") if isinstance(manifest, dict) else None
         if not isinstance(tasks, dict) or not tasks:
-            raise SweepDirectoryError(f"{path}: damaged (no task list); the sweep file is in "
-                                      f"{self.SPEC}: 'run {self.SPEC} --out NEW_DIR' recomputes")
+            raise SweepDirectoryError(f"{path}: damaged (no task list){self.repair_hint()}")
         for task_id, entry in tasks.items():
             if not isinstance(entry, dict) or not isinstance(entry.get("parameters"), dict):
-                raise SweepDirectoryError(f"{path}: damaged entry for task {task_id!r}")
-            check_name(entry.get("name"))
+                raise SweepDirectoryError(f"{path}: damaged entry for task "
+                                          f"{task_id!r}{self.repair_hint()}")
+            try:
+                check_name(entry.get("name"))
+            except SweepDirectoryError as error:
+                raise SweepDirectoryError(f"{error}{self.repair_hint()}") from None
         return manifest
+
+    def repair_hint(self) -> str:
+        """What to do about a damaged manifest (the way out that keeps the finished tasks)."""
+        return (f"; 'resume {self.path} --repair-manifest' rebuilds it from {self.SPEC} "
+                f"(finished tasks are kept, the damaged one goes to quarantine/)")
+
+    def rebuild_manifest(self, manifest: dict) -> None:
+        """Replace a damaged or missing ``sweep.json`` by ``manifest`` (rebuilt from
+        ``sweep.toml``: ``resume --repair-manifest``); the old one goes to ``quarantine/``."""
+        if os.path.lexists(self.manifest_path):
+            stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+            if os.path.islink(self.file("quarantine")):
+                raise LinkRefused(f"{self.file('quarantine')} is a symbolic link: refusing to "
+                                  f"move {self.manifest_path} through it")
+            os.makedirs(self.file("quarantine"), exist_ok=True)
+            os.replace(self.manifest_path, self.file("quarantine", f"{self.MANIFEST}.{stamp}"))
+            self._note_quarantine(f"{stamp} {self.MANIFEST}: replaced by one rebuilt from "
+                                  f"{self.SPEC} (resume --repair-manifest)")
+        write_text(self.manifest_path, json.dumps(manifest, indent=1) + "\n")
 
     def read_spec(self) -> str:
         with _open_text(self.spec_path) as handle:
@@ -307,8 +330,7 @@ class SweepDirectory:
         try:
             stored = self.read_manifest()
         except (OSError, ValueError) as error:
-            return (f"{self.manifest_path} is unreadable ({error}); move it away or choose "
-                    f"another --out")
+            return f"{error}; or choose another --out"
         old, new = set(stored.get("tasks", {})), set(manifest["tasks"])
         if old == new:
             return None

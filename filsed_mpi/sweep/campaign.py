@@ -16,7 +16,7 @@ import sys
 
 from .. import code_version
 from ..analysis.table import format_table, gather
-from ..store.atomic import OutputPathError, describe_os_error
+from ..store.atomic import OutputPathError, describe_os_error, one_line
 from ..store.lock import LockHeld
 from ..store.sweepdir import SweepDirectory, SweepDirectoryError
 from .job import SimulationJob
@@ -82,7 +82,7 @@ def _log_to_file(folder, rank, verbose):
     return handler
 
 
-def _open_directory(sweep, folder, comm):
+def _open_directory(sweep, folder, comm, repair_manifest=False):
     """Rank 0 checks, locks and prepares ``folder``; every rank learns the verdict.
 
     Returns ``(problem, lock)``: ``problem`` is None when the run may go on, else one line
@@ -92,7 +92,7 @@ def _open_directory(sweep, folder, comm):
     problem, lock = None, None
     if comm.Get_rank() == 0:
         try:
-            problem, lock = _prepare(sweep, folder)
+            problem, lock = _prepare(sweep, folder, repair_manifest)
         except OSError as error:
             problem = describe_os_error(error)
         except (SweepDirectoryError, OutputPathError) as error:  # a link where none may be
@@ -103,12 +103,15 @@ def _open_directory(sweep, folder, comm):
     return problem, lock
 
 
-def _prepare(sweep, folder):
-    """Rank 0's half of ``_open_directory``: ``(problem, lock)``."""
+def _prepare(sweep, folder, repair_manifest=False):
+    """Rank 0's half of ``_open_directory``: ``(problem, lock)``. ``repair_manifest``
+    (``resume --repair-manifest``): a damaged or missing ``sweep.json`` is rebuilt from the
+    sweep (its ``sweep.toml``) under the lock; the finished tasks keep verifying by their
+    seals."""
     if os.path.exists(folder.path) and not os.path.isdir(folder.path):
         return f"{folder.path} exists and is not a directory: choose another --out", None
     wanted = manifest(sweep)
-    problem = folder.compare(wanted)
+    problem = None if repair_manifest else folder.compare(wanted)
     if problem is not None:
         return problem, None
     os.makedirs(folder.path, exist_ok=True)
@@ -118,6 +121,9 @@ def _prepare(sweep, folder):
     except LockHeld as held:
         return f"{held}; wait for it, or stop it first", None
     try:
+        if repair_manifest and _manifest_problem(folder):
+            folder.rebuild_manifest(wanted)
+            logger.warning("%s: rebuilt from %s", folder.manifest_path, folder.spec_path)
         problem = folder.compare(wanted)  # again, now that nobody else can change it
         if problem is None:
             folder.create(wanted, sweep.text)
@@ -133,6 +139,15 @@ def _prepare(sweep, folder):
     return problem, None
 
 
+def _manifest_problem(folder) -> str | None:
+    """Why ``folder``'s manifest cannot be read (missing or damaged), or None."""
+    try:
+        folder.read_manifest()
+    except SweepDirectoryError as error:
+        return str(error)
+    return None
+
+
 def _quarantine_damaged(folder, sweep):
     """Damaged or half-present results are moved aside, said by name, and recomputed."""
     for name, reason in folder.damaged(task.name for task in sweep.tasks).items():
@@ -142,22 +157,24 @@ def _quarantine_damaged(folder, sweep):
               file=sys.stderr, flush=True)
 
 
-def run_sweep(sweep, directory, comm=None, verbose=False, command="run", threads=None) -> int:
+def run_sweep(sweep, directory, comm=None, verbose=False, command="run", threads=None,
+              repair_manifest=False) -> int:
     """Run ``sweep`` into ``directory`` on all ranks of ``comm``; gather at the end (rank 0).
 
     Returns the exit status (module docstring). A directory holding another sweep is refused
     by every rank with ``EXIT_USAGE``; rank 0 says why on stderr. ``threads``: kernel threads
-    per rank (None: cores / ranks, ``runner.threads_per_rank``).
+    per rank (None: cores / ranks, ``runner.threads_per_rank``). ``repair_manifest``: see
+    ``_prepare`` (``resume --repair-manifest``).
     """
     comm = comm if comm is not None else world()
     rank = comm.Get_rank()
     folder = SweepDirectory(directory)
     # the stop signals are caught from here to the end: start-up, the runner and the gather
     with StopSignals():
-        problem, lock = _open_directory(sweep, folder, comm)
+        problem, lock = _open_directory(sweep, folder, comm, repair_manifest)
         if problem is not None:
             if rank == 0:
-                print(f"filsed_mpi {command}: error: {problem}", file=sys.stderr)
+                print(f"filsed_mpi {command}: error: {one_line(problem)}", file=sys.stderr)
             return EXIT_USAGE
         try:
             return _run_in(sweep, folder, comm, verbose, threads)

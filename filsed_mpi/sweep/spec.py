@@ -203,7 +203,35 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
         spec = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise SweepError(source, "", f"not valid TOML: {error}") from None
+    except RecursionError:  # tomllib recurses once per level of [[...]] or {a = {...}}
+        raise SweepError(source, "", f"arrays or tables nested too deeply (more than "
+                                     f"{MAX_NESTING} levels; a sweep file needs 3)") from None
+    if _depth(spec) > MAX_NESTING:
+        raise SweepError(source, "", f"arrays or tables nested too deeply (more than "
+                                     f"{MAX_NESTING} levels; a sweep file needs 3)")
     return build_sweep(spec, source=source, text=text)
+
+
+#: Deepest nesting of arrays and tables a sweep file may have (it needs 3: a table, a range
+#: table, a list); deeper is refused in one line before any work.
+MAX_NESTING = 16
+
+
+def _depth(value, limit=MAX_NESTING + 1) -> int:
+    """Nesting depth of a parsed TOML value, counted up to ``limit`` (bounded work)."""
+    deepest, level, frontier = 0, 0, [value]
+    while frontier and level < limit:
+        children = []
+        for item in frontier:
+            if isinstance(item, dict):
+                children.extend(item.values())
+            elif isinstance(item, list):
+                children.extend(item)
+        if children or any(isinstance(i, (dict, list)) for i in frontier):
+            level += 1
+            deepest = level
+        frontier = [c for c in children if isinstance(c, (dict, list))]
+    return deepest
 
 
 def sweep_from_mapping(spec: dict, source: str = "<mapping>") -> Sweep:
