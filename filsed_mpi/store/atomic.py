@@ -94,12 +94,7 @@ def check_output_file(path: str, create_parents: bool = True) -> str:
         raise OutputPathError("must name a file (got an empty path)")
     real = os.path.realpath(path)
     if os.path.exists(real):
-        mode = os.stat(real).st_mode
-        if stat.S_ISDIR(mode):
-            raise OutputPathError(f"{path} is a directory: name a file")
-        if not stat.S_ISREG(mode):
-            raise OutputPathError(f"{path} exists and is not a regular file (a device, FIFO or "
-                                  f"socket): refusing to replace it")
+        _refuse_unless_file(path, os.stat(real).st_mode)
     parent = os.path.dirname(real)
     if not create_parents and not os.path.exists(parent):
         raise OutputPathError(f"{path}: directory {parent} does not exist")
@@ -176,13 +171,17 @@ def _check_confined(path, root, on_link):
         if os.path.lexists(path):
             raise LinkRefused(f"{path} is a symbolic link that could not be moved away")
     if os.path.lexists(path):
-        mode = os.lstat(path).st_mode
-        if stat.S_ISDIR(mode):
-            raise OutputPathError(f"{path} is a directory: name a file")
-        if not stat.S_ISREG(mode):
-            raise OutputPathError(f"{path} exists and is not a regular file (a device, FIFO or "
-                                  f"socket): refusing to replace it")
+        _refuse_unless_file(path, os.lstat(path).st_mode)
     return path
+
+
+def _refuse_unless_file(path, mode):
+    """``OutputPathError`` unless ``mode`` (of what exists at ``path``) is a regular file's."""
+    if stat.S_ISDIR(mode):
+        raise OutputPathError(f"{path} is a directory: name a file")
+    if not stat.S_ISREG(mode):
+        raise OutputPathError(f"{path} exists and is not a regular file (a device, FIFO or "
+                              f"socket): refusing to replace it")
 
 
 def _create_afresh(temporary):
