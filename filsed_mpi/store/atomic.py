@@ -161,7 +161,8 @@ def atomic_write(path: str, write, keep_previous: str | None = None) -> None:
 
 def _check_confined(path, root, on_link):
     """``path`` (absolute, links not resolved) below a confined ``root``: a link among its
-    directories is refused, a link at ``path`` (or ``keep_previous``) goes to ``on_link``."""
+    directories is refused, a link at ``path`` goes to ``on_link``. (A link at
+    ``keep_previous`` is harmless: the rename replaces the link itself.)"""
     path = os.path.abspath(path)
     check_no_link_between(root, path)
     if os.path.islink(path):

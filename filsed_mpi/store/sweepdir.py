@@ -26,8 +26,8 @@ written goes to quarantine the same way, and every read opens with ``O_NOFOLLOW`
 """
 import datetime
 import json
-import os
 import logging
+import os
 import re
 
 from . import integrity
@@ -139,7 +139,7 @@ class SweepDirectory:
     def quarantine(self, name: str, reason: str) -> list:
         """Move a damaged task's files to ``quarantine/`` (kept for inspection, never read
         again); returns the new paths. The task is then simply unfinished."""
-        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        stamp = _stamp()
         moved = []
         for path in (self.result_path(name), self.summary_path(name)):
             if os.path.lexists(path):
@@ -188,7 +188,7 @@ class SweepDirectory:
         """Move the symbolic link ``path`` (inside the directory) to ``quarantine/`` without
         following it, say why in ``quarantine/README.txt`` and on the log; returns the new
         path."""
-        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        stamp = _stamp()
         relative = os.path.relpath(path, self.path)
         target = self.file("quarantine", f"{relative.replace(os.sep, '_')}.link.{stamp}")
         quarantine = self.file("quarantine")
@@ -208,7 +208,7 @@ class SweepDirectory:
         flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT
         readme = self.file("quarantine", "README.txt")
         if os.path.islink(readme):  # a planted README.txt goes aside too (never appended to)
-            stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+            stamp = _stamp()
             os.replace(readme, self.file("quarantine", f"README.txt.link.{stamp}"))
         with os.fdopen(open_no_follow(readme, flags), "a") as handle:
             handle.write(line + "\n")
@@ -272,7 +272,7 @@ class SweepDirectory:
         """Replace a damaged or missing ``sweep.json`` by ``manifest`` (rebuilt from
         ``sweep.toml``: ``resume --repair-manifest``); the old one goes to ``quarantine/``."""
         if os.path.lexists(self.manifest_path):
-            stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+            stamp = _stamp()
             if os.path.islink(self.file("quarantine")):
                 raise LinkRefused(f"{self.file('quarantine')} is a symbolic link: refusing to "
                                   f"move {self.manifest_path} through it")
@@ -386,6 +386,11 @@ def find_sweep_directories(root: str, recursive: bool = True) -> list:
         if SweepDirectory.MANIFEST in files:
             found.append(SweepDirectory(here))
     return found
+
+
+def _stamp() -> str:
+    """The UTC time stamp of quarantined files (``20260101T120000Z``)."""
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
 
 
 def _open_text(path):
