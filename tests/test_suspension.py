@@ -307,3 +307,25 @@ def test_suspension_sweep_axes():
         assert c.filaments == 4 and c.number_density in (0.5, 1.0)
         assert 4 / np.prod(c.box) == pytest.approx(c.number_density)
         assert f"-n{c.number_density:g}" in t.name and c.mobility == "rpy"
+
+
+@needs_finufft
+def test_the_movie_draws_the_box_and_wraps_the_filaments_whole(tmp_path):
+    from filsed_mpi.analysis.movie import periodic_box, wrapped_filaments
+    from filsed_mpi.store.runfile import read_trajectory
+
+    out = tmp_path / "s.h5"
+    assert main(["simulate", "--scene", "suspension", "--filaments", "3", "--N", "6",
+                 "--box", "1.6", "1.7", "1.8", "--t-end", "0.01", "--seed", "1",
+                 "--output-interval", "0.005", "--out", str(out)]) == 0
+    trajectory = read_trajectory(str(out))
+    box = periodic_box(trajectory)
+    np.testing.assert_array_equal(box, [1.6, 1.7, 1.8])
+    shifted = trajectory["positions"] + np.array([3 * 1.6, -1.7, 5 * 1.8])  # whole images
+    wrapped = wrapped_filaments(shifted, trajectory["filament"], 3, box)
+    centres = wrapped.reshape(len(wrapped), 3, 6, 3).mean(axis=2)
+    assert np.all((centres >= 0) & (centres < box))
+    bonds = np.linalg.norm(np.diff(wrapped.reshape(len(wrapped), 3, 6, 3), axis=2), axis=3)
+    np.testing.assert_allclose(bonds, 1 / 5, rtol=1e-9)  # whole filaments, no split
+    assert main(["movie", str(out), "--out", str(tmp_path / "s.gif")]) == 0
+    assert (tmp_path / "s.gif").stat().st_size > 0

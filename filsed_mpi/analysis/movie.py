@@ -7,7 +7,8 @@ orange), with equal axes, the time in tau_c in the top-left corner and an arrow 
 direction in the top-right one. The window follows the centre of mass of all beads (default,
 ``window="follow"``: a square of fixed size, the largest extent of the beads about their centre
 of mass over the run plus a margin, so the scale never changes) or holds every frame at once
-(``window="fixed"``).
+(``window="fixed"``). A suspension's periodic box is drawn as a dashed rectangle (its x-z
+face) and each filament is wrapped into it whole, by its centre (``wrapped_filaments``).
 
 MP4 is written through matplotlib's ``FFMpegWriter`` with the ffmpeg binary of the
 ``imageio-ffmpeg`` package (``imageio_ffmpeg.get_ffmpeg_exe()``; no system ffmpeg needed), GIF
@@ -67,6 +68,27 @@ def _window(positions, follow, margin=0.08):
     return centres, half
 
 
+def periodic_box(trajectory):
+    """The box edges ``(3,)`` in L of a suspension's trajectory (its ``box`` parameter), else
+    ``None``."""
+    box = (trajectory.get("parameters") or {}).get("box")
+    if box is None:
+        return None
+    box = np.asarray(box, dtype=float).reshape(-1)
+    return box if box.shape == (3,) and np.all(np.isfinite(box)) and np.all(box > 0) else None
+
+
+def wrapped_filaments(positions, filament, n_filaments, box):
+    """``positions (frames, n, 3)`` with each filament shifted by whole box edges so that its
+    centre lies in the box: filaments stay whole (a filament across a face sticks out)."""
+    out = np.array(positions, dtype=float)
+    for k in range(n_filaments):
+        chosen = filament == k
+        centre = out[:, chosen].mean(axis=1)                 # (frames, 3)
+        out[:, chosen] -= (box * np.floor(centre / box))[:, None, :]
+    return out
+
+
 def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi=100,
            size=4.0, title=None):
     """Write the movie of ``trajectory`` (a ``load_trajectory`` dict) to ``out``; returns the
@@ -83,7 +105,13 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
     positions = np.asarray(trajectory["positions"], dtype=float)[::stride]
     filament = np.asarray(trajectory["filament"])
     n_filaments = int(trajectory["n_filaments"])
-    centres, half = _window(positions, window == "follow")
+    box = periodic_box(trajectory)
+    if box is None:
+        centres, half = _window(positions, window == "follow")
+    else:  # a periodic box: the box itself, the filaments wrapped into it
+        positions = wrapped_filaments(positions, filament, n_filaments, box)
+        centres = np.repeat(0.5 * box[[0, 2]][None, :], len(positions), axis=0)
+        half = 0.5 * max(box[0], box[2]) * 1.16
 
     fig = Figure(figsize=(size, size), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
@@ -100,6 +128,11 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
     elif n_filaments > len(COLOURS):  # a cloud: M filaments, x-z projection
         heading += f"\n{n_filaments} filaments, x-z projection"
     ax.set_title(heading, fontsize="small")
+    if box is not None:
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((0.0, 0.0), box[0], box[2], fill=False, lw=0.8, ls="--",
+                               color="0.4", label="periodic box"))
     marker = 2.5 if n_filaments <= len(COLOURS) else 1.0
     lines = [ax.plot([], [], "o-", ms=marker, lw=1.2, color=COLOURS[k % len(COLOURS)],
                      label=f"filament {k + 1}")[0] for k in range(n_filaments)]
