@@ -329,3 +329,24 @@ def test_the_movie_draws_the_box_and_wraps_the_filaments_whole(tmp_path):
     np.testing.assert_allclose(bonds, 1 / 5, rtol=1e-9)  # whole filaments, no split
     assert main(["movie", str(out), "--out", str(tmp_path / "s.gif")]) == 0
     assert (tmp_path / "s.gif").stat().st_size > 0
+
+
+def test_an_initial_file_with_a_box_is_the_start_and_a_minimum_image_overlap_is_refused(
+        tmp_path):
+    from filsed_mpi.store.initial import with_initial
+
+    config, _, _, r = _start(filaments=6, N=6, box=(1.5, 1.5, 1.5), seed=4)
+    path = tmp_path / "start.npy"
+    np.save(path, r.reshape(6, 6, 3) + [1.5, -3.0, 0.0])  # whole images: the same start
+    loaded = with_initial(SimulationConfig(scene="suspension", N=6, box=(1.5, 1.5, 1.5),
+                                           initial=str(path))).validate()
+    system, scene, positions = loaded.build()
+    assert scene.n_fil == 6 and loaded.n_filaments == 6
+    np.testing.assert_array_equal(positions, r + [1.5, -3.0, 0.0])
+    beads = r.reshape(6, 6, 3).copy()
+    beads[1] = beads[0] + [1.5 + 0.5 / 5, 0.0, 0.0]  # filament 1 on an image of filament 0
+    np.save(path, beads)
+    with pytest.raises(ConfigError) as error:
+        with_initial(SimulationConfig(scene="suspension", N=6, box=(1.5, 1.5, 1.5),
+                                      initial=str(path))).validate()
+    assert error.value.field == "initial" and "closer than contact" in error.value.message
