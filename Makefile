@@ -61,7 +61,7 @@ $(PERIODIC_STAMP): $(STAMP)
 	  echo "make: the optional finufft did not install; the periodic product tests are skipped"
 
 test: install $(VIEW_STAMP) $(FAST_STAMP) $(PERIODIC_STAMP)
-	$(PY) -m pytest -q -m "not slurm"
+	$(PY) -m pytest -q -m "not slurm" --durations=25
 
 # The Slurm job scripts under a real one-node Slurm set up on this machine (as root, Debian:
 # jobs/slurm-setup.sh installs and starts it), preempted and requeued: a few minutes.
