@@ -326,11 +326,18 @@ def simulate(args) -> int:
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
         thermal = record.thermal
+        if thermal and args.contact is None and config.contact == "repel" and config.thermal:
+            print("contact: repel (the default with noise: steric repulsion between "
+                  "non-neighbouring beads, so a thermal bend does not end the run; --contact "
+                  "ignore for phantom chains, stop to end at the first contact)")
         if thermal:
             shown = ", ".join(
                 f"{k}={_fmt(thermal[k])} +- {_fmt(thermal[k + '_error'])} "
                 f"(dt bias {_fmt(thermal[k + '_bias'])})"
                 for k in ("tangent_correlation", "R_ee2") if k in thermal)
+            if thermal["samples"] < thermal.get("min_samples", 0):
+                shown = (f"too few samples ({thermal['samples']} < {thermal['min_samples']}) "
+                         f"for a time average: none reported (nan); run longer")
             print(f"time averages over t >= {thermal['t_start']:.4g} tau_c "
                   f"({thermal['samples']} samples; +- standard error, dt bias = shadow at 2 dt "
                   f"minus main): {shown}")

@@ -77,6 +77,18 @@ def test_the_naive_error_fails_the_same_coverage_check():
     assert np.mean(np.abs(x.mean(axis=1)) < 1.96 * naive) < 0.5
 
 
+@pytest.mark.parametrize("x", [np.full(37, 1.0 / 3.0), np.full(100, 0.54614354),
+                               np.tile([1.0, 3.0, 3.0, 1.0], 64)])
+def test_all_equal_and_round_off_constant_series_give_their_mean_with_error_zero(x):
+    """An all-equal series whose float mean is not its value (naive variance ~1e-34, then a
+    blocked level with variance 0: was a ZeroDivisionError, the crash of issue 21 with free
+    draining's constant ``D_kirkwood``), and one whose pairs cancel exactly (all blocks of
+    level 1 equal): the mean, error 0."""
+    result = st.blocking(x)
+    assert result.stderr == 0.0
+    assert result.mean == (x[0] if np.all(x == x[0]) else pytest.approx(x.mean()))
+
+
 def test_short_constant_and_bad_series():
     assert math.isnan(st.standard_error([1.0, 2.0]).stderr)
     assert st.standard_error(np.ones(100)).stderr == 0.0

@@ -367,3 +367,65 @@ def test_the_halves_of_a_split_step_sum_to_its_wiener_increment():
     total = sum(np.sqrt(dt) * x for dt, x in taken)
     np.testing.assert_allclose(total, np.sqrt(config.dt) * xi, rtol=0, atol=1e-14)
     assert integrator.subdivided_steps == 1
+
+
+# ----------------------------------------------------------------------------- summaries
+@pytest.mark.parametrize("mobility, t_end", [("none", 0.05), ("rpy", 0.01)])
+def test_every_observable_goes_through_the_time_averages(mobility, t_end):
+    """Issue 21's crash: free draining's ``D_kirkwood`` is constant (one float, whose mean
+    is not exactly it) and ``statistics.blocking`` divided by a zero blocked variance at the
+    end of a valid run. Every entry of the summary is now a finite number (constant series:
+    their value with error 0), free draining and RPY."""
+    config = SimulationConfig(scene="single", N=10, B=3.0, kT=1.0, no_field=True,
+                              mobility=mobility, contact="ignore", seed=11, dt=2.2e-5,
+                              t_end=t_end).validate()
+    simulation = Simulation(config)
+    assert simulation.run().outcome == "completed"
+    summary = simulation.thermal_summary()
+    assert summary["samples"] >= summary["min_samples"]
+    for name, value in summary.items():
+        assert np.all(np.isfinite(value)), name
+    series = simulation.series.arrays()
+    if mobility == "none":
+        assert np.all(series["D_kirkwood"] == series["D_kirkwood"][0])
+        assert summary["D_kirkwood"] == series["D_kirkwood"][0, 0]
+        assert summary["D_kirkwood_error"] == 0.0
+    else:
+        assert summary["D_kirkwood_error"] > 0.0
+
+
+def test_a_window_of_too_few_samples_reports_no_time_average(capsys):
+    """8 samples, 4 in the second half (< ``min_samples`` = 32): every average is NaN and the
+    printed summary says "too few samples" (was: a "time average" of one or four samples)."""
+    from filsed_mpi.__main__ import main
+    assert main(["simulate", "--kT", "0.25", "--no-field", "--N", "6", "--B", "10",
+                 "--mobility", "none", "--dt", "1e-3", "--t-end", "0.03",
+                 "--output-interval", "0.004", "--contact", "ignore"]) == 0
+    out = capsys.readouterr().out
+    assert "too few samples (4 < 32)" in out
+    simulation = Simulation(SimulationConfig(**{**THERMAL, "t_end": 0.03,
+                                                "output_interval": 0.004}))
+    simulation.run()
+    summary = simulation.thermal_summary()
+    assert summary["samples"] == 4 and summary["min_samples"] == 32
+    for name in ("tangent_correlation", "R_ee2", "D_kirkwood", "tangent_correlation_k",
+                 "D_short"):
+        assert np.all(np.isnan(summary[name])) and np.all(np.isnan(summary[f"{name}_error"]))
+
+
+def test_noisy_runs_default_to_repulsion_not_to_ending_at_a_thermal_bend():
+    """With kT > 0 and contact unset a one-filament scene repels (non-neighbouring beads,
+    stiffness >= 20 kT / a^2); pair scenes and deterministic runs keep ``stop``. A floppy
+    chain (N = 8, K = 0.7) that ``stop`` ends at its first fold (t = 0.0008) runs to the end."""
+    from filsed_mpi.simulation.config import THERMAL_STERIC
+    noisy = dict(scene="single", N=8, B=10.0, kT=1.0, no_field=True, mobility="none",
+                 dt=4e-5, t_end=0.01)
+    assert SimulationConfig(**noisy).contact == "repel"
+    assert SimulationConfig(scene="single").contact == "stop"
+    assert SimulationConfig(scene="III", kT=0.1, d=0.5, mobility="rpy").contact == "stop"
+    stopped = Simulation(SimulationConfig(**noisy, contact="stop").validate()).run()
+    assert stopped.outcome == "collide" and stopped.t_final < 0.005
+    simulation = Simulation(SimulationConfig(**noisy).validate())
+    assert simulation.run().outcome == "completed"
+    system = simulation.system
+    assert system.steric_stiffness >= THERMAL_STERIC * system.thermal_energy / system.a**2

@@ -28,6 +28,11 @@ MAX_SEED = 2**63 - 1
 #: Largest thermal energy, in F_e L (Peclet number 1/kT down to 1e-3).
 MAX_KT = 1e3
 
+#: With noise the steric repulsion is at least ``THERMAL_STERIC kT / a^2`` stiff: thermal
+#: overlaps of ``sqrt(2 / THERMAL_STERIC) a = 0.32 a`` at most (rms, one pair), and explicit
+#: steps stable to ``dt ~ 0.0125 tau_b`` (``dt k / gamma0 = 4 THERMAL_STERIC dt / tau_b``).
+THERMAL_STERIC = 20.0
+
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
 DEFAULT_DT = {"implicit": 0.01, "inertial": 1e-6, "explicit": 1e-7}
@@ -275,6 +280,8 @@ class SimulationConfig(config_fields()):
             bead_mass=self.bead_mass, kT=float(self.kT), no_field=bool(self.no_field))
         if self.contact == "repel":
             stiffness = self.steric_strength * system.total_force / self.N / system.a
+            if self.thermal:  # thermal kicks must not push beads through: k >= c kT / a^2
+                stiffness = max(stiffness, THERMAL_STERIC * system.thermal_energy / system.a**2)
             system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})
         return system, scene, positions
 

@@ -69,8 +69,9 @@ contact : {"stop", "repel"} or None
     ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on;
     ``ignore``: phantom beads, contacts are not checked (ideal chains in thermal
     equilibrium, docs/thermal.md). ``None`` (default) is resolved when the config is made:
-    ``repel`` for scene ``cloud``, ``stop`` for every other scene (so a config of the paper
-    scenes holds ``"stop"`` as before).
+    ``repel`` for scene ``cloud`` and for a one-filament scene with noise (``kT > 0``; its
+    stiffness then at least ``config.THERMAL_STERIC kT / a^2``), ``stop`` for every other
+    (so a config of the paper scenes holds ``"stop"`` as before).
 steric_strength : float
     Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
     the external force pushes two beads into each other by ``a / steric_strength``
@@ -270,7 +271,8 @@ FIELDS = (
     Field("contact", str | None, None, "1",
           "stop: first contact of beads ends the run as collide; repel: steric repulsion "
           "between non-bonded beads, the run goes on; ignore: phantom beads (ideal chains in "
-          "equilibrium, docs/thermal.md); unset: repel for scene cloud, stop for the others",
+          "equilibrium, docs/thermal.md); unset: repel for scene cloud and for scene single "
+          "with --kT, stop for the others",
           choices=CONTACT_MODES),
     Field("steric_strength", float, 100.0, "1",
           "stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one bead's weight "

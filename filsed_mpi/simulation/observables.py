@@ -45,7 +45,7 @@ import numpy as np
 
 from ..model.brownian import projected_mobility_times
 from ..model.contacts import closest_interfilament_distance
-from .statistics import blocking
+from .statistics import MIN_AVERAGE_SAMPLES, blocking
 
 #: Units of every observable, for result files.
 UNITS = {
@@ -229,7 +229,8 @@ class ObservableSeries:
 THERMAL_UNITS = {"tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee2": "L^2",
                  "R_ee": "L", "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
                  "D_short": "L^2/tau_c", "D_long": "L^2/tau_c", "msd_lag": "tau_c",
-                 "msd": "L^2", "samples": "1", "t_start": "tau_c", "bond_separation": "1"}
+                 "msd": "L^2", "samples": "1", "t_start": "tau_c", "bond_separation": "1",
+                 "min_samples": "1"}
 
 
 def blocked_mean(x) -> tuple:
@@ -242,6 +243,9 @@ def blocked_mean(x) -> tuple:
         return mean, np.full_like(mean, np.nan)
     columns = x.reshape(len(x), -1)
     error = np.array([blocking(columns[:, j]).stderr for j in range(columns.shape[1])])
+    constant = np.all(columns == columns[0], axis=0)
+    if constant.any():  # an all-equal column's mean is its value (the float mean may not be)
+        mean = np.where(constant.reshape(np.shape(mean)), x[0], mean)
     return mean, error.reshape(mean.shape) if np.ndim(mean) else float(error[0])
 
 
@@ -257,14 +261,23 @@ def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -
     centre-of-mass diffusion ``<|dR|^2> / (6 tau)`` at the shortest lag (one sampling interval)
     and at the longest (an eighth of the averaging window), from non-overlapping increments.
     ``msd_lag``, ``msd``, ``msd_error``: the mean-square displacement against the lag.
+
+    A window of fewer than ``min_samples = statistics.MIN_AVERAGE_SAMPLES`` samples is too
+    short for a time average: every value, error and bias is then NaN (and the MSD empty),
+    never an average of a handful of samples reported as a result.
     """
     t = np.asarray(main["t"])
     keep = t >= 0.5 * t[-1]
-    out = {"samples": int(keep.sum()), "t_start": float(t[keep][0]) if keep.any() else 0.0}
+    out = {"samples": int(keep.sum()), "t_start": float(t[keep][0]) if keep.any() else 0.0,
+           "min_samples": MIN_AVERAGE_SAMPLES}
+    too_few = out["samples"] < MIN_AVERAGE_SAMPLES
 
     def average(name, transform=lambda x: x):
         values = transform(np.asarray(main[name])[keep])
         mean, error = blocked_mean(values)
+        if too_few:
+            mean = np.full_like(np.asarray(mean, dtype=float), np.nan)
+            return mean, mean.copy(), mean.copy()
         bias = np.full_like(mean, np.nan)
         if shadow is not None and name in shadow and len(shadow[name]) == len(main[name]):
             bias = transform(np.asarray(shadow[name])[keep]).mean(axis=0) - mean
@@ -283,7 +296,7 @@ def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -
     com = np.asarray(main["com"])[keep]  # (samples, n_fil, 3)
     lags, msd, msd_error = [], [], []
     lag = 1
-    while len(com) // lag >= 8:
+    while len(com) // lag >= 8 and not too_few:
         increments = com[lag::lag] - com[:-lag:lag]
         squared = np.sum(increments**2, axis=2).mean(axis=1)
         mean, error = blocked_mean(squared)

@@ -55,8 +55,10 @@ class Scene:
     def defaults(self, config):
         """``(field, value)`` of the fields left unset (``None``) that the scene resolves, in
         order (each sees the ones before): the paper's contact ``stop``, Oseen mobility and the
-        explicit repulsion."""
-        yield "contact", "stop"
+        explicit repulsion; with noise (``kT > 0``) a one-filament scene takes contact ``repel``,
+        so a thermal bend that brings two beads of the chain together does not end the run
+        (pair scenes keep ``stop``: their ``collide`` is a measured outcome; docs/thermal.md)."""
+        yield "contact", "repel" if config.thermal and not self.needs_distance else "stop"
         yield "mobility", "oseen"
         yield "repulsion", "explicit"
 

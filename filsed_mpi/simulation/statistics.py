@@ -35,6 +35,10 @@ SOKAL_WINDOW = 5.0
 MIN_BLOCKS = 8
 #: Fewest samples for an error estimate (a shorter series gives NaN).
 MIN_SAMPLES = 4
+#: Fewest samples a run reports a time average from (``observables.thermal_summary``): the
+#: blocking error needs a level of ``MIN_BLOCKS`` blocks of at least 4 samples; a shorter
+#: window gives NaN for every average (the summary says "too few samples").
+MIN_AVERAGE_SAMPLES = 32
 
 
 @dataclass(frozen=True)
@@ -96,7 +100,8 @@ def blocking_levels(x):
 def blocking(x) -> MeanError:
     """Standard error of the mean of ``x`` by blocking (module docstring): the first level
     whose block size ``m = 2^k`` satisfies ``m^3 > 2 n (sigma_k^2 / sigma_0^2)^2``. A series
-    shorter than ``MIN_SAMPLES`` gives NaN. The level must hold at least ``MIN_BLOCKS``
+    shorter than ``MIN_SAMPLES`` gives NaN; an all-equal series its value with error 0, as
+    does one whose chosen level has all blocks equal (a series constant to round-off). The level must hold at least ``MIN_BLOCKS``
     blocks (so the series must be about ``64 tau_int`` long); where none does, the largest
     estimate of those levels, a lower bound, with ``reliable = False``."""
     x = _series(x)
@@ -104,6 +109,8 @@ def blocking(x) -> MeanError:
     mean = float(x.mean()) if n0 else math.nan
     if n0 < MIN_SAMPLES:
         return MeanError(mean, math.nan, math.nan, n0, math.nan, "blocking", False)
+    if np.all(x == x[0]):  # all equal: the mean is the value, exactly, with no error
+        return MeanError(float(x[0]), 0.0, 0.5, n0, float(n0), "blocking", True)
     levels = blocking_levels(x)
     naive = levels[0][1]
     if naive <= 0:  # a constant series
@@ -117,6 +124,10 @@ def blocking(x) -> MeanError:
             break
     if chosen is None:
         chosen = max(v for n, v, _ in levels if n >= MIN_BLOCKS or n == n0)
+    if chosen <= 0:
+        # the blocks of that level are all equal (a series constant to round-off, or one
+        # whose neighbours cancel exactly): the variance of the mean is zero, not 0/0
+        return MeanError(mean, 0.0, 0.0, n0, math.inf, "blocking", reliable)
     return MeanError(mean, math.sqrt(chosen), 0.5 * chosen / naive, n0, n0 * naive / chosen,
                      "blocking", reliable)
 
