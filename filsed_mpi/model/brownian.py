@@ -204,10 +204,12 @@ def manifold_hessian(positions, n_fil, N, bending_scale, force):
 
 
 @njit(cache=True)
-def brownian_velocity(positions, h, bending_scale, force, hessian, M, n_fil, N):
-    """The saddle point ``u = M (force - K r - h A u + G^T lambda)``, ``G u = 0`` with the
-    manifold Hessian ``A`` (``manifold_hessian``) implicit and the mobility ``M`` at
-    ``positions``; ``force`` flat ``(3n,)`` without bending. Returns ``u`` ``(n, 3)``."""
+def brownian_velocity(positions, h, bending_scale, force, hessian, M, n_fil, N, velocity):
+    """The saddle point ``u = M (force - K r - h A u + G^T lambda) + velocity``, ``G u = 0``
+    with the manifold Hessian ``A`` (``manifold_hessian``) implicit and the mobility ``M`` at
+    ``positions``; ``force`` flat ``(3n,)`` without bending; ``velocity`` flat ``(3n,)`` a
+    velocity added before the projection (the Brownian ``sqrt(2 kT/dt) M^(1/2) xi`` of a
+    Lanczos root) or empty. Returns ``u`` ``(n, 3)``."""
     n = positions.shape[0]
     n3 = 3 * n
     W = times_constraint_transpose(M, positions, n_fil, N, False)
@@ -232,6 +234,8 @@ def brownian_velocity(positions, h, bending_scale, force, hessian, M, n_fil, N):
                 total[3 * (p + 2) + c] -= w
     rhs = np.zeros(size)
     rhs[:n3] = M @ total
+    if velocity.shape[0] == n3:
+        rhs[:n3] += velocity
     solution = np.linalg.solve(S, rhs)
     return solution[:n3].reshape((n, 3))
 
@@ -284,12 +288,15 @@ def rfd_drift(positions, W, delta, n_fil, N, mobility):
 
 
 @njit(cache=True)
-def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility):
+def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility, root_xi):
     """One Brownian step's displacement before the bond projection (docs/thermal.md), fused:
-    metric force, Cholesky noise, the saddle point with the manifold Hessian (or ``K``)
+    metric force, the noise, the saddle point with the manifold Hessian (or ``K``)
     implicit by ``theta``, and the RFD drift. ``external`` ``(n, 3)``: forces without bending
     and noise; ``xi``, ``W`` flat ``(3n,)`` standard normal; ``step`` a ``BrownianStep``
-    record, ``mobility`` the record ``(gamma0, a, kind)``. Returns ``(n, 3)``."""
+    record, ``mobility`` the record ``(gamma0, a, kind)``. The noise: ``root_xi`` flat
+    ``(3n,)``, ``M^(1/2) xi`` from a Lanczos root (``model.lanczos``), its velocity
+    ``sqrt(2 kT/dt) M^(1/2) xi`` added to the saddle point; empty: the Cholesky
+    force ``sqrt(2 kT/dt) L^-T xi``. Returns ``(n, 3)``."""
     dt, theta, kT, bending_scale = step.dt, step.theta, step.kT, step.bending_scale
     delta, metric, drift, hessian = step.delta, step.metric, step.drift, step.hessian
     n = positions.shape[0]
@@ -306,8 +313,14 @@ def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility):
         A = manifold_hessian(positions, n_fil, N, bending_scale, np.zeros(n3))
     M = np.empty((n3, n3))
     record_matrix(positions, mobility, M)
-    noise = brownian_force(M, xi, np.sqrt(2.0 * kT / dt)).reshape(n3)
-    u = brownian_velocity(positions, theta * dt, bending_scale, flat + noise, A, M, n_fil, N)
+    scale = np.sqrt(2.0 * kT / dt)
+    if root_xi.shape[0] == n3:
+        u = brownian_velocity(positions, theta * dt, bending_scale, flat, A, M, n_fil, N,
+                              scale * root_xi)
+    else:
+        noise = brownian_force(M, xi, scale).reshape(n3)
+        u = brownian_velocity(positions, theta * dt, bending_scale, flat + noise, A, M, n_fil,
+                              N, np.empty(0))
     out = dt * u
     if drift:
         # the tangential part of div_s M~ by the RFD, the normal part exactly: the RFD's random

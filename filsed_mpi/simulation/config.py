@@ -163,10 +163,6 @@ class SimulationConfig(config_fields()):
                                     f"integrator (got {self.integrator!r})")
         if self.pin_separation:
             raise ConfigError("kT", "the pinned separation is not implemented with noise")
-        if self.solver == "krylov":
-            raise ConfigError("solver", "kT > 0 draws its noise through a Cholesky factor of the "
-                                        "dense mobility: not with --solver krylov (a Lanczos "
-                                        "square root is not implemented)")
         if self.order != 1:
             raise ConfigError("order", "kT > 0 takes first-order steps (BDF2 with noise is not a "
                                        "standard scheme): give --order 1 or leave it unset")

@@ -113,7 +113,10 @@ solver : {"dense", "krylov", "auto"}
     (matrix-free GMRES, ``model.krylov``, to a tolerance tied to ``rtol``), or ``auto``
     (default): Krylov from ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads and
     ``KRYLOV_MIN_FILAMENTS`` filaments, dense otherwise (docs/numerics.md, "Many
-    filaments: the Krylov step"). ``krylov`` is for the implicit scheme only.
+    filaments: the Krylov step"). ``krylov`` is for the implicit scheme only. With noise
+    (``kT > 0``) it chooses the square root of the mobility: ``krylov`` the Lanczos root
+    (``model.lanczos``), ``dense`` the Cholesky factor, ``auto`` Lanczos from
+    ``integrators.brownian.LANCZOS_CROSSOVER`` beads (docs/thermal.md).
 summation : {"direct", "fmm", "auto"}
     How the Krylov step sums its mobility products (``model.summation``): ``direct``
     (numba-parallel over beads), ``fmm`` (FMM3D, the optional ``fmm3dpy``; precision a
@@ -301,7 +304,9 @@ FIELDS = (
     Field("solver", str, "auto", "1",
           "saddle-point solve of the implicit step: dense LU, krylov (matrix-free GMRES, "
           "tolerance rtol/100 of |M f|), or auto (default: Krylov from 240 beads and 3 "
-          "filaments, dense otherwise; docs/numerics.md)", group="numerics", numerics=True,
+          "filaments, dense otherwise; docs/numerics.md); with --kT the noise's square root: "
+          "krylov Lanczos, dense Cholesky, auto Lanczos from 200 beads (docs/thermal.md)",
+          group="numerics", numerics=True,
           choices=SOLVERS, identity="auto"),
     Field("summation", str, "auto", "1",
           "mobility products of the Krylov solver: direct (numba-parallel), fmm (FMM3D, "

@@ -349,6 +349,10 @@ class Simulation:
         summary = thermal_summary(self.series.arrays(), shadow, self.config.sampling_interval)
         # steps whose bond projection needed increments (BrownianIntegrator; 0: none)
         summary["subdivided_steps"] = self.integrator.subdivided_steps
+        # the noise's Lanczos square root (model.lanczos): mean and most iterations per root
+        # of the main run (0: the dense Cholesky factor)
+        summary["lanczos_iterations"] = float(self.integrator.mean_lanczos_iterations)
+        summary["lanczos_iterations_max"] = int(self.integrator.lanczos_max)
         return summary
 
     def final_errors(self) -> dict:

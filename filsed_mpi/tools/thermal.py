@@ -117,6 +117,12 @@ def run_checks(cases=(), direct=None, options=None, bench=False) -> int:
             print(f"N = {N} rpy: deterministic BDF1 step {1e6 * cost['deterministic']:.0f} us "
                   f"(again {1e6 * cost['deterministic again']:.0f}), Brownian step "
                   f"{1e6 * cost['brownian']:.0f} us: {ratio:.2f} x", flush=True)
+        for row in square_root_cost():
+            print(f"{row['beads']} beads (cloud of {row['filaments']} x 16, RPY): dense matrix "
+                  f"{1e3 * row['matrix']:.2f} ms, its Cholesky factor and L xi "
+                  f"{1e3 * row['cholesky']:.2f} ms; Lanczos root to 1e-3 "
+                  f"{1e3 * row['lanczos']:.2f} ms ({row['iterations']:.1f} products of "
+                  f"{1e3 * row['product']:.2f} ms)", flush=True)
         return 0
     for name in cases or list(CASES):
         print(line(name, run_case(*CASES[name])), flush=True)
@@ -142,3 +148,38 @@ def step_cost(N=30, mobility="rpy", repeats=200, dt=1e-4) -> dict:
             integrator.step(dt)
         out[name] = (wallclock.perf_counter() - begin) / repeats
     return out
+
+
+def square_root_cost(filaments=(2, 4, 8, 16, 32, 64), N=16, repeats=3, seed=0) -> list:
+    """Wall time (s) of the noise's square root on clouds of ``filaments`` x ``N`` beads (RPY,
+    radius scaled to the same number density): the dense matrix, its Cholesky factor with
+    ``L xi`` (what ``hydrodynamics.sqrt_times`` does), and the Lanczos root to 1e-3 from
+    direct products (``model.lanczos``; its iterations and one product). Best of
+    ``repeats``. The crossover behind ``integrators.brownian.LANCZOS_CROSSOVER``."""
+    from ..model.lanczos import lanczos_sqrt_times
+    rows = []
+    rng = np.random.default_rng(seed)
+    for M in filaments:
+        config = SimulationConfig(scene="cloud", filaments=M, N=N, mobility="rpy",
+                                  radius=0.5 * M ** (1 / 3), seed=seed).validate()
+        system, _, r = config.build()
+        h = system.hydrodynamics
+        xi = rng.standard_normal(r.size)
+        times = {"matrix": [], "cholesky": [], "lanczos": [], "product": []}
+        h.product(r, xi.reshape(r.shape))
+        for _ in range(repeats):
+            begin = wallclock.perf_counter()
+            matrix = h.matrix(r)
+            times["matrix"].append(wallclock.perf_counter() - begin)
+            begin = wallclock.perf_counter()
+            np.linalg.cholesky(matrix) @ xi
+            times["cholesky"].append(wallclock.perf_counter() - begin)
+            begin = wallclock.perf_counter()
+            result = lanczos_sqrt_times(h, r, xi)
+            times["lanczos"].append(wallclock.perf_counter() - begin)
+            begin = wallclock.perf_counter()
+            h.product(r, xi.reshape(r.shape))
+            times["product"].append(wallclock.perf_counter() - begin)
+        rows.append(dict({k: min(v) for k, v in times.items()}, beads=r.shape[0],
+                         filaments=M, iterations=result.iterations))
+    return rows

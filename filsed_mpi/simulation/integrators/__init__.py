@@ -7,12 +7,14 @@
 """
 from ...model.summation import fmm_eps
 from .base import Integrator, IntegrationFailure, largest_bead_norm
-from .brownian import BrownianIntegrator
+from .brownian import LANCZOS_TOL, BrownianIntegrator
 from .explicit import ExplicitIntegrator
 from .implicit import ImplicitIntegrator, choose_solver, krylov_tolerance
 from .inertial import InertialIntegrator
 from .saddle import SADDLE_POINTS, DenseSaddlePoint, KrylovSaddlePoint, build_saddle_point
 
+#: The Brownian integrator's square root for each ``solver`` (``BrownianIntegrator``).
+BROWNIAN_ROOTS = {"krylov": "lanczos", "dense": "cholesky", "auto": "auto"}
 INTEGRATORS = {"implicit": ImplicitIntegrator, "inertial": InertialIntegrator,
                "explicit": ExplicitIntegrator}
 
@@ -23,10 +25,16 @@ def build_integrator(config, system, positions, partner=None) -> Integrator:
     integrator: the main one (``partner`` None) owns the ``thermal`` generator, a shadow
     (``partner`` the main integrator) shares its noise."""
     if getattr(config, "kT", 0.0) > 0.0:
+        # the noise's square root: solver krylov takes the Lanczos root (mobility products by
+        # the config's summation), dense the Cholesky factor, auto by the bead count
+        options = dict(square_root=BROWNIAN_ROOTS[getattr(config, "solver", "auto")],
+                       hydrodynamics=system.hydrodynamics.summed(
+                           getattr(config, "summation", "direct"), fmm_eps(LANCZOS_TOL)))
         if partner is None:
             from ..randomness import generator
-            return BrownianIntegrator(system, positions, rng=generator(config, "thermal"))
-        return BrownianIntegrator(system, positions, partner=partner)
+            return BrownianIntegrator(system, positions, rng=generator(config, "thermal"),
+                                      **options)
+        return BrownianIntegrator(system, positions, partner=partner, **options)
     if config.integrator == "implicit":
         tolerance = krylov_tolerance(config.tolerance)
         # the products of the Krylov step by the config's summation, at the FMM precision

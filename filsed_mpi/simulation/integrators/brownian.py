@@ -41,11 +41,27 @@ import numpy as np
 
 from ...model.brownian import BrownianStep, brownian_displacement
 from ...model.constraints import largest_bond_change
+from ...model.lanczos import DEFAULT_TOL as LANCZOS_TOL
+from ...model.lanczos import lanczos_sqrt_times
 from .base import IntegrationFailure, Integrator
 from .saddle import DenseSaddlePoint
 
 #: Generator state words of ``state()`` (PCG64: 128-bit state and increment, as uint64 pairs).
 _MASK = (1 << 64) - 1
+#: Beads from which ``square_root = "auto"`` takes the Lanczos root instead of the dense
+#: Cholesky factor (measured crossover, docs/thermal.md "Krylov square root").
+LANCZOS_CROSSOVER = 200
+#: The square roots of the mobility the noise can use.
+SQUARE_ROOTS = ("auto", "cholesky", "lanczos")
+
+
+def choose_square_root(square_root: str, n_beads: int) -> str:
+    """``cholesky`` or ``lanczos``: ``auto`` is Lanczos from ``LANCZOS_CROSSOVER`` beads."""
+    if square_root not in SQUARE_ROOTS:
+        raise ValueError(f"square_root must be one of {', '.join(SQUARE_ROOTS)}")
+    if square_root == "auto":
+        return "lanczos" if n_beads >= LANCZOS_CROSSOVER else "cholesky"
+    return square_root
 
 
 def generator_state(rng) -> np.ndarray:
@@ -88,6 +104,13 @@ class BrownianIntegrator(Integrator):
     drift, metric, hessian : bool
         Switch the stochastic drift / the metric force / the manifold Hessian (``K`` alone
         instead) off: only to show what they do (docs/thermal.md).
+    square_root : {"auto", "cholesky", "lanczos"}
+        The mobility's square root behind the noise: the dense Cholesky factor, or the
+        Lanczos root ``model.lanczos`` from ``hydrodynamics.product`` (to relative tolerance
+        ``lanczos_tol``); ``auto``: Lanczos from ``LANCZOS_CROSSOVER`` beads.
+    hydrodynamics : optional
+        The products the Lanczos root takes (default ``system.hydrodynamics``; ``build_integrator``
+        gives the config's summation).
     """
 
     name = "brownian"
@@ -100,7 +123,8 @@ class BrownianIntegrator(Integrator):
     max_split_depth = 8
 
     def __init__(self, system, positions, rng=None, partner=None, theta=0.5, drift=True,
-                 metric=True, hessian=True):
+                 metric=True, hessian=True, square_root="auto", hydrodynamics=None,
+                 lanczos_tol=LANCZOS_TOL):
         super().__init__(system, positions)
         if (rng is None) == (partner is None):
             raise ValueError("give either rng (main) or partner (shadow)")
@@ -115,6 +139,11 @@ class BrownianIntegrator(Integrator):
         self.subdivided_steps = 0  # steps split on a Brownian bridge (_bridged_step)
         self.hydrodynamics = system.hydrodynamics
         self.saddle_point = DenseSaddlePoint(system, self.hydrodynamics)
+        self.square_root = choose_square_root(square_root, system.n_beads)
+        self.products = hydrodynamics if hydrodynamics is not None else self.hydrodynamics
+        self.lanczos_tol = float(lanczos_tol)
+        # Lanczos roots taken, their iterations in all, the most in one (0: Cholesky)
+        self.lanczos_calls = self.lanczos_iterations = self.lanczos_max = 0
         self.local_error = float("nan")
         self._velocity_cache = None
 
@@ -179,8 +208,10 @@ class BrownianIntegrator(Integrator):
         try:
             step = BrownianStep(dt, self.theta, self.kT, m.kappa / m.b**3, self.rfd_delta * m.b,
                                 self.metric, self.drift, self.hessian)
+            root_xi = self._lanczos_root(r, xi) if self.square_root == "lanczos" \
+                else np.empty(0)
             displacement = brownian_displacement(r, external, xi, W, m.n_fil, m.N, step,
-                                                 self.hydrodynamics.record)
+                                                 self.hydrodynamics.record, root_xi)
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"Brownian step failed: {error}") from error
         new_positions = r + displacement
@@ -189,6 +220,23 @@ class BrownianIntegrator(Integrator):
             raise IntegrationFailure(f"a bond vector changes by {change:.3g} b in one step")
         self._project(new_positions)
         return new_positions
+
+    def _lanczos_root(self, r, xi):
+        """``M^(1/2) xi`` (flat) by Lanczos from the products, counted; not converged in
+        ``model.lanczos.MAX_ITERATIONS``: ``IntegrationFailure`` (the step is split)."""
+        result = lanczos_sqrt_times(self.products, r, xi, self.lanczos_tol)
+        self.lanczos_calls += 1
+        self.lanczos_iterations += result.iterations
+        self.lanczos_max = max(self.lanczos_max, result.iterations)
+        if not result.converged:
+            raise IntegrationFailure(f"the Lanczos square root did not converge to "
+                                     f"{self.lanczos_tol:g} in {result.iterations} iterations")
+        return result.vector.ravel()
+
+    @property
+    def mean_lanczos_iterations(self) -> float:
+        """Mean Lanczos iterations per square root (0 with the Cholesky factor)."""
+        return self.lanczos_iterations / self.lanczos_calls if self.lanczos_calls else 0.0
 
     def velocities(self) -> np.ndarray:
         """The exact instantaneous (noise-free) velocity of the state (dense)."""
@@ -214,6 +262,8 @@ class BrownianIntegrator(Integrator):
         state["solver_error"] = 0.0
         state.update(self.saddle_point.state())  # guess_times, guess_solutions: empty
         state["thermal_subdivided_steps"] = self.subdivided_steps
+        state["thermal_lanczos_counts"] = np.array(
+            [self.lanczos_calls, self.lanczos_iterations, self.lanczos_max], dtype=np.int64)
         if self.partner is None:
             state["thermal_generator"] = generator_state(self.rng)
             noise = np.full((2, 3 * self.system.n_beads), np.nan)
@@ -228,6 +278,8 @@ class BrownianIntegrator(Integrator):
         self.local_error = float(state["local_error"])
         self._velocity_cache = None
         self.subdivided_steps = int(state.get("thermal_subdivided_steps", 0))
+        counts = [int(x) for x in np.asarray(state.get("thermal_lanczos_counts", (0, 0, 0)))]
+        self.lanczos_calls, self.lanczos_iterations, self.lanczos_max = counts
         if self.partner is None:
             set_generator_state(self.rng, state["thermal_generator"])
             count = int(state["thermal_recent_count"])
