@@ -326,6 +326,12 @@ def simulate(args) -> int:
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
         thermal = record.thermal
+        if config.noise_sets_the_step:
+            from .simulation.config import THERMAL_ACCURACY, bond_diffusion_time
+            print(f"dt = {config.time_step:.4g} tau_c, chosen by the noise: "
+                  f"{config.time_step / bond_diffusion_time(config.N, config.kT):.2g} tau_b "
+                  f"(tau_b = gamma0 b^2 / kT) for a {100 * THERMAL_ACCURACY:g} % weak error in "
+                  f"the bond correlation (docs/thermal.md); --dt overrides")
         if thermal and args.contact is None and config.contact == "repel" and config.thermal:
             print("contact: repel (the default with noise: steric repulsion between "
                   "non-neighbouring beads, so a thermal bend does not end the run; --contact "

@@ -49,7 +49,7 @@ def resumed_through_a_checkpoint(config, stop_iteration, path):
 
 @pytest.mark.parametrize("change, field", [
     (dict(mobility="oseen"), "kT"), (dict(kT=-1.0), "kT"), (dict(kT=float("nan")), "kT"),
-    (dict(kT=1e4), "kT"), (dict(order=2), "order"), (dict(dt=None), "dt"),
+    (dict(kT=1e4), "kT"), (dict(order=2), "order"), (dict(dt=None, rtol=1e-3), "rtol"),
     (dict(integrator="inertial", dt=1e-6, order=2), "kT"), (dict(no_field=1), "no_field")])
 def test_bad_thermal_input_names_its_field(change, field):
     with pytest.raises(ConfigError) as error:
@@ -429,3 +429,35 @@ def test_noisy_runs_default_to_repulsion_not_to_ending_at_a_thermal_bend():
     assert simulation.run().outcome == "completed"
     system = simulation.system
     assert system.steric_stiffness >= THERMAL_STERIC * system.thermal_energy / system.a**2
+
+
+def test_without_dt_the_noise_chooses_the_step_and_dt_overrides(capsys):
+    """Noise and no ``--dt``: ``dt = THERMAL_ACCURACY / THERMAL_BIAS_PER_DT tau_b`` (0.0067
+    ``tau_b``, the validated 1 % point of docs/thermal.md), ``tau_b`` in ``tau_c`` the
+    system's ``gamma0 b^2 / kT``; capped at 1e-3 tau_c; printed, and recorded in the thermal
+    summary's ``dt`` (JSON, run file; the config keeps ``dt = None``, what was asked, so a
+    noisy run's noise-free twin is still found); ``--dt`` overrides. (Was: refused.)"""
+    import json
+
+    from filsed_mpi.__main__ import main
+    from filsed_mpi.simulation.config import bond_diffusion_time
+    config = SimulationConfig(scene="single", N=20, B=10.0, kT=0.5, no_field=True,
+                              mobility="rpy").validate()
+    system, _, _ = config.build()
+    tau_b = system.gamma0 * system.b**2 / system.thermal_energy / system.tau_c
+    assert bond_diffusion_time(20, 0.5) == pytest.approx(tau_b, rel=1e-12)
+    assert config.dt is None and not config.adaptive
+    assert config.time_step == pytest.approx(0.01 / 1.5 * tau_b, rel=1e-12)
+    assert SimulationConfig(scene="single", N=20, kT=1e-4).time_step == 1e-3  # the cap
+    assert SimulationConfig(**{**THERMAL, "dt": 2e-4}).time_step == 2e-4
+    assert main(["simulate", "--kT", "0.25", "--no-field", "--N", "6", "--B", "10",
+                 "--mobility", "none", "--t-end", "0.01", "--contact", "ignore"]) == 0
+    out = capsys.readouterr().out
+    assert "chosen by the noise: 0.0067 tau_b" in out
+    assert main(["simulate", "--kT", "0.25", "--no-field", "--N", "6", "--B", "10",
+                 "--mobility", "none", "--t-end", "0.01", "--contact", "ignore",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["parameters"]["dt"] is None
+    assert summary["thermal"]["dt"] == pytest.approx(0.01 / 1.5 * bond_diffusion_time(6, 0.25))
+    assert summary["thermal_units"]["dt"] == "tau_c"

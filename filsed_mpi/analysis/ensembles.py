@@ -205,8 +205,10 @@ def in_run_error(values):
 
 
 #: Numerics that differ between a noisy run and its noise-free twin by design: noisy steps are
-#: first order (``order`` 1), the twin keeps the default BDF2.
-TWIN_FREE_FIELDS = ("order",)
+#: first order (``order`` 1), the twin keeps the default BDF2; a noisy run without ``dt``
+#: takes the fixed step the noise sets (``rtol`` resolves to None), its twin adaptive steps;
+#: a noisy one-filament run with ``contact`` unset repels, its twin stops (scenes.Scene).
+TWIN_FREE_FIELDS = ("order", "rtol", "contact")
 
 
 def _without_twin_free(key):

@@ -33,6 +33,30 @@ MAX_KT = 1e3
 #: steps stable to ``dt ~ 0.0125 tau_b`` (``dt k / gamma0 = 4 THERMAL_STERIC dt / tau_b``).
 THERMAL_STERIC = 20.0
 
+#: With noise and no ``dt`` the step is ``THERMAL_ACCURACY / THERMAL_BIAS_PER_DT`` bond
+#: diffusion times ``tau_b`` (``thermal_time_step``): the weak (time-step) error of the bond
+#: correlation grows like ``THERMAL_BIAS_PER_DT dt / tau_b`` (measured, docs/thermal.md
+#: section 4: +0.4..+1.1 % at 0.0066 tau_b, ~+2 % at 0.02, -4 % at 0.05), so 1 % asks
+#: ``0.0067 tau_b``; at most ``THERMAL_MAX_DT`` tau_c (the deterministic motion's own step).
+THERMAL_ACCURACY = 0.01
+THERMAL_BIAS_PER_DT = 1.5
+THERMAL_MAX_DT = 1e-3
+
+
+def bond_diffusion_time(N: int, kT: float) -> float:
+    """``tau_b = gamma0 b^2 / kT`` in ``tau_c`` (kT in ``F_e L``): with ``b = L/(N-1)``,
+    ``gamma0 = 3 pi eta b`` and ``tau_c = L xi_perp / F_e``, ``xi_perp = 4 pi eta L / ln(L/b)``,
+    it is ``3 ln(N - 1) / (4 kT (N - 1)^3)``, whatever ``L``, ``gamma0`` and ``F_e``."""
+    return 3.0 * math.log(N - 1) / (4.0 * kT * (N - 1) ** 3)
+
+
+def thermal_time_step(N: int, kT: float, t_end: float) -> float:
+    """The step a noisy run takes without ``dt``: ``THERMAL_ACCURACY / THERMAL_BIAS_PER_DT``
+    ``tau_b``, at most ``THERMAL_MAX_DT`` and ``t_end`` (tau_c)."""
+    return min(THERMAL_ACCURACY / THERMAL_BIAS_PER_DT * bond_diffusion_time(N, kT),
+               THERMAL_MAX_DT, t_end)
+
+
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
 DEFAULT_DT = {"implicit": 0.01, "inertial": 1e-6, "explicit": 1e-7}
@@ -92,8 +116,16 @@ class SimulationConfig(config_fields()):
 
     @property
     def adaptive(self) -> bool:
-        """Adaptive steps: the implicit scheme without a fixed ``dt``."""
-        return self.integrator == "implicit" and self.dt is None
+        """Adaptive steps: the implicit scheme without a fixed ``dt`` and without noise."""
+        return self.integrator == "implicit" and self.dt is None and not self.thermal
+
+    @property
+    def noise_sets_the_step(self) -> bool:
+        """Noise without ``dt`` (nor ``rtol``): the fixed step is ``thermal_time_step``; the
+        config keeps ``dt = None`` (its identity: what was asked), the run records the step
+        (thermal summary ``dt``)."""
+        return self.thermal and self.dt is None and self.rtol is None \
+            and self.integrator == "implicit"
 
     @property
     def tolerance(self) -> float:
@@ -104,6 +136,8 @@ class SimulationConfig(config_fields()):
         """The fixed step (or, adaptive, the largest step the sampling allows)."""
         if self.dt is not None:
             return float(self.dt)
+        if self.noise_sets_the_step:
+            return thermal_time_step(int(self.N), float(self.kT), float(self.t_end))
         return self.sampling_interval if self.adaptive else DEFAULT_DT[self.integrator]
 
     @property
@@ -111,6 +145,8 @@ class SimulationConfig(config_fields()):
         if self.output_interval is None:
             # the solver's macro step is two fixed steps (main) and one double step (shadow)
             fixed = DEFAULT_DT[self.integrator] if self.integrator != "implicit" else 0.0
+            if self.noise_sets_the_step:
+                fixed = self.time_step
             return min(self.t_end, max(self.t_end / 100.0, 2.0 * (self.dt or fixed)))
         return float(self.output_interval)
 
@@ -166,9 +202,10 @@ class SimulationConfig(config_fields()):
         if self.order != 1:
             raise ConfigError("order", "kT > 0 takes first-order steps (BDF2 with noise is not a "
                                        "standard scheme): give --order 1 or leave it unset")
-        if self.dt is None:
+        if self.dt is None and not self.noise_sets_the_step:
             raise ConfigError("dt", "kT > 0 takes fixed steps (the adaptive controller assumes a "
-                                    "smooth path): give --dt")
+                                    "smooth path): give --dt, or neither --dt nor --rtol for "
+                                    "the step the noise sets (docs/thermal.md)")
 
     def _validate_randomness(self) -> None:
         if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
@@ -220,6 +257,10 @@ class SimulationConfig(config_fields()):
             if self.dt is not None:
                 raise ConfigError("rtol", "give either dt (fixed steps) or rtol (adaptive), "
                                           "not both")
+            if self.thermal:
+                raise ConfigError("rtol", "kT > 0 takes fixed steps (the adaptive controller "
+                                          "assumes a smooth path): give dt, or neither dt nor "
+                                          "rtol for the step the noise sets (docs/thermal.md)")
             positive("rtol", self.rtol)
             if not 1e-10 <= self.rtol <= 0.1:
                 raise ConfigError("rtol", f"must be in [1e-10, 0.1] (got {self.rtol:g})")

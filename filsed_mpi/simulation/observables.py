@@ -230,7 +230,7 @@ THERMAL_UNITS = {"tangent_correlation": "1", "tangent_correlation_k": "1", "R_ee
                  "R_ee": "L", "D_kirkwood": "L^2/tau_c", "D_constrained": "L^2/tau_c",
                  "D_short": "L^2/tau_c", "D_long": "L^2/tau_c", "msd_lag": "tau_c",
                  "msd": "L^2", "samples": "1", "t_start": "tau_c", "bond_separation": "1",
-                 "min_samples": "1"}
+                 "min_samples": "1", "dt": "tau_c"}
 
 
 def blocked_mean(x) -> tuple:

@@ -353,6 +353,8 @@ class Simulation:
         # of the main run (0: the dense Cholesky factor)
         summary["lanczos_iterations"] = float(self.integrator.mean_lanczos_iterations)
         summary["lanczos_iterations_max"] = int(self.integrator.lanczos_max)
+        # the step taken (tau_c): --dt, or the one the noise set (config.thermal_time_step)
+        summary["dt"] = float(self.config.time_step)
         return summary
 
     def final_errors(self) -> dict:
