@@ -124,7 +124,8 @@ def test_no_analysis_module_over_500_lines():
 @pytest.mark.parametrize("scene, options", [
     ("III", dict(B=300.0, d=0.5, t_end=0.2, N=10, output_interval=0.05)),
     ("single", dict(N=8, B=10.0, kT=0.5, no_field=True, mobility="rpy", contact="ignore",
-                    dt=1e-3, t_end=0.05, seed=3, trajectory="final")),
+                    dt=1e-3, t_end=0.14, seed=3, trajectory="final")),  # 36 samples >= 32
+                                                                          # averaged: no NaN
 ])
 def test_a_record_round_trips_through_the_run_file(scene, options):
     from filsed_mpi.simulation.config import SimulationConfig

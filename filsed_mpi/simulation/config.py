@@ -28,16 +28,13 @@ MAX_SEED = 2**63 - 1
 #: Largest thermal energy, in F_e L (Peclet number 1/kT down to 1e-3).
 MAX_KT = 1e3
 
-#: With noise the steric repulsion is at least ``THERMAL_STERIC kT / a^2`` stiff: thermal
-#: overlaps of ``sqrt(2 / THERMAL_STERIC) a = 0.32 a`` at most (rms, one pair), and explicit
-#: steps stable to ``dt ~ 0.0125 tau_b`` (``dt k / gamma0 = 4 THERMAL_STERIC dt / tau_b``).
+#: With noise the steric repulsion is at least ``THERMAL_STERIC kT / a^2`` stiff: rms thermal
+#: overlap <= 0.32 a, explicit steps stable to ``dt ~ 0.0125 tau_b`` (docs/thermal.md).
 THERMAL_STERIC = 20.0
 
-#: With noise and no ``dt`` the step is ``THERMAL_ACCURACY / THERMAL_BIAS_PER_DT`` bond
-#: diffusion times ``tau_b`` (``thermal_time_step``): the weak (time-step) error of the bond
-#: correlation grows like ``THERMAL_BIAS_PER_DT dt / tau_b`` (measured, docs/thermal.md
-#: section 4: +0.4..+1.1 % at 0.0066 tau_b, ~+2 % at 0.02, -4 % at 0.05), so 1 % asks
-#: ``0.0067 tau_b``; at most ``THERMAL_MAX_DT`` tau_c (the deterministic motion's own step).
+#: Noise without ``dt``: ``THERMAL_ACCURACY / THERMAL_BIAS_PER_DT`` bond diffusion times
+#: ``tau_b``, at most ``THERMAL_MAX_DT`` tau_c (``thermal_time_step``; the weak error of the
+#: bond correlation is ``~1.5 dt / tau_b``, docs/thermal.md section 4).
 THERMAL_ACCURACY = 0.01
 THERMAL_BIAS_PER_DT = 1.5
 THERMAL_MAX_DT = 1e-3
@@ -121,11 +118,8 @@ class SimulationConfig(config_fields()):
 
     @property
     def noise_sets_the_step(self) -> bool:
-        """Noise without ``dt`` (nor ``rtol``): the fixed step is ``thermal_time_step``; the
-        config keeps ``dt = None`` (its identity: what was asked), the run records the step
-        (thermal summary ``dt``)."""
-        return self.thermal and self.dt is None and self.rtol is None \
-            and self.integrator == "implicit"
+        """Noise without dt nor rtol: the step is ``thermal_time_step`` (dt stays None)."""
+        return self.thermal and self.dt is None and self.rtol is None and self.integrator == "implicit"
 
     @property
     def tolerance(self) -> float:
@@ -258,9 +252,8 @@ class SimulationConfig(config_fields()):
                 raise ConfigError("rtol", "give either dt (fixed steps) or rtol (adaptive), "
                                           "not both")
             if self.thermal:
-                raise ConfigError("rtol", "kT > 0 takes fixed steps (the adaptive controller "
-                                          "assumes a smooth path): give dt, or neither dt nor "
-                                          "rtol for the step the noise sets (docs/thermal.md)")
+                raise ConfigError("rtol", "kT > 0 takes fixed steps: give dt, or neither dt "
+                                          "nor rtol for the step the noise sets")
             positive("rtol", self.rtol)
             if not 1e-10 <= self.rtol <= 0.1:
                 raise ConfigError("rtol", f"must be in [1e-10, 0.1] (got {self.rtol:g})")
