@@ -29,6 +29,32 @@ MAX_SEED = 2**63 - 1
 #: Largest thermal energy, in F_e L (Peclet number 1/kT down to 1e-3).
 MAX_KT = 1e3
 
+#: With noise the steric repulsion is at least ``THERMAL_STERIC kT / a^2`` stiff: rms thermal
+#: overlap <= 0.32 a, explicit steps stable to ``dt ~ 0.0125 tau_b`` (docs/thermal.md).
+THERMAL_STERIC = 20.0
+
+#: Noise without ``dt``: ``THERMAL_ACCURACY / THERMAL_BIAS_PER_DT`` bond diffusion times
+#: ``tau_b``, at most ``THERMAL_MAX_DT`` tau_c (``thermal_time_step``; the weak error of the
+#: bond correlation is ``~1.5 dt / tau_b``, docs/thermal.md section 4).
+THERMAL_ACCURACY = 0.01
+THERMAL_BIAS_PER_DT = 1.5
+THERMAL_MAX_DT = 1e-3
+
+
+def bond_diffusion_time(N: int, kT: float) -> float:
+    """``tau_b = gamma0 b^2 / kT`` in ``tau_c`` (kT in ``F_e L``): with ``b = L/(N-1)``,
+    ``gamma0 = 3 pi eta b`` and ``tau_c = L xi_perp / F_e``, ``xi_perp = 4 pi eta L / ln(L/b)``,
+    it is ``3 ln(N - 1) / (4 kT (N - 1)^3)``, whatever ``L``, ``gamma0`` and ``F_e``."""
+    return 3.0 * math.log(N - 1) / (4.0 * kT * (N - 1) ** 3)
+
+
+def thermal_time_step(N: int, kT: float, t_end: float) -> float:
+    """The step a noisy run takes without ``dt``: ``THERMAL_ACCURACY / THERMAL_BIAS_PER_DT``
+    ``tau_b``, at most ``THERMAL_MAX_DT`` and ``t_end`` (tau_c)."""
+    return min(THERMAL_ACCURACY / THERMAL_BIAS_PER_DT * bond_diffusion_time(N, kT),
+               THERMAL_MAX_DT, t_end)
+
+
 #: Fixed time steps in tau_c: the inertial scheme's is the paper's 1e-6 (docs/model.md §4.1);
 #: the implicit scheme steps adaptively unless given a dt.
 DEFAULT_DT = {"implicit": 0.01, "inertial": 1e-6, "explicit": 1e-7}
@@ -110,8 +136,13 @@ class SimulationConfig(config_fields()):
 
     @property
     def adaptive(self) -> bool:
-        """Adaptive steps: the implicit scheme without a fixed ``dt``."""
-        return self.integrator == "implicit" and self.dt is None
+        """Adaptive steps: the implicit scheme without a fixed ``dt`` and without noise."""
+        return self.integrator == "implicit" and self.dt is None and not self.thermal
+
+    @property
+    def noise_sets_the_step(self) -> bool:
+        """Noise without dt nor rtol: the step is ``thermal_time_step`` (dt stays None)."""
+        return self.thermal and self.dt is None and self.rtol is None and self.integrator == "implicit"
 
     @property
     def tolerance(self) -> float:
@@ -122,6 +153,8 @@ class SimulationConfig(config_fields()):
         """The fixed step (or, adaptive, the largest step the sampling allows)."""
         if self.dt is not None:
             return float(self.dt)
+        if self.noise_sets_the_step:
+            return thermal_time_step(int(self.N), float(self.kT), float(self.t_end))
         return self.sampling_interval if self.adaptive else DEFAULT_DT[self.integrator]
 
     @property
@@ -129,6 +162,8 @@ class SimulationConfig(config_fields()):
         if self.output_interval is None:
             # the solver's macro step is two fixed steps (main) and one double step (shadow)
             fixed = DEFAULT_DT[self.integrator] if self.integrator != "implicit" else 0.0
+            if self.noise_sets_the_step:
+                fixed = self.time_step
             return min(self.t_end, max(self.t_end / 100.0, 2.0 * (self.dt or fixed)))
         return float(self.output_interval)
 
@@ -178,16 +213,13 @@ class SimulationConfig(config_fields()):
                                     f"integrator (got {self.integrator!r})")
         if self.pin_separation:
             raise ConfigError("kT", "the pinned separation is not implemented with noise")
-        if self.solver == "krylov":
-            raise ConfigError("solver", "kT > 0 draws its noise through a Cholesky factor of the "
-                                        "dense mobility: not with --solver krylov (a Lanczos "
-                                        "square root is not implemented)")
         if self.order != 1:
             raise ConfigError("order", "kT > 0 takes first-order steps (BDF2 with noise is not a "
                                        "standard scheme): give --order 1 or leave it unset")
-        if self.dt is None:
+        if self.dt is None and not self.noise_sets_the_step:
             raise ConfigError("dt", "kT > 0 takes fixed steps (the adaptive controller assumes a "
-                                    "smooth path): give --dt")
+                                    "smooth path): give --dt, or neither --dt nor --rtol for "
+                                    "the step the noise sets (docs/thermal.md)")
 
     def _validate_randomness(self) -> None:
         if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
@@ -240,6 +272,9 @@ class SimulationConfig(config_fields()):
             if self.dt is not None:
                 raise ConfigError("rtol", "give either dt (fixed steps) or rtol (adaptive), "
                                           "not both")
+            if self.thermal:
+                raise ConfigError("rtol", "kT > 0 takes fixed steps: give dt, or neither dt "
+                                          "nor rtol for the step the noise sets")
             positive("rtol", self.rtol)
             if not 1e-10 <= self.rtol <= 0.1:
                 raise ConfigError("rtol", f"must be in [1e-10, 0.1] (got {self.rtol:g})")
@@ -298,6 +333,8 @@ class SimulationConfig(config_fields()):
             box=None if box is None else tuple(float(x) * float(self.L) for x in box))
         if self.contact == "repel":
             stiffness = self.steric_strength * system.total_force / self.N / system.a
+            if self.thermal:  # thermal kicks must not push beads through: k >= c kT / a^2
+                stiffness = max(stiffness, THERMAL_STERIC * system.thermal_energy / system.a**2)
             system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})
         return system, scene, positions
 

@@ -69,8 +69,9 @@ contact : {"stop", "repel"} or None
     ``repel`` switches on the steric repulsion of ``model.contacts`` and goes on;
     ``ignore``: phantom beads, contacts are not checked (ideal chains in thermal
     equilibrium, docs/thermal.md). ``None`` (default) is resolved when the config is made:
-    ``repel`` for scene ``cloud``, ``stop`` for every other scene (so a config of the paper
-    scenes holds ``"stop"`` as before).
+    ``repel`` for scene ``cloud`` and for a one-filament scene with noise (``kT > 0``; its
+    stiffness then at least ``config.THERMAL_STERIC kT / a^2``), ``stop`` for every other
+    (so a config of the paper scenes holds ``"stop"`` as before).
 steric_strength : float
     Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
     the external force pushes two beads into each other by ``a / steric_strength``
@@ -112,7 +113,10 @@ solver : {"dense", "krylov", "auto"}
     (matrix-free GMRES, ``model.krylov``, to a tolerance tied to ``rtol``), or ``auto``
     (default): Krylov from ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads and
     ``KRYLOV_MIN_FILAMENTS`` filaments, dense otherwise (docs/numerics.md, "Many
-    filaments: the Krylov step"). ``krylov`` is for the implicit scheme only.
+    filaments: the Krylov step"). ``krylov`` is for the implicit scheme only. With noise
+    (``kT > 0``) it chooses the square root of the mobility: ``krylov`` the Lanczos root
+    (``model.lanczos``), ``dense`` the Cholesky factor, ``auto`` Lanczos from
+    ``integrators.brownian.LANCZOS_CROSSOVER`` beads (docs/thermal.md).
 summation : {"direct", "fmm", "auto"}
     How the Krylov step sums its mobility products (``model.summation``): ``direct``
     (numba-parallel over beads), ``fmm`` (FMM3D, the optional ``fmm3dpy``; precision a
@@ -288,7 +292,8 @@ FIELDS = (
     Field("contact", str | None, None, "1",
           "stop: first contact of beads ends the run as collide; repel: steric repulsion "
           "between non-bonded beads, the run goes on; ignore: phantom beads (ideal chains in "
-          "equilibrium, docs/thermal.md); unset: repel for scene cloud, stop for the others",
+          "equilibrium, docs/thermal.md); unset: repel for scene cloud and for scene single "
+          "with --kT, stop for the others",
           choices=CONTACT_MODES),
     Field("steric_strength", float, 100.0, "1",
           "stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one bead's weight "
@@ -317,7 +322,9 @@ FIELDS = (
     Field("solver", str, "auto", "1",
           "saddle-point solve of the implicit step: dense LU, krylov (matrix-free GMRES, "
           "tolerance rtol/100 of |M f|), or auto (default: Krylov from 240 beads and 3 "
-          "filaments, dense otherwise; docs/numerics.md)", group="numerics", numerics=True,
+          "filaments, dense otherwise; docs/numerics.md); with --kT the noise's square root: "
+          "krylov Lanczos, dense Cholesky, auto Lanczos from 200 beads (docs/thermal.md)",
+          group="numerics", numerics=True,
           choices=SOLVERS, identity="auto"),
     Field("summation", str, "auto", "1",
           "mobility products of the Krylov solver: direct (numba-parallel), fmm (FMM3D, "
