@@ -82,6 +82,29 @@ def _scene_fields() -> tuple:
     return tuple(name for scene in SCENES.values() for name in scene.fields)
 
 
+def _validate_repulsion(self) -> None:
+    """The implicit repulsion's needs (a config ``self``)."""
+    if self.repulsion != "implicit":
+        return
+    if self.contact != "repel":
+        raise ConfigError("repulsion", f"implicit is for contact 'repel' (got contact "
+                                       f"{self.contact!r})")
+    if self.integrator != "implicit" or self.thermal:
+        raise ConfigError("repulsion", "implicit is for the deterministic implicit scheme "
+                                       f"(got integrator {self.integrator!r}, kT {self.kT:g})")
+
+
+def _validate_randomness(self) -> None:
+    """The perturbation and the seed (a config ``self``)."""
+    if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
+            or not 0.0 <= self.perturbation <= MAX_PERTURBATION:
+        raise ConfigError("perturbation", f"must be a number in [0, {MAX_PERTURBATION:g}] L "
+                                          f"(got {self.perturbation!r})")
+    if isinstance(self.seed, bool) or not isinstance(self.seed, int) \
+            or not 0 <= self.seed <= MAX_SEED:
+        raise ConfigError("seed", f"must be an integer in [0, 2^63 - 1] (got {self.seed!r})")
+
+
 @dataclass(frozen=True)
 class SimulationConfig(config_fields()):
     """One simulation: the fields of ``fields.FIELDS`` (lengths in ``L``, times in ``tau_c``,
@@ -181,21 +204,11 @@ class SimulationConfig(config_fields()):
         self._validate_stepping()
         self._validate_sampling()
         self.scene_type.validate(self)
-        self._validate_randomness()
+        _validate_randomness(self)
         self._validate_thermal()
-        self._validate_repulsion()
+        _validate_repulsion(self)
         self.scene_type.validate_fields(self)
         return self
-
-    def _validate_repulsion(self) -> None:
-        if self.repulsion != "implicit":
-            return
-        if self.contact != "repel":
-            raise ConfigError("repulsion", f"implicit is for contact 'repel' (got contact "
-                                           f"{self.contact!r})")
-        if self.integrator != "implicit" or self.thermal:
-            raise ConfigError("repulsion", "implicit is for the deterministic implicit scheme "
-                                           f"(got integrator {self.integrator!r}, kT {self.kT:g})")
 
     def _validate_thermal(self) -> None:
         if not isinstance(self.no_field, bool):
@@ -220,15 +233,6 @@ class SimulationConfig(config_fields()):
             raise ConfigError("dt", "kT > 0 takes fixed steps (the adaptive controller assumes a "
                                     "smooth path): give --dt, or neither --dt nor --rtol for "
                                     "the step the noise sets (docs/thermal.md)")
-
-    def _validate_randomness(self) -> None:
-        if isinstance(self.perturbation, bool) or not isinstance(self.perturbation, (int, float)) \
-                or not 0.0 <= self.perturbation <= MAX_PERTURBATION:
-            raise ConfigError("perturbation", f"must be a number in [0, {MAX_PERTURBATION:g}] L "
-                                              f"(got {self.perturbation!r})")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) \
-                or not 0 <= self.seed <= MAX_SEED:
-            raise ConfigError("seed", f"must be an integer in [0, 2^63 - 1] (got {self.seed!r})")
 
     def _validate_kinds(self) -> None:
         for f in FIELDS:
