@@ -22,6 +22,12 @@ claims of ``laws.py`` on it, and writes into ``DIR`` (paths from ``store.sweepdi
   against ``B``, of every observable's distribution per ensemble (``ensemble_*``), the phase
   diagram with a Peclet axis (``III_phase_diagram_Pe``) and ``P(together)`` against ``B``
   (``III_together_d*``).
+- ``suspensions.csv`` and ``suspensions_summary.csv`` (``analysis.suspensions``), when the
+  tree holds ``suspension`` runs: per task the time averages over the second half of the run
+  of the mean speed, the velocity fluctuations, ``<cos^2 theta>`` and ``S_h``, per group of
+  seeds their means with 95% intervals; ``*.units.csv`` sidecars; a section of ``report.md``;
+  the figures ``suspension_speed``, ``suspension_orientation``, ``suspension_streamers``,
+  ``suspension_fluctuations``.
 - ``figures/*.png`` and ``*.pdf`` (``plots.py``), and ``report.md`` with all of it, the list
   of missing (pending, unfinished) and failed tasks, and the claims of docs/model.md §7 with
   their verdicts (``claims.CLAIMS``).
@@ -33,7 +39,7 @@ import io
 import logging
 import os
 
-from . import clouds, ensemble_figures, ensembles, plots
+from . import clouds, ensemble_figures, ensembles, plots, suspensions
 from ..store.atomic import write_text
 from .table import ResultsTable, units_csv_path, write_hdf5 as write_table_hdf5, \
     write_units_csv
@@ -277,6 +283,18 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
             fig = make(cloud_rows)
             save(fig, stem)
             figures[stem] = (fig, caption)
+    suspension_rows = suspensions.suspension_rows(rows)
+    suspension_summary = suspensions.summary_rows(suspension_rows)
+    suspension_stems = []
+    if suspension_rows:
+        _write_with_units(sweep, "suspensions.csv", suspensions.COLUMNS, suspension_rows,
+                          suspensions.UNITS)
+        _write_with_units(sweep, "suspensions_summary.csv", suspensions.SUMMARY_COLUMNS,
+                          suspension_summary, suspensions.SUMMARY_UNITS)
+        for stem, fig, caption in suspensions.figures(suspension_rows, suspension_summary):
+            save(fig, stem)
+            figures[stem] = (fig, caption)
+            suspension_stems.append(stem)
 
     n_sweeps = len(find_sweep_directories(directory))
     md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
@@ -295,6 +313,9 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
         md += [""] + ensembles.report_section(ensemble_rows)
     if cloud_rows:
         md += [""] + clouds.report_section(cloud_rows)
+    if suspension_rows:
+        md += [""] + suspensions.report_section(suspension_rows, suspension_summary,
+                                                suspension_stems)
     md += [""] + _appendix_section()
     md += ["", "## Figures", ""]
     if figures_set != "all":
@@ -308,7 +329,15 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
     write_text(sweep.file("report.md"), "\n".join(md) + "\n")
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
                 claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows,
-                clouds=cloud_rows)
+                clouds=cloud_rows, suspensions=suspension_rows,
+                suspension_summary=suspension_summary)
+
+
+def _write_with_units(sweep, name, columns, rows, units):
+    """``name`` (csv of ``columns``) and its ``*.units.csv`` (``column,unit``, as clouds.csv's)."""
+    write_text(sweep.file(name), _csv(columns, rows))
+    write_text(sweep.file(name[:-len(".csv")] + ".units.csv"),
+               "column,unit\n" + "".join(f"{c},{u}\n" for c, u in units.items()))
 
 
 def _write_ensemble_tables(sweep, erows):
@@ -351,5 +380,9 @@ def print_summary(report, directory):
         print(f"III B={r['B']:g} d={r['d']:g} Pe={r['Pe']:g}{perturbed}: P(approach or collide) = "
               f"{r['p_together']:.2f} [{r['p_together_lo']:.2f}, {r['p_together_hi']:.2f}] "
               f"over {r['usable']} seeds")
+    for s in report.get("suspension_summary") or []:
+        print(f"suspension B={s['B']:g} N={s['N']} M={s['filaments']} "
+              f"nL3={s['number_density']:g}: v_mean/v_single = "
+              f"{suspensions._interval(s, 'ratio', 4)} over {s['seeds']} seed(s)")
     print(f"report -> {SweepDirectory(directory).file('report.md')}, exponents.csv, "
           f"phase_diagram.csv, {len(report['figures'])} figures")

@@ -217,8 +217,8 @@ def write_shape_figures(directory, which=("shapes_single",), formats=("png",)):
 
 #: Which figures ``gather`` draws: ``report``, the figures the report rests on (one per fitted
 #: law, v(t), the B dependences, the steady shapes, the outcome map, the phase diagrams, the
-#: ensembles' and clouds' summaries); ``all`` adds one per run (the snapshots of every pair run)
-#: and one per observable of every ensemble (its distribution over the members).
+#: ensembles', clouds' and suspensions' summaries); ``all`` adds one per run (the snapshots of
+#: every pair run) and one per observable of every ensemble (its distribution over the members).
 FIGURE_SETS = ("report", "all")
 
 

@@ -1,0 +1,371 @@
+"""Suspensions of filaments in a periodic box in a gathered sweep (docs/suspensions.md): the
+mean settling speed against the number density, orientation, velocity fluctuations and
+streamers, from the run files (analysis solves nothing).
+
+Per suspension task with a run file (``suspension_rows``, ``COLUMNS``): its ``B``, ``N``,
+``filaments``, ``number_density`` (``n L^3``), ``box`` (L), ``seed``, ``outcome`` and
+``t_final`` (the last sample, tau_c); the time average over the second half of the run
+(``t >= t_final / 2``, ``time_average``) of ``v_mean``, ``v_rms_z``, ``v_rms_h``, ``cos2`` and
+``S_h`` (``QUANTITIES``) with its standard error by blocking (``observables.blocked_mean``:
+NaN below ``statistics.MIN_SAMPLES`` samples, 0 for a constant series); ``v_single`` and
+``v_vertical``, an isolated horizontal and vertical filament's speed in free space of the same
+``N`` and ``B`` (the run's extras, L/tau_c); ``ratio = v_mean / v_single`` with its error
+``v_mean_error / v_single``.
+
+``summary_rows`` (``SUMMARY_COLUMNS``): per ``(B, N, filaments, number_density)`` over the
+usable seeds (outcome not failed or inaccurate): their number and, per quantity, the mean of
+the time averages and its 95% Student-t interval over seeds (``ensembles.mean_interval``; one
+seed: NaN, said in ``note``).
+
+Figures (``FIGURES``): ``suspension_speed``, ``suspension_orientation``,
+``suspension_streamers``, ``suspension_fluctuations``. ``report_section``: the summary table,
+the figures and verdicts computed from the summary.
+"""
+import math
+
+import numpy as np
+
+from . import plots
+from .ensembles import mean_interval
+from .measure import UNUSABLE
+from ..simulation.fields import unit_of
+from ..simulation.observables import blocked_mean
+from ..store.runfile import read_extras, read_series
+
+#: The suspension-wide series averaged over the second half of a run.
+QUANTITIES = ("v_mean", "v_rms_z", "v_rms_h", "cos2", "S_h")
+#: Their units (L/tau_c for speeds, 1 for the rest).
+QUANTITY_UNITS = {"v_mean": "L/tau_c", "v_rms_z": "L/tau_c", "v_rms_h": "L/tau_c",
+                  "cos2": "1", "S_h": "1", "ratio": "1"}
+#: Grouping of the summary: the tasks of one group differ only in the seed.
+GROUP = ("B", "N", "filaments", "number_density")
+#: Isotropic ``<cos^2 theta>``; Poisson ``S_h``.
+ISOTROPIC_COS2 = 1.0 / 3.0
+POISSON_S = 1.0
+
+COLUMNS = (("name", "B", "N", "filaments", "number_density", "box", "seed", "outcome",
+            "t_final", "samples")
+           + tuple(c for q in QUANTITIES for c in (q, f"{q}_error"))
+           + ("v_single", "v_vertical", "ratio", "ratio_error"))
+#: The config fields' units from the registry (``number_density``: ``L^-3``, i.e. ``n L^3``).
+CONFIG_UNITS = {name: unit_of(name) for name in ("B", "N", "filaments", "number_density",
+                                                  "box", "seed")}
+UNITS = dict(CONFIG_UNITS, **{q: QUANTITY_UNITS[q] for q in QUANTITIES},
+             **{f"{q}_error": QUANTITY_UNITS[q] for q in QUANTITIES},
+             t_final="tau_c", samples="1",
+             v_single="L/tau_c", v_vertical="L/tau_c", ratio="1", ratio_error="1")
+
+SUMMARY_QUANTITIES = QUANTITIES + ("ratio",)
+SUMMARY_COLUMNS = (GROUP + ("seeds",)
+                   + tuple(c for q in SUMMARY_QUANTITIES
+                           for c in (q, f"{q}_ci95_lo", f"{q}_ci95_hi"))
+                   + ("v_single", "v_vertical", "vertical_ratio", "note"))
+SUMMARY_UNITS = dict({c: QUANTITY_UNITS[q] for q in SUMMARY_QUANTITIES
+                      for c in (q, f"{q}_ci95_lo", f"{q}_ci95_hi")},
+                     **{g: CONFIG_UNITS[g] for g in GROUP}, seeds="1", v_single="L/tau_c",
+                     v_vertical="L/tau_c", vertical_ratio="1")
+
+
+def time_average(t, x) -> tuple:
+    """``(mean, standard error, samples)`` of the finite samples of ``x`` at
+    ``t >= t[-1] / 2`` (blocking, ``observables.blocked_mean``); NaN for none."""
+    t, x = np.asarray(t, dtype=float), np.asarray(x, dtype=float)
+    if t.size == 0:
+        return math.nan, math.nan, 0
+    window = x[(t >= 0.5 * t[-1]) & np.isfinite(x)]
+    if window.size == 0:
+        return math.nan, math.nan, 0
+    mean, error = blocked_mean(window)
+    return float(mean), float(error), int(window.size)
+
+
+def _box(row):
+    box = row.get("box")
+    if isinstance(box, str):
+        box = box.strip("[]() ").replace(",", " ").split()
+    try:
+        return " ".join(f"{float(x):.10g}" for x in box)
+    except TypeError:
+        return None
+
+
+def suspension_rows(rows):
+    """One row (``COLUMNS``) per suspension task of gathered ``rows`` (``measure.collect``)
+    with a run file."""
+    out = []
+    for row in rows:
+        if row.get("scene") != "suspension" or row.get("_path") is None:
+            continue
+        series = read_series(row["_path"])
+        extras = read_extras(row["_path"])
+        t = series["t"]
+        r = dict(name=row["name"], B=float(row["B"]), N=int(row["N"]),
+                 filaments=int(series["v"].shape[1]),
+                 number_density=float(row.get("number_density") or math.nan),
+                 box=_box(row), seed=row.get("seed"),
+                 outcome=row.get("outcome"), t_final=float(t[-1]) if len(t) else math.nan,
+                 _path=row["_path"])
+        for q in QUANTITIES:
+            r[q], r[f"{q}_error"], r["samples"] = time_average(t, series[q])
+        r["v_single"] = float(extras.get("v_single", math.nan))
+        r["v_vertical"] = float(extras.get("v_vertical", math.nan))
+        r["ratio"] = r["v_mean"] / r["v_single"]
+        r["ratio_error"] = r["v_mean_error"] / abs(r["v_single"])
+        out.append(r)
+    return out
+
+
+def _groups(srows):
+    """``{key: [rows]}`` of the usable rows by ``GROUP``, sorted."""
+    groups = {}
+    for r in srows:
+        if r["outcome"] not in UNUSABLE:
+            groups.setdefault(tuple(r[g] for g in GROUP), []).append(r)
+    return dict(sorted(groups.items()))
+
+
+def summary_rows(srows):
+    """One row (``SUMMARY_COLUMNS``) per ``GROUP`` of ``suspension_rows``: over its usable
+    seeds the mean of each time average and its 95% interval (NaN for one seed)."""
+    out = []
+    for key, members in _groups(srows).items():
+        s = dict(zip(GROUP, key), seeds=len(members))
+        for q in SUMMARY_QUANTITIES:
+            mean, _, lo, hi = mean_interval([m[q] for m in members])
+            s[q], s[f"{q}_ci95_lo"], s[f"{q}_ci95_hi"] = mean, lo, hi
+        s["v_single"] = float(np.mean([m["v_single"] for m in members]))
+        s["v_vertical"] = float(np.mean([m["v_vertical"] for m in members]))
+        s["vertical_ratio"] = s["v_vertical"] / s["v_single"]
+        s["note"] = "one seed: no interval" if len(members) == 1 else ""
+        out.append(s)
+    return out
+
+
+def _by_B(summary):
+    out = {}
+    for s in summary:
+        out.setdefault((s["B"], s["N"], s["filaments"]), []).append(s)
+    return {k: sorted(v, key=lambda s: s["number_density"]) for k, v in sorted(out.items())}
+
+
+def _bars(sel, q):
+    """Error bars of the 95% interval of ``q`` (none where NaN: one seed)."""
+    y = np.array([s[q] for s in sel])
+    lo = np.nan_to_num(y - np.array([s[f"{q}_ci95_lo"] for s in sel]))
+    hi = np.nan_to_num(np.array([s[f"{q}_ci95_hi"] for s in sel]) - y)
+    return y, np.vstack([lo, hi])
+
+
+def _label(key, keys):
+    B, N, M = key
+    several = len({k[1:] for k in keys}) > 1
+    return f"B = {B:g}" + (f", N = {N}, M = {M}" if several else "")
+
+
+def speed_figure(summary, path=None):
+    """``v_mean / v_single`` against ``n L^3`` per ``B`` with the 95% intervals over seeds;
+    the isolated horizontal filament (1) and the isolated vertical one
+    (``v_vertical / v_single``, dashed, per ``B``)."""
+    fig, ax = plots.new_figure()
+    groups = _by_B(summary)
+    ax.axhline(1.0, color="k", lw=0.8)
+    for k, (key, sel) in enumerate(groups.items()):
+        colour = f"C{k}"
+        y, bars = _bars(sel, "ratio")
+        ax.errorbar([s["number_density"] for s in sel], y, yerr=bars, fmt="o-", ms=3, lw=1,
+                    capsize=2, color=colour, label=_label(key, groups))
+        ax.axhline(sel[0]["vertical_ratio"], color=colour, ls="--", lw=0.8)
+    ax.set_xlabel(r"$n L^3$")
+    ax.set_ylabel(r"$\langle v \rangle / v_1$")
+    ax.legend(fontsize="x-small", frameon=False)
+    if path:
+        plots.save_figure(fig, path)
+    return fig
+
+
+def fluctuation_figure(summary, path=None):
+    """``v_rms_z / v_single`` (filled, solid) and ``v_rms_h / v_single`` (open, dotted) against
+    ``n L^3``
+    per ``B``."""
+    fig, ax = plots.new_figure()
+    groups = _by_B(summary)
+    for k, (key, sel) in enumerate(groups.items()):
+        x = [s["number_density"] for s in sel]
+        single = np.array([s["v_single"] for s in sel])
+        for q, face, fmt, name in (("v_rms_z", f"C{k}", "o-", "vertical"),
+                                   ("v_rms_h", "none", "o:", "horizontal")):
+            y, bars = _bars(sel, q)
+            ax.errorbar(x, y / single, yerr=bars / single, fmt=fmt, ms=3, lw=1, capsize=2,
+                        color=f"C{k}", mfc=face, label=f"{_label(key, groups)}, {name}")
+    ax.set_xlabel(r"$n L^3$")
+    ax.set_ylabel(r"$v_{rms} / v_1$")
+    ax.legend(fontsize="x-small", frameon=False)
+    if path:
+        plots.save_figure(fig, path)
+    return fig
+
+
+def seed_mean_series(srows, quantity):
+    """``{(B, N, filaments, number_density): (t, mean over seeds, seeds)}`` of one series of
+    the usable runs of each group, on the time grid of its shortest run (linear
+    interpolation)."""
+    out = {}
+    for key, members in _groups(srows).items():
+        series = [read_series(m["_path"]) for m in members]
+        t = min((s["t"] for s in series), key=len)
+        values = [np.interp(t, s["t"], s[quantity]) for s in series]
+        out[key] = (t, np.mean(values, axis=0), len(values))
+    return out
+
+
+def _time_figure(srows, quantity, reference, reference_label, ylabel, path=None):
+    fig, ax = plots.new_figure()
+    curves = seed_mean_series(srows, quantity)
+    several = len({k[1:3] for k in curves}) > 1
+    for key, (t, y, seeds) in curves.items():
+        B, N, M, n = key
+        label = f"B = {B:g}, $nL^3$ = {n:g}" + (f", N = {N}, M = {M}" if several else "")
+        ax.plot(t, y, "-", lw=1.2, label=f"{label} ({seeds} seeds)")
+    ax.axhline(reference, color="k", ls=":", lw=1, label=reference_label)
+    ax.set_xlabel(r"$t$ [$\tau_c$]")
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize="xx-small", frameon=False)
+    if path:
+        plots.save_figure(fig, path)
+    return fig
+
+
+def orientation_figure(srows, path=None):
+    """``<cos^2 theta>`` with gravity against time per ``(B, n L^3)``, the mean over seeds;
+    the isotropic 1/3."""
+    return _time_figure(srows, "cos2", ISOTROPIC_COS2, "isotropic 1/3",
+                        r"$\langle\cos^2\theta\rangle$", path)
+
+
+def streamer_figure(srows, path=None):
+    """``S_h`` against time per ``(B, n L^3)``, the mean over seeds; Poisson 1."""
+    return _time_figure(srows, "S_h", POISSON_S, "Poisson 1", r"$S_h$", path)
+
+
+#: ``(stem, drawing function, takes the summary (else the task rows), caption)``.
+FIGURES = (
+    ("suspension_speed", speed_figure, True,
+     "suspensions: mean settling speed over the isolated horizontal filament's against n L^3 "
+     "per B (95% intervals over seeds, none with one seed); solid line 1, dashed: the "
+     "isolated vertical filament"),
+    ("suspension_orientation", orientation_figure, False,
+     "suspensions: <cos^2 theta> of the end-to-end vectors with gravity against time, mean "
+     "over seeds, per (B, n L^3); dotted: isotropic 1/3"),
+    ("suspension_streamers", streamer_figure, False,
+     "suspensions: horizontal structure factor S_h of the filament centres at the smallest "
+     "wave vectors against time, mean over seeds; dotted: Poisson 1"),
+    ("suspension_fluctuations", fluctuation_figure, True,
+     "suspensions: vertical (filled) and horizontal (open) velocity fluctuations over the "
+     "isolated filament's speed against n L^3 per B (95% intervals over seeds)"),
+)
+
+
+def figures(srows, summary):
+    """``[(stem, Figure, caption)]`` of ``FIGURES``."""
+    return [(stem, make(summary if of_summary else srows), caption)
+            for stem, make, of_summary, caption in FIGURES]
+
+
+def _g(x, digits=3):
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}g}"
+
+
+def _interval(s, q, digits=3):
+    lo, hi = s[f"{q}_ci95_lo"], s[f"{q}_ci95_hi"]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{_g(s[q], digits)} (one seed)"
+    return f"{_g(s[q], digits)} [{_g(lo, digits)}, {_g(hi, digits)}]"
+
+
+def compare(s, q, reference):
+    """``"above"``, ``"below"`` or ``"consistent with"`` ``reference`` by the 95% interval of
+    ``q`` over seeds; ``"no interval"`` with one seed."""
+    lo, hi = s[f"{q}_ci95_lo"], s[f"{q}_ci95_hi"]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "no interval"
+    return "above" if lo > reference else "below" if hi < reference else "consistent with"
+
+
+def _where(s, several):
+    return f"B = {s['B']:g}, n L^3 = {s['number_density']:g}" + (
+        f", N = {s['N']}, M = {s['filaments']}" if several else "")
+
+
+def verdicts(summary):
+    """Numbered verdict lines computed from ``summary_rows``: mean speed against the isolated
+    filament's, alignment against 1/3, streamers against Poisson, the effect of flexibility
+    on streamers at equal ``(N, M, n L^3)``, and the anisotropy of the fluctuations."""
+    several = len({(s["N"], s["filaments"]) for s in summary}) > 1
+    lines = []
+    speed = {"above": "exceeds", "below": "is below", "consistent with": "is consistent with",
+             "no interval": "has no interval against"}
+    for s in summary:
+        lines.append(f"mean speed {speed[compare(s, 'ratio', 1.0)]} the isolated horizontal "
+                     f"filament's at {_where(s, several)}: ratio {_interval(s, 'ratio')} "
+                     f"(isolated vertical: {_g(s['vertical_ratio'])})")
+    align = {"above": "aligned with gravity", "below": "tilted towards the horizontal",
+             "consistent with": "isotropic within the interval", "no interval": "one seed"}
+    for s in summary:
+        lines.append(f"alignment with gravity at {_where(s, several)}: cos2 = "
+                     f"{_interval(s, 'cos2')} against 1/3: {align[compare(s, 'cos2', 1 / 3)]}")
+    streamers = {"above": "streamers (above Poisson)", "below": "more uniform than Poisson",
+                 "consistent with": "no streamers resolved", "no interval": "one seed"}
+    for s in summary:
+        lines.append(f"streamers at {_where(s, several)}: S_h = {_interval(s, 'S_h')} against "
+                     f"1: {streamers[compare(s, 'S_h', POISSON_S)]}")
+    by_state = {}
+    for s in summary:
+        by_state.setdefault((s["N"], s["filaments"], s["number_density"]), []).append(s)
+    for (N, M, n), sel in sorted(by_state.items()):
+        if len(sel) < 2:
+            continue
+        stiff, floppy = min(sel, key=lambda s: s["B"]), max(sel, key=lambda s: s["B"])
+        if math.isfinite(stiff["S_h_ci95_hi"]) and math.isfinite(floppy["S_h_ci95_lo"]):
+            word = ("lower: flexibility suppresses streamers"
+                    if floppy["S_h_ci95_hi"] < stiff["S_h_ci95_lo"] else
+                    "higher: flexibility enhances streamers"
+                    if floppy["S_h_ci95_lo"] > stiff["S_h_ci95_hi"] else
+                    "intervals overlap: no effect of flexibility resolved")
+        else:
+            word = "one seed: not compared"
+        lines.append(f"flexibility at n L^3 = {n:g}" + (f", N = {N}, M = {M}" if several else "")
+                     + f": S_h = {_interval(floppy, 'S_h')} at B = {floppy['B']:g} against "
+                     f"{_interval(stiff, 'S_h')} at B = {stiff['B']:g}: {word}")
+    for s in summary:
+        anisotropy = s["v_rms_z"] / s["v_rms_h"] if s["v_rms_h"] else math.nan
+        lines.append(f"velocity fluctuations at {_where(s, several)}: v_rms_z / v_1 = "
+                     f"{_g(s['v_rms_z'] / s['v_single'])}, v_rms_h / v_1 = "
+                     f"{_g(s['v_rms_h'] / s['v_single'])}, vertical over horizontal "
+                     f"{_g(anisotropy)}")
+    return [f"{k}. {line}" for k, line in enumerate(lines, 1)]
+
+
+def report_section(srows, summary, stems=()):
+    """Markdown lines of the suspensions section of ``report.md``: the summary table, the
+    figures ``stems`` and the verdicts."""
+    if not srows:
+        return []
+    dropped = [r for r in srows if r["outcome"] in UNUSABLE]
+    md = ["## Suspensions", "",
+          f"{len(srows)} suspension runs ({len(dropped)} failed or inaccurate, left out of the "
+          f"summary). Time averages over the second half of each run (t >= t_final/2) with "
+          f"blocking errors in suspensions.csv; means over seeds with 95% Student-t intervals "
+          f"in suspensions_summary.csv (units in the *.units.csv sidecars); speeds in units of "
+          f"v_1, the isolated horizontal filament's in free space (docs/suspensions.md).", "",
+          "| B | N | M | n L^3 | seeds | v_mean/v_1 | v_vert/v_1 | v_rms_z (L/tau_c) | "
+          "v_rms_h (L/tau_c) | cos2 | S_h |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        md.append(f"| {s['B']:g} | {s['N']} | {s['filaments']} | {s['number_density']:g} | "
+                  f"{s['seeds']} | {_interval(s, 'ratio')} | {_g(s['vertical_ratio'])} | "
+                  f"{_interval(s, 'v_rms_z')} | {_interval(s, 'v_rms_h')} | "
+                  f"{_interval(s, 'cos2')} | {_interval(s, 'S_h')} |")
+    md += ["", "Verdicts (from the table; an interval is over seeds, one seed gives none):", ""]
+    md += verdicts(summary)
+    if stems:
+        md += [""] + [f"![{stem}](figures/{stem}.png)" for stem in stems]
+    return md

@@ -1,0 +1,142 @@
+"""The suspension part of ``gather`` (issue 19 item 7, ``analysis/suspensions.py``):
+``suspensions.csv`` and its units, the summary over seeds against a recomputation, the figures
+and the report's section, on a tiny real sweep; the time average's blocking error.
+
+Budget: under 90 s (the sweep of 8 tiny runs in a subprocess, numba warm, and one gather).
+"""
+import csv
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from filsed_mpi.__main__ import main
+from filsed_mpi.analysis import suspensions
+from filsed_mpi.simulation.statistics import MIN_SAMPLES
+from filsed_mpi.store.runfile import read_extras, read_series
+
+SWEEP = """\
+[sweep]
+scenes = ["suspension"]
+B = [1, 1000]
+number_density = [0.5, 1.0]
+filaments = 3
+seeds = [0, 1]
+t_end = 0.01
+
+[run]
+N = 6
+output_interval = 0.005
+"""
+
+
+@pytest.fixture(scope="module")
+def gathered(tmp_path_factory):
+    root = tmp_path_factory.mktemp("suspension_gather")
+    (root / "sweep.toml").write_text(SWEEP)
+    out = root / "sweep"
+    # `run` in a subprocess: mpi4py initialised in this process would leave the singleton's
+    # environment to every later test that launches MPI jobs
+    subprocess.run([sys.executable, "-m", "filsed_mpi", "run", str(root / "sweep.toml"),
+                    "--out", str(out)], check=True, capture_output=True, timeout=600)
+    assert main(["gather", str(out)]) == 0
+    return out
+
+
+def test_suspensions_csv_rows_units_and_time_averages(gathered, capsys):
+    capsys.readouterr()
+    table = pd.read_csv(gathered / "suspensions.csv")
+    assert list(table.columns) == list(suspensions.COLUMNS)
+    assert len(table) == 8  # 2 B x 2 densities x 2 seeds
+    assert sorted(set(zip(table.B, table.number_density, table.seed))) == \
+        [(B, n, s) for B in (1.0, 1000.0) for n in (0.5, 1.0) for s in (0, 1)]
+    assert (table.filaments == 3).all() and (table.N == 6).all()
+    units = dict(csv.reader(open(gathered / "suspensions.units.csv")))
+    assert units.pop("column") == "unit"
+    assert units["v_mean"] == units["v_rms_z"] == units["v_single"] == "L/tau_c"
+    assert units["cos2"] == units["S_h"] == units["ratio"] == "1"
+    assert set(units) <= set(suspensions.COLUMNS)
+    for row in table.itertuples():
+        path = gathered / "tasks" / f"{row.name}.h5"
+        series, extras = read_series(path), read_extras(path)
+        # the box holds 3 filaments at n L^3: its volume is 3 / n
+        assert np.prod([float(x) for x in row.box.split()]) == pytest.approx(
+            3 / row.number_density, rel=1e-5)
+        t = series["t"]
+        assert row.t_final == pytest.approx(t[-1], rel=1e-5)
+        keep = t >= t[-1] / 2
+        assert row.samples == keep.sum()
+        for q in suspensions.QUANTITIES:
+            assert getattr(row, q) == pytest.approx(series[q][keep].mean(), rel=1e-5)
+            # errors by blocking: NaN where the window is shorter than blocking allows
+            assert math.isnan(getattr(row, f"{q}_error")) == (keep.sum() < MIN_SAMPLES)
+        assert row.v_single == pytest.approx(extras["v_single"], rel=1e-5)
+        assert row.v_vertical == pytest.approx(extras["v_vertical"], rel=1e-5)
+        assert row.ratio == pytest.approx(row.v_mean / row.v_single, rel=1e-4)
+    # a straight filament falls faster along its axis than broadside
+    assert (table.v_vertical > table.v_single).all()
+
+
+def test_summary_groups_seeds_with_t_intervals(gathered):
+    table = pd.read_csv(gathered / "suspensions.csv")
+    summary = pd.read_csv(gathered / "suspensions_summary.csv")
+    assert list(summary.columns) == list(suspensions.SUMMARY_COLUMNS)
+    units = dict(csv.reader(open(gathered / "suspensions_summary.units.csv")))
+    assert units["ratio_ci95_lo"] == "1" and units["v_mean_ci95_hi"] == "L/tau_c"
+    assert len(summary) == 4 and (summary.seeds == 2).all()
+    half = stats.t.ppf(0.975, 1) / math.sqrt(2)
+    for s in summary.itertuples():
+        members = table[(table.B == s.B) & (table.number_density == s.number_density)]
+        assert len(members) == 2
+        for q in suspensions.SUMMARY_QUANTITIES:
+            x = members[q].to_numpy()
+            assert getattr(s, q) == pytest.approx(x.mean(), rel=1e-4)
+            width = half * x.std(ddof=1)
+            assert getattr(s, f"{q}_ci95_lo") == pytest.approx(x.mean() - width, rel=1e-4,
+                                                               abs=1e-9)
+            assert getattr(s, f"{q}_ci95_hi") == pytest.approx(x.mean() + width, rel=1e-4,
+                                                               abs=1e-9)
+        assert s.vertical_ratio == pytest.approx(s.v_vertical / s.v_single, rel=1e-4)
+
+
+def test_figures_and_report_section(gathered):
+    for stem, *_ in suspensions.FIGURES:
+        assert (gathered / "figures" / f"{stem}.png").stat().st_size > 0
+    report = (gathered / "report.md").read_text()
+    section = report.split("## Suspensions", 1)[1].split("\n## ", 1)[0]
+    summary = pd.read_csv(gathered / "suspensions_summary.csv")
+    # the table has one line per group, the verdicts quote the summary's numbers
+    assert section.count("\n| 1 | 6 | 3 |") + section.count("\n| 1000 | 6 | 3 |") == 4
+    for s in summary.itertuples():
+        assert f"ratio {s.ratio:.3g} [" in section
+        assert f"S_h = {s.S_h:.3g} [" in section
+    assert "1. mean speed" in section and "flexibility at n L^3 = 0.5" in section
+    assert "![suspension_speed](figures/suspension_speed.png)" in section
+
+
+def test_time_average_of_a_constant_series_has_error_zero():
+    t = np.linspace(0.0, 10.0, 41)
+    mean, error, samples = suspensions.time_average(t, np.full_like(t, 0.25))
+    assert (mean, error, samples) == (0.25, 0.0, 21)
+    # only the second half counts, NaN samples (none measured) are skipped
+    x = np.where(t < 5.0, 100.0, 2.0)
+    x[-1] = np.nan
+    assert suspensions.time_average(t, x) == (2.0, 0.0, 20)
+    # a fluctuating series: a positive error, the blocking estimate of the window
+    x = np.sin(7.3 * t) + 1.0
+    mean, error, samples = suspensions.time_average(t, x)
+    assert mean == pytest.approx(x[t >= 5.0].mean()) and error > 0
+
+
+def test_summary_of_one_seed_has_no_interval_and_says_so():
+    row = dict(B=1.0, N=6, filaments=3, number_density=0.5, outcome="completed",
+               v_single=0.5, v_vertical=0.8, **{q: 0.7 for q in suspensions.SUMMARY_QUANTITIES})
+    failed = dict(row, outcome="failed", v_mean=9.0)
+    (s,) = suspensions.summary_rows([row, failed])  # the failed run is left out
+    assert s["seeds"] == 1 and s["v_mean"] == 0.7 and math.isnan(s["v_mean_ci95_lo"])
+    assert s["note"] == "one seed: no interval"
+    assert "no interval against" in suspensions.verdicts([s])[0]
