@@ -24,13 +24,15 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 import typing  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .model.mobility import MOBILITY_KINDS  # noqa: E402
 from .simulation.config import ConfigError, SimulationConfig  # noqa: E402
 from .simulation.fields import FIELD, SYSTEM_OPTIONS, cli_fields  # noqa: E402
-from .store.atomic import OutputPathError, check_output_file, describe_os_error  # noqa: E402
+from .store.atomic import OutputPathError, check_output_file, describe_os_error, \
+    one_line  # noqa: E402
 
 logger = logging.getLogger("filsed_mpi")
 
@@ -48,11 +50,71 @@ GROUP_TITLES = {"system": "system (docs/model.md; lengths in L, times in tau_c)"
                 "numerics": "numerics (docs/numerics.md)", "output": "output"}
 
 
+def _strict_number(kind):
+    """``kind`` (int or float) of a command-line value written with ASCII digits only: Python
+    also reads ``1_000`` and full-width or other Unicode digits (``'１'``), which a command
+    line should not take silently."""
+    def convert(text):
+        if not text.isascii() or "_" in text:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not a plain {'integer' if kind is int else 'number'} (ASCII "
+                f"digits, no '_' separators)")
+        return kind(text)
+
+    convert.__name__ = kind.__name__  # argparse names the type in its "invalid ..." message
+    return convert
+
+
 class OneLineErrorParser(argparse.ArgumentParser):
-    """argparse that reports a bad option in one line and exits with status 2."""
+    """argparse that reports a bad option in one line and exits with status 2; an option
+    given twice (other than the repeatable ``append`` ones) and a number with ``_`` or
+    non-ASCII digits are bad options too."""
 
     def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)}\n")
+
+    def add_argument(self, *args, **kwargs):
+        if kwargs.get("type") in (int, float):
+            kwargs["type"] = _strict_number(kwargs["type"])
+        return super().add_argument(*args, **kwargs)
+
+    def add_argument_group(self, *args, **kwargs):
+        group = super().add_argument_group(*args, **kwargs)
+        add = group.add_argument
+
+        def strict_add(*a, **k):
+            if k.get("type") in (int, float):
+                k["type"] = _strict_number(k["type"])
+            return add(*a, **k)
+
+        group.add_argument = strict_add
+        return group
+
+    def parse_known_args(self, args=None, namespace=None):
+        self._refuse_repeated(sys.argv[1:] if args is None else list(args))
+        return super().parse_known_args(args, namespace)
+
+    def _refuse_repeated(self, tokens):
+        """``--B 1 --B 2`` kept the last value silently: refuse it, naming the option."""
+        seen = {}
+        for token in tokens:
+            if token == "--":
+                break
+            if not token.startswith("-") or token in ("-", ):
+                continue
+            parsed = self._parse_optional(token)
+            if isinstance(parsed, list):  # Python 3.12+: a list of candidates
+                parsed = parsed[0] if len(parsed) == 1 else None
+            if not parsed or parsed[0] is None:
+                continue
+            action = parsed[0]
+            if isinstance(action, (argparse._AppendAction, argparse._CountAction,
+                                   argparse._HelpAction, argparse._VersionAction)):
+                continue
+            if action in seen:
+                self.error(f"{action.option_strings[-1]} given more than once (the last value "
+                           f"would silently win): give it once")
+            seen[action] = token
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -60,7 +122,7 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescript
 
 
 def _error(command, message) -> int:
-    print(f"filsed_mpi {command}: error: {message}", file=sys.stderr)
+    print(f"filsed_mpi {command}: error: {one_line(message)}", file=sys.stderr)
     return EXIT_USAGE
 
 
@@ -137,7 +199,7 @@ def _stability_options(p):
 
 
 #: What ``bench --mode`` measures, and the implicit steps ``--mode krylov`` can time.
-BENCH_MODES = ("all", "krylov", "products", "runner")
+BENCH_MODES = ("all", "krylov", "products", "runner", "periodic")
 KRYLOV_BENCH_SOLVERS = ("dense", "krylov", "krylov-fmm")
 
 
@@ -152,7 +214,8 @@ def _bench_options(p):
                         "'Many filaments: the Krylov step'); products: the mobility products, "
                         "direct and FMM, against the bead count (docs/numerics.md 'Fast mobility "
                         "products'); runner: the sweep runner's parallel efficiency and "
-                        "checkpoint overhead (jobs/BENCHMARKS.md)")
+                        "checkpoint overhead (jobs/BENCHMARKS.md); periodic: the periodic RPY "
+                        "product against free space (docs/suspensions.md)")
     p.add_argument("--products", action="store_true",
                    help="the same as --mode products")
     p.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
@@ -231,6 +294,9 @@ def _directory_option(p):
 def _resume_options(p):
     _directory_option(p)
     _threads_option(p)
+    p.add_argument("--repair-manifest", action="store_true",
+                   help="rebuild a damaged or missing DIR/sweep.json from DIR/sweep.toml "
+                        "(finished tasks are kept; the damaged file goes to quarantine/)")
 
 
 def _gather_options(p):
@@ -297,7 +363,7 @@ def simulate(args) -> int:
 
     config = _config_from_args(args)
     try:
-        simulation = Simulation(with_initial(config))
+        config = with_initial(config).validate()
     except ConfigError as error:
         return _config_error("simulate", error)
     if args.out is not None:
@@ -309,15 +375,25 @@ def simulate(args) -> int:
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
     if not args.json:
-        from .api import ProgressLine, kernels_cached
+        from .api import compile_notice
 
-        if sys.stderr.isatty():
-            if not kernels_cached():
-                print("compiling numba kernels (first run only, ~15 s)", file=sys.stderr,
-                      flush=True)
-            simulation.observers.append(ProgressLine(simulation))
-        else:  # a log file or a batch job's output: a line a minute for long runs
-            simulation.observers.append(ProgressLine(simulation, every=60.0))
+        notice = compile_notice(config)
+        if notice:
+            print(notice, file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    try:
+        simulation = Simulation(config)
+    except ConfigError as error:
+        return _config_error("simulate", error)
+    if not args.json:
+        from .api import ProgressLine, start_line
+
+        print(start_line(simulation, time.perf_counter() - start), file=sys.stderr, flush=True)
+        # a terminal: a line every 3 s; a log file or a batch job's output: every 30 s (and
+        # always one after the first step)
+        progress = ProgressLine(simulation, every=3.0 if sys.stderr.isatty() else 30.0)
+        simulation.observers.append(progress)
+        simulation.step_observers.append(progress.after_step)
     report = simulation.run()
     record = simulation.record()
     if args.out:  # the run file and its sealed summary beside it (readers check the seal)
@@ -337,6 +413,7 @@ def simulate(args) -> int:
               f"after {report.steps} steps ({report.rejected} rejected), "
               f"{report.wall_time:.3g} s, max bond error {report.max_bond_error:.2e}, "
               f"position error {errors['position_error']:.1e} L; {shown}")
+        print(f"cost: {_cost(report)}")
         thermal = record.thermal
         if thermal:
             shown = ", ".join(
@@ -347,6 +424,21 @@ def simulate(args) -> int:
                   f"({thermal['samples']} samples; +- standard error, dt bias = shadow at 2 dt "
                   f"minus main): {shown}")
     return 0 if report.outcome in ("completed", "collide") else 1
+
+
+def _cost(report) -> str:
+    """The run's cost counters in words (``RunReport``, ``simulation.counters``)."""
+    solves = max(report.solves, 1)
+    if report.mobility_products == 0 and report.mobility_matrices:  # the dense path
+        return (f"{report.mobility_matrices} dense mobility matrices (no products), contacts "
+                f"{report.contact_seconds:.3g} s")
+    return (f"{report.mobility_products} mobility products ({report.product_seconds:.3g} s, "
+            f"{report.mobility_products / solves:.3g} per step solve, the samples' velocity "
+            f"solves included), "
+            f"{report.gmres_iterations} GMRES iterations, preconditioner "
+            f"{report.preconditioner_seconds:.3g} s, contacts {report.contact_seconds:.3g} s"
+            + (f", {report.mobility_matrices} dense mobility matrices"
+               if report.mobility_matrices else ""))
 
 
 def _fmt(value):
@@ -402,6 +494,21 @@ def bench(args) -> int:
             return _error("bench", f"--sizes must be >= 30 beads each, not {min(args.sizes)}")
         out = args.out or "bench/products.json"
         run_products(out_path=out, sizes=args.sizes)
+        print(f"wrote {out}")
+        return 0
+    if mode == "periodic":
+        from .model.ewald import FINUFFT_MISSING, finufft_available
+        from .tools.periodic_bench import DEFAULT_SIZES, periodic_products
+
+        if args.sizes is not None and min(args.sizes) < 16:
+            return _error("bench", f"--sizes must be >= 16 beads each, not {min(args.sizes)}")
+        if not finufft_available():
+            return _error("bench", FINUFFT_MISSING)
+        result = periodic_products(args.sizes or DEFAULT_SIZES)
+        out = args.out or "bench/periodic.json"
+        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+        with open(out, "w") as handle:
+            json.dump(result, handle, indent=1)
         print(f"wrote {out}")
         return 0
     if mode == "runner":
@@ -572,7 +679,7 @@ def resume(args) -> int:
     if args.threads is not None and args.threads < 1:
         return _refuse_on_rank0(comm, "resume", f"--threads must be >= 1, not {args.threads}")
     return run_sweep(sweep, args.directory, comm=comm, verbose=args.verbose, command="resume",
-                     threads=args.threads)
+                     threads=args.threads, repair_manifest=args.repair_manifest)
 
 
 def status(args) -> int:
@@ -777,7 +884,8 @@ def _dispatch(argv) -> int:
     except OSError as error:
         if isinstance(error, BrokenPipeError) or _ranks() > 1 or args.verbose:
             raise  # several ranks: abort_on_exception ends the job; -v: the whole traceback
-        print(f"filsed_mpi {args.command}: error: {describe_os_error(error)}", file=sys.stderr)
+        print(f"filsed_mpi {args.command}: error: {one_line(describe_os_error(error))}",
+              file=sys.stderr)
         return EXIT_ENVIRONMENT if _environmental(error) else EXIT_USAGE
 
 

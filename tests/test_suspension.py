@@ -307,3 +307,46 @@ def test_suspension_sweep_axes():
         assert c.filaments == 4 and c.number_density in (0.5, 1.0)
         assert 4 / np.prod(c.box) == pytest.approx(c.number_density)
         assert f"-n{c.number_density:g}" in t.name and c.mobility == "rpy"
+
+
+@needs_finufft
+def test_the_movie_draws_the_box_and_wraps_the_filaments_whole(tmp_path):
+    from filsed_mpi.analysis.movie import periodic_box, wrapped_filaments
+    from filsed_mpi.store.runfile import read_trajectory
+
+    out = tmp_path / "s.h5"
+    assert main(["simulate", "--scene", "suspension", "--filaments", "3", "--N", "6",
+                 "--box", "1.6", "1.7", "1.8", "--t-end", "0.01", "--seed", "1",
+                 "--output-interval", "0.005", "--out", str(out)]) == 0
+    trajectory = read_trajectory(str(out))
+    box = periodic_box(trajectory)
+    np.testing.assert_array_equal(box, [1.6, 1.7, 1.8])
+    shifted = trajectory["positions"] + np.array([3 * 1.6, -1.7, 5 * 1.8])  # whole images
+    wrapped = wrapped_filaments(shifted, trajectory["filament"], 3, box)
+    centres = wrapped.reshape(len(wrapped), 3, 6, 3).mean(axis=2)
+    assert np.all((centres >= 0) & (centres < box))
+    bonds = np.linalg.norm(np.diff(wrapped.reshape(len(wrapped), 3, 6, 3), axis=2), axis=3)
+    np.testing.assert_allclose(bonds, 1 / 5, rtol=1e-9)  # whole filaments, no split
+    assert main(["movie", str(out), "--out", str(tmp_path / "s.gif")]) == 0
+    assert (tmp_path / "s.gif").stat().st_size > 0
+
+
+def test_an_initial_file_with_a_box_is_the_start_and_a_minimum_image_overlap_is_refused(
+        tmp_path):
+    from filsed_mpi.store.initial import with_initial
+
+    config, _, _, r = _start(filaments=6, N=6, box=(1.5, 1.5, 1.5), seed=4)
+    path = tmp_path / "start.npy"
+    np.save(path, r.reshape(6, 6, 3) + [1.5, -3.0, 0.0])  # whole images: the same start
+    loaded = with_initial(SimulationConfig(scene="suspension", N=6, box=(1.5, 1.5, 1.5),
+                                           initial=str(path))).validate()
+    system, scene, positions = loaded.build()
+    assert scene.n_fil == 6 and loaded.n_filaments == 6
+    np.testing.assert_array_equal(positions, r + [1.5, -3.0, 0.0])
+    beads = r.reshape(6, 6, 3).copy()
+    beads[1] = beads[0] + [1.5 + 0.5 / 5, 0.0, 0.0]  # filament 1 on an image of filament 0
+    np.save(path, beads)
+    with pytest.raises(ConfigError) as error:
+        with_initial(SimulationConfig(scene="suspension", N=6, box=(1.5, 1.5, 1.5),
+                                      initial=str(path))).validate()
+    assert error.value.field == "initial" and "closer than contact" in error.value.message

@@ -21,7 +21,9 @@ from filsed_mpi.sweep.spec import task_identity
 
 PAIR = dict(scene="III", B=1000.0, d=0.5, N=30, t_end=0.05)
 SMALL = dict(scene="II", B=100.0, d=0.5, N=10, t_end=0.2)
-IGNORED = {"wall_time_s", "created", "code_version"}
+#: wall times (the cost counters in seconds among them), dates and versions differ run to run
+IGNORED = {"wall_time_s", "created", "code_version", "product_seconds",
+           "preconditioner_seconds", "contact_seconds"}
 
 
 @pytest.fixture(scope="module")
@@ -270,7 +272,10 @@ def test_cli_trajectory_option(tmp_path):
                "--t-end", "0.05", "--trajectory", "none", "--out", str(out)]
     done = subprocess.run(command, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    assert done.stderr == ""  # not a TTY: no progress, no notice
+    # not a TTY: the progress lines still come, on stderr only (issue 20: from the first
+    # second), and nothing else
+    lines = done.stderr.splitlines()
+    assert lines and all(line.startswith(("compiling ", "single: ", "t = ")) for line in lines)
     assert read_trajectory(str(out))["positions"].shape == (0, 10, 3)
     bad = subprocess.run(command[:-4] + ["--trajectory", "some"], capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -222,6 +222,7 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
     """
     figures_set, formats = figures, ("png", "pdf") if pdf else ("png",)
     sweep = SweepDirectory(directory)
+    sweep.guard()  # its tables, report and figures/ are written through no link
     rows = collect(directory)
     runs = Runs(rows)
     missing = [r for r in rows if r.get("outcome") in MISSING]

@@ -11,19 +11,25 @@ integrator needs of a linear solver:
 - ``diagnose(positions, speed) -> str``: why the dynamics may be unresolvable here;
 - ``state()`` / ``load_state(state)``: its part of the integrator's checkpoint state
   (``guess_times``, ``guess_solutions``: the Krylov starting guesses);
-- ``krylov_info``: the counters of the last solve (``None`` for a direct one).
+- ``krylov_info``: the counters of the last solve (``None`` for a direct one);
+- ``counters``: what every solve so far cost (``SolveCounters``; ``Simulation`` gives the
+  main and the shadow strategy its ``RunReport``, which has the same fields, so the run's
+  report and its checkpoint carry them).
 
 ``DenseSaddlePoint`` factorises the whole matrix (``model.velocity``, the mobility from
 ``hydrodynamics.matrix``); ``KrylovSaddlePoint`` solves matrix-free by GMRES
 (``model.krylov``, products by ``hydrodynamics.product``, the preconditioner's blocks by
 ``hydrodynamics.self_blocks``). ``SADDLE_POINTS`` names them (``SimulationConfig.solver``).
 """
+import time as wallclock
+
 import numpy as np
 
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
 from ...model.contacts import contact_stiffness_matrix
 from ...model.krylov import krylov_constrained_velocity, krylov_instantaneous_velocity
 from ...model.velocity import constrained_velocity
+from ..counters import COUNTER_UNITS, SolveCounters  # noqa: F401 (COUNTER_UNITS: readers)
 from .base import IntegrationFailure, largest_bead_norm, overdamped_velocity
 
 #: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of the
@@ -40,6 +46,14 @@ KRYLOV_TOLERANCE_FLOOR = 1e-12
 #: The Krylov path starts GMRES from the solutions of this many earlier steps, extrapolated
 #: (polynomial in time) to the new one: docs/numerics.md "Starting guesses".
 GUESS_HISTORY = 3
+#: GMRES iterations one solve may take before the step counts as failed (an adaptive run
+#: retries it 4x smaller; a fixed step ends the run ``failed``, with the message saying so).
+#: Well-posed steps take 1-6 (docs/clouds.md); the old bound, 2000 iterations, let one
+#: ill-conditioned step of a large cloud run for hours at 1.5 s a product.
+KRYLOV_MAX_ITERATIONS = 300
+#: A sample's velocity solve started from the last step's solution is solved to this
+#: fraction of the step tolerance (``KrylovSaddlePoint.velocities``).
+WARM_VELOCITY_TOLERANCE = 0.1
 #: Largest ratio of a Krylov solution's relative velocity error to its relative residual,
 #: measured on seven configurations (0.3-5, docs/numerics.md "Error budget"): the solver's
 #: share of the position error is estimated as this times the residual times the fastest
@@ -70,11 +84,13 @@ class DenseSaddlePoint:
     def __init__(self, system, hydrodynamics=None, tol=None):
         self.system = system
         self.hydrodynamics = hydrodynamics or system.hydrodynamics
+        self.counters = SolveCounters()
 
     def solve(self, r_star, psi, h, time, external, contacts):
         m = self.system
         contact_matrix = None if contacts is None else contact_stiffness_matrix(
             *contacts[:3], contacts[3], m.n_beads)
+        self.counters.mobility_matrices += 1
         try:
             return constrained_velocity(r_star, psi, h, m.kappa / m.b**3, external, m.n_fil,
                                         m.N, self.hydrodynamics.matrix(r_star),
@@ -83,6 +99,7 @@ class DenseSaddlePoint:
             raise IntegrationFailure(f"saddle-point solve failed: {error}") from error
 
     def velocities(self, positions):
+        self.counters.mobility_matrices += 1
         return overdamped_velocity(self.system, positions, self.hydrodynamics)
 
     def step_error(self, h, u) -> float:
@@ -123,6 +140,7 @@ class KrylovSaddlePoint:
         self.tol = float(tol)
         #: GMRES iterations and mobility products of the last solve (benchmarks)
         self.krylov_info = None
+        self.counters = SolveCounters()
         #: ``(time, solution)`` of the last ``GUESS_HISTORY`` steps, oldest first
         self.guesses = []
 
@@ -146,20 +164,45 @@ class KrylovSaddlePoint:
         try:
             u, tensions, self.krylov_info = krylov_constrained_velocity(
                 r_star, psi, h, external, m.filaments, self.hydrodynamics, self.tol,
-                x0=self.guess(time), contacts=contacts)
+                x0=self.guess(time), contacts=contacts, max_iterations=KRYLOV_MAX_ITERATIONS)
         except np.linalg.LinAlgError as error:
-            raise IntegrationFailure(f"Krylov solve failed: {error}") from error
+            self._count_failure(error)
+            raise IntegrationFailure(
+                f"Krylov solve failed at effective step h = {m.to_tau_c(h):.3g} tau_c: "
+                f"{error}; a "
+                f"smaller step converges faster (leave --dt unset for adaptive steps, or give "
+                f"a smaller one)") from error
+        self.counters.count_krylov(self.krylov_info)
         solution = np.concatenate([u.reshape(-1), tensions])
         self.guesses = (self.guesses + [(time, solution)])[-GUESS_HISTORY:]
         return u, tensions
 
     def velocities(self, positions):
         m = self.system
+        start = wallclock.perf_counter()
+        forces = m.forces_without_bending(positions)
+        self.counters.contact_seconds += wallclock.perf_counter() - start
+        # started from the last step's solution (at this state's time after an accepted
+        # step): the velocity differs from it by O(h), and GMRES then needs a product or two
+        # where a cold start took four to ten; the positions never see it. A warm start
+        # stops just inside its tolerance where a cold one overshoots it, so it is asked for
+        # WARM_VELOCITY_TOLERANCE of it: the sampled velocities stay as accurate as before
+        x0 = self.guesses[-1][1] if self.guesses else None
+        tol = self.tol if x0 is None else WARM_VELOCITY_TOLERANCE * self.tol
         try:
-            return krylov_instantaneous_velocity(positions, m.forces_without_bending(positions),
-                                                 m.filaments, self.hydrodynamics, self.tol)[0]
+            u, _, info = krylov_instantaneous_velocity(positions, forces, m.filaments,
+                                                       self.hydrodynamics, tol, x0=x0,
+                                                       max_iterations=KRYLOV_MAX_ITERATIONS)
         except np.linalg.LinAlgError as error:
+            self._count_failure(error)
             raise IntegrationFailure(f"Krylov velocity solve failed: {error}") from error
+        self.counters.count_krylov(info)
+        return u
+
+    def _count_failure(self, error) -> None:
+        """A failed solve's cost (``error.info``, ``model.krylov``) counts too."""
+        if getattr(error, "info", None) is not None:
+            self.counters.count_krylov(error.info)
 
     def step_error(self, h, u) -> float:
         """The relative residual, as a relative velocity error (``KRYLOV_ERROR_GAIN``), on the
