@@ -81,6 +81,16 @@ def test_suspensions_csv_rows_units_and_time_averages(gathered, capsys):
     assert (table.v_vertical > table.v_single).all()
 
 
+def test_a_box_axis_gives_the_density_from_the_edges(gathered):
+    from filsed_mpi.analysis.measure import collect
+
+    rows = collect(gathered, write_table=False)
+    by_density = suspensions.suspension_rows(rows)
+    by_box = suspensions.suspension_rows([dict(r, number_density=None) for r in rows])
+    assert [r["number_density"] for r in by_box] == pytest.approx(
+        [r["number_density"] for r in by_density], rel=1e-9)
+
+
 def test_summary_groups_seeds_with_t_intervals(gathered):
     table = pd.read_csv(gathered / "suspensions.csv")
     summary = pd.read_csv(gathered / "suspensions_summary.csv")

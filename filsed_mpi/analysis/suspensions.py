@@ -3,14 +3,14 @@ mean settling speed against the number density, orientation, velocity fluctuatio
 streamers, from the run files (analysis solves nothing).
 
 Per suspension task with a run file (``suspension_rows``, ``COLUMNS``): its ``B``, ``N``,
-``filaments``, ``number_density`` (``n L^3``), ``box`` (L), ``seed``, ``outcome`` and
-``t_final`` (the last sample, tau_c); the time average over the second half of the run
-(``t >= t_final / 2``, ``time_average``) of ``v_mean``, ``v_rms_z``, ``v_rms_h``, ``cos2`` and
-``S_h`` (``QUANTITIES``) with its standard error by blocking (``observables.blocked_mean``:
-NaN below ``statistics.MIN_SAMPLES`` samples, 0 for a constant series); ``v_single`` and
-``v_vertical``, an isolated horizontal and vertical filament's speed in free space of the same
-``N`` and ``B`` (the run's extras, L/tau_c); ``ratio = v_mean / v_single`` with its error
-``v_mean_error / v_single``.
+``filaments``, ``number_density`` (``n L^3``; from ``box`` where the sweep gave that),
+``box`` (L), ``seed``, ``outcome`` and ``t_final`` (the last sample, tau_c); the time
+average over the second half of the run (``t >= t_final / 2``, ``time_average``) of
+``v_mean``, ``v_rms_z``, ``v_rms_h``, ``cos2`` and ``S_h`` (``QUANTITIES``) with its standard
+error by blocking (``observables.blocked_mean``: NaN below ``statistics.MIN_SAMPLES``
+samples, 0 for a constant series); ``v_single`` and ``v_vertical``, an isolated horizontal
+and vertical filament's speed in free space of the same ``N`` and ``B`` (the run's extras,
+L/tau_c); ``ratio = v_mean / v_single`` with its error ``v_mean_error / v_single``.
 
 ``summary_rows`` (``SUMMARY_COLUMNS``): per ``(B, N, filaments, number_density)`` over the
 usable seeds (outcome not failed or inaccurate): their number and, per quantity, the mean of
@@ -79,14 +79,23 @@ def time_average(t, x) -> tuple:
     return float(mean), float(error), int(window.size)
 
 
-def _box(row):
+def _edges(row):
+    """The box edges of a task's row (L), or None."""
     box = row.get("box")
     if isinstance(box, str):
         box = box.strip("[]() ").replace(",", " ").split()
     try:
-        return " ".join(f"{float(x):.10g}" for x in box)
-    except TypeError:
+        return [float(x) for x in box]
+    except (TypeError, ValueError):
         return None
+
+
+def _density(row, filaments):
+    """``n L^3`` of the row, or ``filaments / (Lx Ly Lz)`` where the sweep gave the box."""
+    if row.get("number_density") not in (None, ""):
+        return float(row["number_density"])
+    edges = _edges(row)
+    return filaments / float(np.prod(edges)) if edges else math.nan
 
 
 def suspension_rows(rows):
@@ -99,10 +108,12 @@ def suspension_rows(rows):
         series = read_series(row["_path"])
         extras = read_extras(row["_path"])
         t = series["t"]
-        r = dict(name=row["name"], B=float(row["B"]), N=int(row["N"]),
-                 filaments=int(series["v"].shape[1]),
-                 number_density=float(row.get("number_density") or math.nan),
-                 box=_box(row), seed=row.get("seed"),
+        M = int(series["v"].shape[1])
+        edges = _edges(row)
+        r = dict(name=row["name"], B=float(row["B"]), N=int(row["N"]), filaments=M,
+                 number_density=_density(row, M),
+                 box=" ".join(f"{x:.10g}" for x in edges) if edges else None,
+                 seed=row.get("seed"),
                  outcome=row.get("outcome"), t_final=float(t[-1]) if len(t) else math.nan,
                  _path=row["_path"])
         for q in QUANTITIES:
