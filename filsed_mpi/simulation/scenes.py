@@ -269,18 +269,18 @@ def cloud_positions(M: int, N: int, L: float, R: float, rng) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class CloudScene(Scene):
-    """Scene ``cloud`` (docs/clouds.md): ``filaments`` straight filaments placed at random in a
-    sphere of ``radius``, or the beads of an ``initial`` file.
+class ManyFilamentScene(Scene):
+    """What the scenes of many filaments share (``CloudScene``, ``suspension.SuspensionScene``):
+    their defaults, ``filaments``, an ``initial`` file and the refusal of ``d`` and
+    ``pin_separation``.
 
-    Its defaults: contact ``repel`` (its filaments are expected to touch), mobility ``rpy``
-    (Oseen is indefinite at contact and its tensions diverge there, docs/model.md §2;
-    measured: the 300-filament cloud failed at t = 1.46 tau_c with it, docs/clouds.md), and,
-    for a deterministic implicit cloud, the repulsion ``implicit`` (with ``repel``) and, with
-    adaptive steps, ``rtol = DEFAULT_CLOUD_RTOL``.
+    Defaults: contact ``repel`` (the filaments are expected to touch), mobility ``rpy`` (Oseen
+    is indefinite at contact and its tensions diverge there, docs/model.md §2; measured: the
+    300-filament cloud failed at t = 1.46 tau_c with it, docs/clouds.md), and, for a
+    deterministic implicit run, the repulsion ``implicit`` (with ``repel``) and, with adaptive
+    steps, ``rtol = DEFAULT_CLOUD_RTOL``.
     """
 
-    fields: ClassVar[tuple] = ("filaments", "radius", "initial")
     random_start: ClassVar[bool] = True
 
     def defaults(self, config):
@@ -304,6 +304,36 @@ class CloudScene(Scene):
                 or not 1 <= config.filaments <= MAX_FILAMENTS):
             raise ConfigError("filaments", f"must be an integer in [1, {MAX_FILAMENTS}] "
                                            f"(got {config.filaments!r})")
+
+    def validate_initial(self, config, box=None) -> None:
+        """The ``initial`` file's beads, once read, are a start of ``config`` (in a periodic
+        ``box``: apart under the minimum image)."""
+        path = config.initial
+        if not isinstance(path, str) or not path:
+            raise ConfigError("initial", f"must be the path of an .npy or .h5 file "
+                                         f"(got {path!r})")
+        if config.initial_positions is None:
+            raise ConfigError("initial", f"{path}: its positions were not read (give the "
+                                         f"config to store.initial.with_initial)")
+        check_initial_positions(config.initial_positions, config, path, box=box)
+
+    def filament_count(self, config) -> int:
+        if config.filaments is not None:
+            return int(config.filaments)
+        beads = config.initial_positions
+        return int(beads.shape[0]) if beads is not None else 0
+
+
+@dataclass(frozen=True)
+class CloudScene(ManyFilamentScene):
+    """Scene ``cloud`` (docs/clouds.md): ``filaments`` straight filaments placed at random in a
+    sphere of ``radius``, or the beads of an ``initial`` file; the defaults of
+    ``ManyFilamentScene``."""
+
+    fields: ClassVar[tuple] = ("filaments", "radius", "initial")
+
+    def validate_fields(self, config) -> None:
+        super().validate_fields(config)
         if config.radius is not None:
             in_range("radius", config.radius, *RADIUS_RANGE)
         if config.initial is not None:
@@ -338,22 +368,6 @@ class CloudScene(Scene):
                                         f"(excluded-volume estimate, bead volume fraction "
                                         f"{fraction:.3g}); give a larger radius or fewer "
                                         f"filaments")
-
-    def validate_initial(self, config) -> None:
-        path = config.initial
-        if not isinstance(path, str) or not path:
-            raise ConfigError("initial", f"must be the path of an .npy or .h5 file "
-                                         f"(got {path!r})")
-        if config.initial_positions is None:
-            raise ConfigError("initial", f"{path}: its positions were not read (give the "
-                                         f"config to store.initial.with_initial)")
-        check_initial_positions(config.initial_positions, config, path)
-
-    def filament_count(self, config) -> int:
-        if config.filaments is not None:
-            return int(config.filaments)
-        beads = config.initial_positions
-        return int(beads.shape[0]) if beads is not None else 0
 
     def start(self, config, rng_of):
         """The file's beads, or a random placement (``cloud_positions``) from the ``initial``

@@ -22,8 +22,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .scenes import (DEFAULT_CLOUD_RTOL, MAX_FILAMENTS, PLACEMENT_MARGIN, PackingError, Scene,
-                     check_initial_positions, expected_tries, register_scene)
+from .scenes import (MAX_FILAMENTS, PLACEMENT_MARGIN, ManyFilamentScene, PackingError,
+                     expected_tries, register_scene)
 from .validation import ConfigError, in_range, is_number
 
 #: Box edges in L.
@@ -107,8 +107,9 @@ def suspension_scene(n_fil: int, box) -> "SuspensionScene":
 
 
 @dataclass(frozen=True)
-class SuspensionScene(Scene):
-    """Scene ``suspension`` (module docstring). ``box``: its edges in L."""
+class SuspensionScene(ManyFilamentScene):
+    """Scene ``suspension`` (module docstring): the defaults of ``ManyFilamentScene`` and
+    ``orientation`` isotropic. ``box``: its edges in L."""
 
     box: tuple = ()
 
@@ -117,12 +118,7 @@ class SuspensionScene(Scene):
     random_start: ClassVar[bool] = True
 
     def defaults(self, config):
-        yield "contact", "repel"
-        yield "mobility", "rpy"
-        step = config.integrator == "implicit" and not config.thermal
-        yield "repulsion", "implicit" if step and config.contact == "repel" else "explicit"
-        if step and config.dt is None:
-            yield "rtol", DEFAULT_CLOUD_RTOL
+        yield from super().defaults(config)
         yield "orientation", "isotropic"
         if config.box is None and _filled(config.number_density, config.filaments):
             try:
@@ -131,9 +127,6 @@ class SuspensionScene(Scene):
                 return  # validate() names the field
 
     def validate(self, config) -> None:
-        if config.d is not None or config.pin_separation:
-            raise ConfigError("d" if config.d is not None else "pin_separation",
-                              f"scene {self.name!r} takes no d and no pin_separation")
         if config.mobility != "rpy":
             raise ConfigError("mobility", f"scene {self.name!r} has the periodic RPY mobility "
                                           f"only (got {config.mobility!r})")
@@ -147,11 +140,6 @@ class SuspensionScene(Scene):
 
     def validate_fields(self, config) -> None:
         super().validate_fields(config)
-        if config.filaments is not None and (
-                isinstance(config.filaments, bool) or not isinstance(config.filaments, int)
-                or not 1 <= config.filaments <= MAX_FILAMENTS):
-            raise ConfigError("filaments", f"must be an integer in [1, {MAX_FILAMENTS}] "
-                                           f"(got {config.filaments!r})")
         if config.number_density is not None:
             in_range("number_density", config.number_density, *DENSITY_RANGE)
         if config.aspect is not None:
@@ -169,7 +157,7 @@ class SuspensionScene(Scene):
                                      f"--number-density with --filaments)")
         _triple("box", config.box, BOX_RANGE)
         if config.initial is not None:
-            self.validate_initial(config)
+            self.validate_initial(config, box=tuple(float(x) for x in config.box))
         M = self.filament_count(config)
         density = M / float(np.prod(config.box))
         if config.number_density is not None and \
@@ -189,23 +177,6 @@ class SuspensionScene(Scene):
                                          f"over the {TRIES_PER_FILAMENT / PLACEMENT_MARGIN:g} "
                                          f"that placement reaches; give a larger box, a "
                                          f"lower density or fewer filaments")
-
-    def validate_initial(self, config) -> None:
-        path = config.initial
-        if not isinstance(path, str) or not path:
-            raise ConfigError("initial", f"must be the path of an .npy or .h5 file "
-                                         f"(got {path!r})")
-        if config.initial_positions is None:
-            raise ConfigError("initial", f"{path}: its positions were not read (give the "
-                                         f"config to store.initial.with_initial)")
-        check_initial_positions(config.initial_positions, config, path,
-                                box=tuple(float(x) for x in config.box))
-
-    def filament_count(self, config) -> int:
-        if config.filaments is not None:
-            return int(config.filaments)
-        beads = config.initial_positions
-        return int(beads.shape[0]) if beads is not None else 0
 
     def start(self, config, rng_of):
         """The file's beads, or a random placement (``suspension_positions``) from the
