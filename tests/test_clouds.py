@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from filsed_mpi.__main__ import main
+from run_helpers import assert_continuation_is_bitwise
 from filsed_mpi.model.contacts import (closest_interfilament_pair, closest_nonbonded_pair,
                                        closest_pair, closest_pair_cells, steric_force,
                                        steric_force_cells)
@@ -362,13 +363,4 @@ def test_cloud_sweep_axes_and_gather(tmp_path, capsys):
 def test_a_cloud_continued_from_its_state_is_the_uninterrupted_run():
     config = SimulationConfig(scene="cloud", filaments=5, radius=1.0, N=5, B=100.0,
                               t_end=0.05, rtol=1e-3)
-    whole = Simulation(config)
-    whole.run()
-    first = Simulation(config, stop_iteration=3)
-    first.run()
-    second = Simulation(config)
-    second.load_state(first.state())
-    second.run()
-    assert whole.report.outcome == second.report.outcome == "completed"
-    for name, values in whole.series.arrays().items():
-        np.testing.assert_array_equal(second.series.arrays()[name], values)
+    assert_continuation_is_bitwise(config)

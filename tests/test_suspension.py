@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from filsed_mpi.__main__ import main
+from run_helpers import assert_continuation_is_bitwise
 from filsed_mpi.model.contacts import closest_pair, steric_contacts, steric_force, \
     steric_force_periodic
 from filsed_mpi.model.ewald import finufft_available
@@ -21,7 +22,6 @@ from filsed_mpi.simulation.config import ConfigError, SimulationConfig
 from filsed_mpi.simulation.integrators.base import overdamped_velocity
 from filsed_mpi.simulation.observables import horizontal_structure_factor
 from filsed_mpi.simulation.record import isolated_speed
-from filsed_mpi.simulation.solver import Simulation
 from filsed_mpi.simulation.suspension import expected_tries, suspension_positions
 
 needs_finufft = pytest.mark.skipif(not finufft_available(), reason="finufft not installed")
@@ -244,17 +244,7 @@ SMALL = dict(scene="suspension", filaments=3, N=6, box=(1.6, 1.6, 1.6), B=100.0,
 
 @needs_finufft
 def test_a_suspension_continued_from_its_state_is_the_uninterrupted_run():
-    config = SimulationConfig(**SMALL)
-    whole = Simulation(config)
-    whole.run()
-    first = Simulation(config, stop_iteration=3)
-    first.run()
-    second = Simulation(config)
-    second.load_state(first.state())
-    second.run()
-    assert whole.report.outcome == second.report.outcome == "completed"
-    for name, values in whole.series.arrays().items():
-        np.testing.assert_array_equal(second.series.arrays()[name], values)
+    whole = assert_continuation_is_bitwise(SimulationConfig(**SMALL))
     for name in ("v_mean", "v_rms_z", "v_rms_h", "cos2", "S_h", "A", "v", "tilt"):
         assert name in whole.series.arrays()
 
