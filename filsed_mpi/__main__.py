@@ -24,6 +24,7 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 import typing  # noqa: E402
 
@@ -374,16 +375,24 @@ def simulate(args) -> int:
             check_output_file(summary_path_of(args.out), create_parents=False)
         except OutputPathError as error:
             return _error("simulate", f"--out: {error}")
+    timer = None
     if not args.json:
-        from .api import compile_notice
+        from .api import NOTICE_AFTER_S, compile_notice
 
+        # the cache check is a guess from file times: say it only when the start is slow too
         notice = compile_notice(config)
         if notice:
-            print(notice, file=sys.stderr, flush=True)
+            timer = threading.Timer(NOTICE_AFTER_S, lambda: print(
+                f"{notice} (no step yet after {NOTICE_AFTER_S:g} s)", file=sys.stderr,
+                flush=True))
+            timer.daemon = True
+            timer.start()
     start = time.perf_counter()
     try:
         simulation = Simulation(config)
     except ConfigError as error:
+        if timer is not None:
+            timer.cancel()
         return _config_error("simulate", error)
     if not args.json:
         from .api import ProgressLine, start_line
@@ -394,7 +403,13 @@ def simulate(args) -> int:
         progress = ProgressLine(simulation, every=3.0 if sys.stderr.isatty() else 30.0)
         simulation.observers.append(progress)
         simulation.step_observers.append(progress.after_step)
-    report = simulation.run()
+    if timer is not None:
+        simulation.step_observers.append(lambda *args: timer.cancel())
+    try:
+        report = simulation.run()
+    finally:
+        if timer is not None:
+            timer.cancel()
     record = simulation.record()
     if args.out:  # the run file and its sealed summary beside it (readers check the seal)
         from .store.integrity import write_sealed_run
@@ -515,6 +530,9 @@ def bench(args) -> int:
 
         if args.sizes is not None and min(args.sizes) < 16:
             return _error("bench", f"--sizes must be >= 16 beads each, not {min(args.sizes)}")
+        if args.sizes is not None and len({n // 16 for n in args.sizes}) < len(args.sizes):
+            return _error("bench", "--sizes: give different sizes (each is rounded down to "
+                                   "whole 16-bead filaments)")
         if not finufft_available():
             return _error("bench", FINUFFT_MISSING)
         result = periodic_products(args.sizes or DEFAULT_SIZES)

@@ -231,6 +231,7 @@ class ProgressLine:
         self._start = wallclock.perf_counter()
         self._last = self._start
         self._stepped = False
+        self._first = None  # (wall, simulated time) after the first macro step
         self.lines = 0
 
     def __call__(self, time, positions, observables) -> None:
@@ -251,8 +252,14 @@ class ProgressLine:
         simulation = self.simulation
         time, t_end = simulation.time, simulation.config.t_end
         elapsed = now - self._start
-        eta = (f"{elapsed * (t_end - time) / time:.0f} s" if time > 0
-               else "after the first step")
+        # the rate since the first macro step: compilation, placement and the first step's
+        # size search are not what the rest of the run costs
+        if self._first is None and self._stepped:
+            self._first = (now, time)
+        eta = "after a few steps"
+        if self._first is not None and time > self._first[1] and now > self._first[0]:
+            rate = (time - self._first[1]) / (now - self._first[0])
+            eta = f"{(t_end - time) / rate:.0f} s"
         report = simulation.report
         cost = ""
         if report.mobility_products and report.solves:
@@ -309,6 +316,10 @@ CLOUD_KERNELS = ("krylov.filament_parts", "krylov._factorise", "contacts.steric_
                  "mobility.self_mobility_blocks")
 #: What a cold cache costs, seconds (the range measured on the 2 shared cores, above).
 COMPILE_SECONDS = {"cloud": "80-150", "other": "30-60"}
+#: ``simulate`` prints the compile notice only when, besides ``kernels_cached`` guessing a
+#: cold cache (file times, which a checkout or a merge also moves), no step has come after
+#: this many seconds.
+NOTICE_AFTER_S = 5.0
 
 
 def compile_notice(config) -> str:

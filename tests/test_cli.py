@@ -118,7 +118,8 @@ def test_help_shows_every_default_and_the_choices():
     assert result.returncode == 0
     assert "{single,I,II,III,cloud,suspension}" in text and "{none,oseen,rpy}" in text
     assert "(default: 100.0)" in text and "(default: 30)" in text
-    assert "unset: repel for scene cloud, stop for the others (default: None)" in text
+    assert ("unset: repel for scenes cloud and suspension and for scene single with --kT, "
+            "stop for the others (default: None)") in text
 
 
 def test_status_into_a_closed_pipe_ends_quietly(tmp_path):

@@ -57,3 +57,49 @@ def test_a_cold_cache_is_announced_for_a_cloud(tmp_path, monkeypatch):
     assert notice.startswith("compiling the cloud kernels") and " s on 2 cores" in notice
     assert "numba kernels" in compile_notice(SimulationConfig(scene="III", d=0.5).validate())
     assert CLOUD_KERNELS[0] == "krylov.filament_parts"
+
+
+class _Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def perf_counter(self):
+        return self.now
+
+
+def test_the_eta_is_the_rate_since_the_first_step_not_since_the_start(monkeypatch):
+    """60 s of compiling before a first step to t = 0.01 of 1 tau_c, then 0.1 tau_c in 10 s:
+    the ETA is 90 s (the rate after the first step), not the 6500 s the whole elapsed time
+    would project; before a second point it says so."""
+    import types
+
+    from filsed_mpi import api
+
+    clock = _Clock()
+    monkeypatch.setattr(api, "wallclock", clock)
+    report = types.SimpleNamespace(mobility_products=0, solves=0, rejected=0)
+    sim = types.SimpleNamespace(time=0.0, config=types.SimpleNamespace(t_end=1.0),
+                                report=report, integrator=types.SimpleNamespace(iteration=0))
+    stream = io.StringIO()
+    progress = ProgressLine(sim, stream=stream, every=0.0)
+    clock.now, sim.time, sim.integrator.iteration = 60.0, 0.01, 2
+    progress.after_step()
+    clock.now, sim.time = 70.0, 0.11
+    progress.after_step()
+    first, second = stream.getvalue().splitlines()
+    assert first.endswith("ETA after a few steps")
+    assert second.endswith("ETA 89 s")
+
+
+def test_the_compile_notice_comes_only_when_no_step_has_come(monkeypatch, capsys):
+    from filsed_mpi import api
+    from filsed_mpi.__main__ import main
+
+    monkeypatch.setattr(api, "compile_notice", lambda config: "compiling the numba kernels")
+    small = ["simulate", "--scene", "single", "--N", "6", "--t-end", "0.01"]
+    monkeypatch.setattr(api, "NOTICE_AFTER_S", 1e6)  # the steps come first: no notice
+    assert main(small) == 0
+    assert "compiling" not in capsys.readouterr().err
+    monkeypatch.setattr(api, "NOTICE_AFTER_S", 0.0)  # a slow start: the notice
+    assert main(small) == 0
+    assert "compiling the numba kernels (no step yet after 0 s)" in capsys.readouterr().err

@@ -340,3 +340,28 @@ def test_an_initial_file_with_a_box_is_the_start_and_a_minimum_image_overlap_is_
         with_initial(SimulationConfig(scene="suspension", N=6, box=(1.5, 1.5, 1.5),
                                       initial=str(path))).validate()
     assert error.value.field == "initial" and "closer than contact" in error.value.message
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["--filaments", "4", "--number-density", "1", "--aspect", "1", "1", "0"], "--aspect"),
+    (["--filaments", "4", "--number-density", "-1"], "[1e-06, 100]"),
+    (["--filaments", "4", "--box", "2", "2", "2", "--summation", "fmm"], "spectral Ewald"),
+])
+def test_suspension_refusals_are_one_clean_line(argv, fragment, capsys):
+    """No numpy warning before the line (a zero aspect), the documented range for any bad
+    density, fmm refused where the box sums by Ewald (issue 19, a new user's trial)."""
+    assert main(["simulate", "--scene", "suspension", "--N", "8"] + argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0]
+
+
+def test_an_initial_file_refuses_an_orientation(tmp_path):
+    from filsed_mpi.store.initial import with_initial
+
+    _, _, _, r = _start(filaments=2, N=6, box=(2.0, 2.0, 2.0), seed=1)
+    np.save(tmp_path / "s.npy", r.reshape(2, 6, 3))
+    with pytest.raises(ConfigError) as error:
+        with_initial(SimulationConfig(scene="suspension", N=6, box=(2.0, 2.0, 2.0),
+                                      initial=str(tmp_path / "s.npy"),
+                                      orientation="horizontal")).validate()
+    assert error.value.field == "orientation"

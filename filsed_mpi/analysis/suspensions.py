@@ -187,7 +187,7 @@ def speed_figure(summary, path=None):
                     capsize=2, color=colour, label=_label(key, groups))
         ax.axhline(sel[0]["vertical_ratio"], color=colour, ls="--", lw=0.8)
     ax.set_xlabel(r"$n L^3$")
-    ax.set_ylabel(r"$\langle v \rangle / v_1$")
+    ax.set_ylabel(r"$\langle v \rangle / v_{\mathrm{single}}$")
     ax.legend(fontsize="x-small", frameon=False)
     if path:
         plots.save_figure(fig, path)
@@ -209,7 +209,7 @@ def fluctuation_figure(summary, path=None):
             ax.errorbar(x, y / single, yerr=bars / single, fmt=fmt, ms=3, lw=1, capsize=2,
                         color=f"C{k}", mfc=face, label=f"{_label(key, groups)}, {name}")
     ax.set_xlabel(r"$n L^3$")
-    ax.set_ylabel(r"$v_{rms} / v_1$")
+    ax.set_ylabel(r"$v_{rms} / v_{\mathrm{single}}$")
     ax.legend(fontsize="x-small", frameon=False)
     if path:
         plots.save_figure(fig, path)
@@ -349,8 +349,8 @@ def verdicts(summary):
                      f"{_interval(stiff, 'S_h')} at B = {stiff['B']:g}: {word}")
     for s in summary:
         anisotropy = s["v_rms_z"] / s["v_rms_h"] if s["v_rms_h"] else math.nan
-        lines.append(f"velocity fluctuations at {_where(s, several)}: v_rms_z / v_1 = "
-                     f"{_g(s['v_rms_z'] / s['v_single'])}, v_rms_h / v_1 = "
+        lines.append(f"velocity fluctuations at {_where(s, several)}: v_rms_z / v_single = "
+                     f"{_g(s['v_rms_z'] / s['v_single'])}, v_rms_h / v_single = "
                      f"{_g(s['v_rms_h'] / s['v_single'])}, vertical over horizontal "
                      f"{_g(anisotropy)}")
     return [f"{k}. {line}" for k, line in enumerate(lines, 1)]
@@ -367,8 +367,8 @@ def report_section(srows, summary, stems=()):
           f"summary). Time averages over the second half of each run (t >= t_final/2) with "
           f"blocking errors in suspensions.csv; means over seeds with 95% Student-t intervals "
           f"in suspensions_summary.csv (units in the *.units.csv sidecars); speeds in units of "
-          f"v_1, the isolated horizontal filament's in free space (docs/suspensions.md).", "",
-          "| B | N | M | n L^3 | seeds | v_mean/v_1 | v_vert/v_1 | v_rms_z (L/tau_c) | "
+          f"v_single, the isolated horizontal filament's in free space (docs/suspensions.md).", "",
+          "| B | N | M | n L^3 | seeds | v_mean/v_single | v_vertical/v_single | v_rms_z (L/tau_c) | "
           "v_rms_h (L/tau_c) | cos2 | S_h |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         md.append(f"| {s['B']:g} | {s['N']} | {s['filaments']} | {s['number_density']:g} | "

@@ -292,8 +292,8 @@ FIELDS = (
     Field("contact", str | None, None, "1",
           "stop: first contact of beads ends the run as collide; repel: steric repulsion "
           "between non-bonded beads, the run goes on; ignore: phantom beads (ideal chains in "
-          "equilibrium, docs/thermal.md); unset: repel for scene cloud and for scene single "
-          "with --kT, stop for the others",
+          "equilibrium, docs/thermal.md); unset: repel for scenes cloud and suspension and for "
+          "scene single with --kT, stop for the others",
           choices=CONTACT_MODES),
     Field("steric_strength", float, 100.0, "1",
           "stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one bead's weight "
@@ -332,15 +332,16 @@ FIELDS = (
           "3e4 beads, where fmm3dpy imports)", group="numerics", numerics=True,
           choices=SUMMATIONS, identity="auto"),
     Field("filaments", int | None, None, "1",
-          "scene cloud: number M of filaments, in [1, 10000] (unset: from --initial)",
+          "scenes cloud and suspension: number M of filaments, in [1, 10000] (unset: from "
+          "--initial)",
           identity=None, axis=("filaments",), sweep_only=True, label=_given("-M{}")),
     Field("radius", float | None, None, "L",
           "scene cloud: radius R in L of the sphere holding the filament centres, in [1e-3, "
           "1e4] (unset with --initial: the largest centre distance)", identity=None,
           axis=("radius",), sweep_only=True, label=_given("-R{:g}")),
     Field("initial", str | None, None, "1",
-          "scene cloud: start from these bead positions, an .npy or an .h5 (dataset "
-          "/positions) shaped (M, N, 3) in L (docs/clouds.md)", metavar="FILE", identity=None),
+          "scene cloud or suspension (with --box): start from these bead positions, an .npy "
+          "or an .h5 (dataset /positions) shaped (M, N, 3) in L (docs/clouds.md)", metavar="FILE", identity=None),
     Field("repulsion", str | None, None, "1",
           "how the implicit scheme takes that repulsion: explicit (at the extrapolated state; "
           "steps below about gamma0/k once beads touch) or implicit (its stiffness inside the "
@@ -355,8 +356,8 @@ FIELDS = (
           "--filaments and --aspect (unset: from --box)", identity=None,
           axis=("number_density",), label=_given("-n{:g}")),
     Field("aspect", tuple | None, None, "1",
-          "scene suspension with --number-density: the box's edge ratios AX AY AZ, each > 0 "
-          "(unset: a cube)", identity=None, nargs=3, metavar=("AX", "AY", "AZ")),
+          "scene suspension with --number-density: the box's edge ratios AX AY AZ, each in "
+          "[0.001, 1000] (unset: a cube)", identity=None, nargs=3, metavar=("AX", "AY", "AZ")),
     Field("orientation", str | None, None, "1",
           "scene suspension: the filaments' starting directions, isotropic (uniform on the "
           "sphere) or horizontal (perpendicular to gravity, random azimuth); unset: isotropic",

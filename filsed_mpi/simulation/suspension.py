@@ -24,7 +24,7 @@ import numpy as np
 
 from .scenes import (MAX_FILAMENTS, PLACEMENT_MARGIN, ManyFilamentScene, PackingError,
                      expected_tries, register_scene)
-from .validation import ConfigError, in_range, is_number
+from .validation import ConfigError, is_number
 
 #: Box edges in L.
 BOX_RANGE = (0.5, 1e3)
@@ -120,7 +120,10 @@ class SuspensionScene(ManyFilamentScene):
     def defaults(self, config):
         yield from super().defaults(config)
         yield "orientation", "isotropic"
-        if config.box is None and _filled(config.number_density, config.filaments):
+        aspect_ok = config.aspect is None or (isinstance(config.aspect, tuple)
+                                              and _filled(*config.aspect))
+        if config.box is None and aspect_ok and _filled(config.number_density,
+                                                         config.filaments):
             try:
                 yield "box", box_of(config.filaments, config.number_density, config.aspect)
             except (TypeError, ValueError, ZeroDivisionError, FloatingPointError):
@@ -140,8 +143,19 @@ class SuspensionScene(ManyFilamentScene):
 
     def validate_fields(self, config) -> None:
         super().validate_fields(config)
-        if config.number_density is not None:
-            in_range("number_density", config.number_density, *DENSITY_RANGE)
+        if config.number_density is not None and (
+                not is_number(config.number_density)
+                or not DENSITY_RANGE[0] <= config.number_density <= DENSITY_RANGE[1]):
+            raise ConfigError("number_density", f"must be a number in [{DENSITY_RANGE[0]:g}, "
+                                                f"{DENSITY_RANGE[1]:g}] (got "
+                                                f"{config.number_density!r})")
+        if config.initial is not None and config.orientation != "isotropic":
+            raise ConfigError("orientation", "is for the random start: an initial file gives "
+                                             "the directions")
+        if config.summation == "fmm":
+            raise ConfigError("summation", f"scene {self.name!r} sums its products by spectral "
+                                           f"Ewald in the box: not fmm (leave it auto or "
+                                           f"direct)")
         if config.aspect is not None:
             _triple("aspect", config.aspect, (1e-3, 1e3))
             if config.number_density is None:
@@ -164,8 +178,8 @@ class SuspensionScene(ManyFilamentScene):
                 abs(density / config.number_density - 1.0) > DENSITY_RTOL:
             raise ConfigError("number_density", f"the box {_edges(config.box)} holds {M} "
                                                 f"filaments at n L^3 = {density:.6g}, not "
-                                                f"{config.number_density:g}: give --box or "
-                                                f"--number-density, not both")
+                                                f"{config.number_density:g}: give the box or "
+                                                f"the number density, not both")
         if config.initial is None:
             tries = expected_tries((M - 1) / float(np.prod(config.box)), config.N,
                                    config.orientation)

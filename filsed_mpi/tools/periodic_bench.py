@@ -42,6 +42,8 @@ def periodic_products(sizes=DEFAULT_SIZES, tol=1e-4, repeat=3, echo=print) -> di
     rows = []
     for n in sizes:
         M = max(1, int(n) // BENCH_N)
+        if M * BENCH_N != int(n):
+            echo(f"n={n}: {M * BENCH_N} beads ({M} whole filaments of {BENCH_N})")
         box = box_of(M, BENCH_DENSITY)
         r = suspension_positions(M, BENCH_N, 1.0, box, "isotropic", np.random.default_rng(0))
         forces = np.random.default_rng(1).normal(size=r.shape)
