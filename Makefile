@@ -60,8 +60,9 @@ $(PERIODIC_STAMP): $(STAMP)
 	@$(PY) -m pip install -q -e '.[test,periodic]' && touch $(PERIODIC_STAMP) || \
 	  echo "make: the optional finufft did not install; the periodic product tests are skipped"
 
+# two pytest-xdist workers, each test file whole on one worker (its fixtures and order kept)
 test: install $(VIEW_STAMP) $(FAST_STAMP) $(PERIODIC_STAMP)
-	$(PY) -m pytest -q -m "not slurm" --durations=25
+	$(PY) -m pytest -q -m "not slurm" -n 2 --dist loadfile --durations=25
 
 # The Slurm job scripts under a real one-node Slurm set up on this machine (as root, Debian:
 # jobs/slurm-setup.sh installs and starts it), preempted and requeued: a few minutes.
