@@ -89,7 +89,8 @@ def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
 
 def _gathered(directory):
     """``results.csv`` and ``results.h5`` of a directory that ``_run`` filled (its manifest
-    written as ``run`` writes it), the run's wall-clock column blanked (it is no result)."""
+    written as ``run`` writes it), the run's wall-clock and seconds columns blanked (they are
+    no result)."""
     import csv
     import io
 
@@ -100,9 +101,13 @@ def _gathered(directory):
     folder.create(manifest(parse_sweep(SWEEP)), SWEEP)
     table = gather(directory)
     rows = list(csv.reader(io.StringIO(open(folder.table_csv).read())))
-    timing = rows[0].index("wall_time_s")
+    # the wall clock and the seconds counters (mobility products, preconditioner, contacts):
+    # what a run cost, not what it computed
+    timing = [k for k, name in enumerate(rows[0]) if name == "wall_time_s" or "seconds" in name]
+    assert len(timing) >= 4
     for row in rows[1:]:
-        row[timing] = ""
+        for k in timing:
+            row[k] = ""
     return rows, table
 
 
