@@ -53,6 +53,8 @@ def test_lanczos_takes_any_product_free_draining_and_a_periodic_box():
     result = lanczos_sqrt_times(free, r, z)
     assert result.iterations == 1
     np.testing.assert_allclose(result.vector.ravel(), z / np.sqrt(5.0), rtol=1e-14)
+    zero = lanczos_sqrt_times(free, r, np.zeros(60))  # was a TypeError (a field short)
+    assert zero.iterations == 0 and zero.converged and not zero.vector.any()
     box = PeriodicBox(5.0, 0.05, (1.0, 1.0, 1.0), tol=1e-8)
     grid = np.stack(np.meshgrid(*[np.arange(3) / 3.0] * 3, indexing="ij"), -1).reshape(-1, 3)
     r = grid + 0.02 * np.random.default_rng(4).standard_normal(grid.shape)

@@ -63,8 +63,9 @@ def lanczos_sqrt_times(mobility, positions, z, tol=DEFAULT_TOL,
                        max_iterations=MAX_ITERATIONS) -> LanczosResult:
     """``M^(1/2) z`` by Lanczos (module docstring), ``M`` the mobility of ``mobility`` (any
     object with ``product(positions, forces) -> (n, 3)``) at ``positions`` ``(n, 3)``; ``z``
-    of ``3n`` numbers (flat or ``(n, 3)``). Stops at the first ``k >= 2`` with a relative
-    change of the iterate ``<= tol``, at an exact breakdown, or after ``max_iterations``.
+    of ``3n`` numbers (flat or ``(n, 3)``). Stops at the first ``k >= 3`` (the tail estimate
+    needs two changes) whose estimated error is ``<= tol``, at an exact breakdown, or after
+    ``max_iterations``. A zero ``z`` gives zero, no product.
 
     Raises ``ValueError`` for a ``tol`` outside ``(0, 1)``, ``max_iterations < 1`` or a ``z``
     of the wrong size, and ``numpy.linalg.LinAlgError`` when ``M`` is not positive definite
@@ -82,7 +83,7 @@ def lanczos_sqrt_times(mobility, positions, z, tol=DEFAULT_TOL,
     shape = positions.shape
     norm = float(np.linalg.norm(z))
     if norm == 0.0:
-        return LanczosResult(np.zeros(shape), 0, 0.0, True)
+        return LanczosResult(np.zeros(shape), 0, 0.0, 0.0, True)
     limit = min(int(max_iterations), n3)
     V = np.empty((limit, n3))
     T = np.zeros((limit, limit))  # the tridiagonal V^T M V, grown by a row and a column
