@@ -98,6 +98,10 @@ def _density(row, filaments):
     return filaments / float(np.prod(edges)) if edges else math.nan
 
 
+#: The series drawn against time (``orientation_figure``, ``streamer_figure``).
+TIME_SERIES = ("cos2", "S_h")
+
+
 def suspension_rows(rows):
     """One row (``COLUMNS``) per suspension task of gathered ``rows`` (``measure.collect``)
     with a run file."""
@@ -115,7 +119,9 @@ def suspension_rows(rows):
                  box=" ".join(f"{x:.10g}" for x in edges) if edges else None,
                  seed=row.get("seed"),
                  outcome=row.get("outcome"), t_final=float(t[-1]) if len(t) else math.nan,
-                 _path=row["_path"])
+                 _path=row["_path"],
+                 # the series the time figures draw, kept: the run file is read once
+                 _series={k: series[k] for k in ("t",) + TIME_SERIES if k in series})
         for q in QUANTITIES:
             r[q], r[f"{q}_error"], r["samples"] = time_average(t, series[q])
         r["v_single"] = float(extras.get("v_single", math.nan))
@@ -222,7 +228,7 @@ def seed_mean_series(srows, quantity):
     interpolation)."""
     out = {}
     for key, members in _groups(srows).items():
-        series = [read_series(m["_path"]) for m in members]
+        series = [m["_series"] for m in members]
         t = min((s["t"] for s in series), key=len)
         values = [np.interp(t, s["t"], s[quantity]) for s in series]
         out[key] = (t, np.mean(values, axis=0), len(values))
