@@ -4,14 +4,12 @@ This is the only place where the runner (which knows no physics) meets the solve
 files of a task live is ``store.sweepdir.SweepDirectory``'s business; what they hold is
 ``store.runfile`` (summary and run file) and ``store.checkpoint``.
 """
-import json
 import logging
 
 from ..simulation.solver import Simulation
-from ..store.atomic import write_bytes, write_text
 from ..store.checkpoint import load_newest, remove_checkpoints, write_checkpoint
 from ..store.initial import with_initial
-from ..store.integrity import seal, strict_document
+from ..store.integrity import write_sealed_run
 from ..store.runfile import run_file_image, run_summary
 from ..store.sweepdir import SweepDirectory
 
@@ -91,15 +89,8 @@ class SimulationJob:
         image = run_file_image(record)
         summary = dict(run_summary(record), task_id=self.task.task_id,
                        name=self.task.name)
-        summary = seal(strict_document(json.loads(json.dumps(summary, default=_jsonable))),
-                       image)
-        write_text(self.directory.summary_path(self.task.name),
-                   json.dumps(summary, indent=1, allow_nan=False) + "\n")
-        write_bytes(self.directory.result_path(self.task.name), image)
+        # tasks/NAME.json beside tasks/NAME.h5: the one sealing simulate --out also uses
+        write_sealed_run(self.directory.result_path(self.task.name), image, summary)
         remove_checkpoints(self._checkpoint)
 
 
-def _jsonable(value):
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
