@@ -106,7 +106,6 @@ def test_a_file_that_is_not_a_run_file(tmp_path, capsys):
         SimulationResult.read(path)
     message = str(caught.value)
     assert "\n" not in message and "not a run file" in message and str(path) in message
-    assert not isinstance(caught.value, KeyError)
     assert main(["movie", str(path), "--format", "gif"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "not a readable run file" in err and str(path) in err

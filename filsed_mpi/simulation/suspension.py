@@ -222,8 +222,7 @@ def _triple(name, value, bounds) -> None:
     if not isinstance(value, (tuple, list)) or len(value) != 3:
         raise ConfigError(name, f"must be three numbers (got {value!r})")
     for x in value:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) \
-                or not bounds[0] <= x <= bounds[1]:
+        if not is_number(x) or not math.isfinite(x) or not bounds[0] <= x <= bounds[1]:
             raise ConfigError(name, f"each of the three must be a number in [{bounds[0]:g}, "
                                     f"{bounds[1]:g}] (got {tuple(value)!r})")
 

@@ -29,7 +29,7 @@ from ...model.constraints import constraint_jacobian_times, times_constraint_tra
 from ...model.contacts import contact_stiffness_matrix
 from ...model.krylov import krylov_constrained_velocity, krylov_instantaneous_velocity
 from ...model.velocity import constrained_velocity
-from ..counters import COUNTER_UNITS, SolveCounters  # noqa: F401 (COUNTER_UNITS: readers)
+from ..counters import SolveCounters
 from .base import IntegrationFailure, largest_bead_norm, overdamped_velocity
 
 #: ``solver = "auto"`` takes the Krylov path from this many beads on (measured crossover of the
