@@ -170,12 +170,18 @@ def test_periodic_box_verbs():
     M = fluid.matrix(x)
     assert relative(fluid.product(x, F), (M @ F.ravel()).reshape(-1, 3)) < 1e-6
     assert relative(fluid.apply(x)(F), (M @ F.ravel()).reshape(-1, 3)) < 1e-6
+    # the preconditioner's blocks: the diagonal blocks of M to their stated accuracy, and the
+    # same sum (converging to M's blocks as their truncation tightens)
     blocks = fluid.self_blocks(x, 3, 20)
     for f in range(3):
         s = slice(60 * f, 60 * (f + 1))
-        assert np.allclose(blocks[f], M[s, s], rtol=0, atol=1e-12)
+        scale = np.abs(M[s, s]).max()
+        assert np.abs(blocks[f] - M[s, s]).max() < ewald.BLOCK_TOL * scale
+        tight = ewald.periodic_self_blocks(x, 3, 20, box, GAMMA0, a, tol=1e-10)[f]
+        assert np.abs(tight - M[s, s]).max() < 1e-8 * scale
+        assert np.linalg.eigvalsh(blocks[f]).min() > 0
     L = fluid.cholesky(x[:20])
-    assert np.allclose(L @ L.T, blocks[0], rtol=0, atol=1e-12)
+    assert np.allclose(L @ L.T, M[:60, :60], rtol=0, atol=1e-12)
     assert fluid.summed("fmm", 1e-3).tol == 1e-3
     # a shifted copy of the system (whole box lengths) moves the same
     shifted = x + np.array(box) * np.array([1, -2, 3])

@@ -60,6 +60,13 @@ NEIGHBOURS = 150
 MARGIN = 1000.0
 #: Relative accuracy of the dense reference sum (``periodic_matrix``).
 DENSE_TOL = 1e-15
+#: Relative accuracy (of the largest entry) of the preconditioner's self blocks
+#: (``periodic_self_blocks``), far below what a preconditioner needs; their smallest eigenvalue
+#: is 0.1 of the largest entry (they stay SPD).
+BLOCK_TOL = 1e-3
+#: The blocks' truncation at ``BLOCK_TOL / BLOCK_MARGIN`` (the tails' polynomial prefactors:
+#: measured, the plain ``exp(-s^2) = tol`` left errors of 5-11 tol).
+BLOCK_MARGIN = 30.0
 #: Cells of the near field's list per cut-off length (each target scans ``(2 SUBCELLS + 1)^3``
 #: cells, ``(2 + 1/SUBCELLS)^3 rc^3``: 27, 15.6, 12.7 for 1, 2, 3; at 30 000 beads the near
 #: field took 1.09, 0.57, 0.42 s).
@@ -262,12 +269,40 @@ def periodic_matrix(positions, box, gamma0, a, xi=None) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
-def periodic_self_blocks(positions, n_fil, N, box, gamma0, a, xi=None) -> np.ndarray:
-    """Each filament's diagonal block ``(n_fil, 3N, 3N)`` of ``periodic_matrix`` (its beads
-    alone in the periodic box: their periodic images included)."""
-    positions = np.ascontiguousarray(positions, dtype=float)
-    return np.stack([periodic_matrix(positions[f * N:(f + 1) * N], box, gamma0, a, xi)
-                     for f in range(n_fil)])
+def periodic_self_blocks(positions, n_fil, N, box, gamma0, a, tol=BLOCK_TOL) -> np.ndarray:
+    """Each filament's diagonal block ``(n_fil, 3N, 3N)`` of the periodic matrix (its beads
+    alone in the periodic box: their periodic images included), to relative accuracy about
+    ``tol`` (``BLOCK_TOL``: they precondition, they do not define the product).
+
+    The same plain Beenakker sum as ``periodic_matrix``, with ``xi`` set so that the real-space
+    cut-off is the shortest edge (92 wave vectors at ``BLOCK_TOL``, whatever the box: measured
+    the cheapest balance, 16 blocks of 16 beads in 5.5 ms against 110 ms at ``DENSE_TOL``), the
+    phases of all beads computed at once and each block one matrix product per component."""
+    box = _box(box)
+    wrapped = np.ascontiguousarray(np.mod(np.asarray(positions, dtype=float), box))
+    s = np.sqrt(-np.log(tol / BLOCK_MARGIN))
+    rc = box.min()
+    xi = s / rc
+    out = np.zeros((n_fil, 3 * N, 3 * N))
+    images = np.ceil(rc / box).astype(np.int64) + 1
+    for f in range(n_fil):
+        _dense_real(wrapped[f * N:(f + 1) * N], box, float(gamma0), float(a), xi, rc, images,
+                    out[f])
+    k = wave_vectors(box, 2 * s * xi)
+    k2 = np.einsum("kd,kd->k", k, k)
+    w = wave_weights(k2, box, gamma0, a, xi)
+    phase = (wrapped @ k.T).reshape(n_fil, N, -1)     # (n_fil, N, K)
+    C, S = np.cos(phase), np.sin(phase)
+    CT, ST = C.transpose(0, 2, 1), S.transpose(0, 2, 1)
+    khat = k / np.sqrt(k2)[:, None]
+    for p in range(3):
+        for q in range(p, 3):
+            wp = w * ((p == q) - khat[:, p] * khat[:, q])
+            block = (C * wp) @ CT + (S * wp) @ ST
+            out[:, p::3, q::3] += block
+            if q != p:
+                out[:, q::3, p::3] += block
+    return 0.5 * (out + out.transpose(0, 2, 1))
 
 
 def minimum_image(d, box) -> np.ndarray:
