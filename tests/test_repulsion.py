@@ -18,7 +18,8 @@ import pytest
 
 from filsed_mpi.model.contacts import (closest_pair, contact_filament_blocks,
                                        contact_stiffness_matrix, contact_stiffness_times,
-                                       steric_contacts, steric_force)
+                                       steric_contacts, steric_energy, steric_force,
+                                       steric_magnitude, steric_slope)
 from filsed_mpi.model.krylov import krylov_constrained_velocity
 from filsed_mpi.simulation.config import DEFAULT_CLOUD_RTOL, ConfigError, SimulationConfig
 from filsed_mpi.simulation.integrators import ImplicitIntegrator, build_integrator
@@ -57,16 +58,24 @@ def _system(M, strength=100.0, mobility="rpy", no_field=False):
     return dataclasses.replace(system, steric_stiffness=k, _cache={})
 
 
-def test_contact_stiffness_is_the_radial_hessian():
+@pytest.mark.parametrize("ramp", [0.0, 0.002, 0.5])  # in a: hard onset, shallow, deep ramp
+def test_contact_stiffness_is_the_radial_hessian(ramp):
     system = _system(4)
     r = stacked(system)
-    first, second, normals = steric_contacts(r, 4, N, system.a)
+    k, ramp = system.steric_stiffness, ramp * system.a
+    first, second, normals, ks = steric_contacts(r, 4, N, system.a, None, k, ramp)
     assert first.size > 10
-    k = system.steric_stiffness
-    C = contact_stiffness_matrix(first, second, normals, k, r.shape[0])
+    overlap = 2 * system.a - np.linalg.norm(r[first] - r[second], axis=1)
+    assert np.allclose(ks, k * np.minimum(overlap / ramp, 1.0) if ramp else k, rtol=1e-12)
+    # the pairs overlap by about 0.0075 a: beyond the shallow ramp, inside the deep one
+    if ramp == 0.002 * system.a:
+        assert (overlap > ramp).all()
+    if ramp == 0.5 * system.a:
+        assert (overlap < ramp).all() and (ks < k).all()
+    C = contact_stiffness_matrix(first, second, normals, ks, r.shape[0])
     rng = np.random.default_rng(1)
     u = rng.standard_normal(r.size)
-    assert np.allclose(C @ u, contact_stiffness_times(first, second, normals, k, u),
+    assert np.allclose(C @ u, contact_stiffness_times(first, second, normals, ks, u),
                        rtol=1e-13, atol=1e-9)
     assert np.allclose(C, C.T) and np.linalg.eigvalsh(C).min() > -1e-9 * k
     # the force's derivative along the line of centres of each pair is -C there
@@ -75,15 +84,39 @@ def test_contact_stiffness_is_the_radial_hessian():
         i, j, n = first[p], second[p], normals[p]
         shifted = r.copy()
         shifted[i] += eps * n
-        df = (steric_force(shifted, 4, N, system.a, k, np.zeros_like(r))
-              - steric_force(r, 4, N, system.a, k, np.zeros_like(r))).reshape(-1) / eps
+        df = (steric_force(shifted, 4, N, system.a, k, np.zeros_like(r), ramp)
+              - steric_force(r, 4, N, system.a, k, np.zeros_like(r), ramp)).reshape(-1) / eps
         column = C[:, 3 * i:3 * i + 3] @ n
         assert np.allclose(df, -column, rtol=1e-5, atol=1e-5 * k)
-    # the preconditioner's blocks: a pair of two filaments gives each bead k n n^T
-    filaments, blocks = contact_filament_blocks(first, second, normals, k, 4, N)
+    # the force is minus the gradient of the energy (central differences)
+    for p in range(0, first.size, 7):
+        i = first[p]
+        for c in range(3):
+            plus, minus = r.copy(), r.copy()
+            plus[i, c] += eps
+            minus[i, c] -= eps
+            dU = (steric_energy(plus, 4, N, system.a, k, ramp)
+                  - steric_energy(minus, 4, N, system.a, k, ramp)) / (2 * eps)
+            force = steric_force(r, 4, N, system.a, k, np.zeros_like(r), ramp)[i, c]
+            assert dU == pytest.approx(-force, rel=1e-5, abs=1e-6 * k * system.a)
+    # the preconditioner's blocks: a pair of two filaments gives each bead k_p n n^T
+    filaments, blocks = contact_filament_blocks(first, second, normals, ks, 4, N)
     assert list(filaments) == [f for f in range(4) if f in set(first // N) | set(second // N)]
     diagonal = sum(np.trace(block) for block in blocks)
     assert diagonal == pytest.approx(np.trace(C), rel=1e-12)
+
+
+def test_onset_ramp_is_c1_and_reduces_to_the_hard_onset():
+    k, ramp = 3.0, 0.2
+    # C^1: force and stiffness continuous at contact (0) and at the ramp's end
+    assert steric_magnitude(1e-12, k, ramp) == pytest.approx(0.0, abs=1e-20)
+    assert steric_slope(1e-12, k, ramp) == pytest.approx(0.0, abs=1e-10)
+    below, above = ramp * (1 - 1e-12), ramp * (1 + 1e-12)
+    assert steric_magnitude(below, k, ramp) == pytest.approx(steric_magnitude(above, k, ramp))
+    assert steric_slope(below, k, ramp) == pytest.approx(steric_slope(above, k, ramp))
+    # the hard onset is today's spring, bit for bit
+    for x in (1e-9, 0.013, 0.7):
+        assert steric_magnitude(x, k, 0.0) == k * x and steric_slope(x, k, 0.0) == k
 
 
 @pytest.mark.parametrize("order", [1, 2])

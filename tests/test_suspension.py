@@ -66,7 +66,8 @@ def test_periodic_contacts_are_the_brute_force_minimum_image(box):
     a = 0.5 / (N - 1)
     expected = brute_pairs(r, n_fil, N, 2 * a, box)
     assert expected, "the configuration must hold contacts"
-    first, second, normals = steric_contacts(r, n_fil, N, a, box)
+    first, second, normals, stiffnesses = steric_contacts(r, n_fil, N, a, box, 7.0)
+    assert np.all(stiffnesses == 7.0)  # a hard onset: every pair at k
     found = {(int(i), int(j)): n for i, j, n in zip(first, second, normals)}
     assert set(found) == set(expected)
     for pair, (dist, d) in expected.items():

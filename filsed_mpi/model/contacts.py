@@ -53,9 +53,31 @@ def closest_interfilament_distance(positions, N):
     return np.sqrt(best)
 
 
+@njit(cache=True, inline="always")
+def steric_magnitude(x, stiffness, ramp):
+    """The repulsion's force ``F(x)`` at an overlap ``x = 2a - r > 0``: ``k x`` with a hard
+    onset (``ramp = 0``); with an onset ramp of depth ``ramp`` (length), ``k x^2 / (2 ramp)``
+    below it and ``k (x - ramp/2)`` beyond: the stiffness ``F'`` grows from 0 at contact to
+    ``k`` at ``x = ramp``, so the force is C^1 in the distance (``steric_slope``)."""
+    if x < ramp:
+        return stiffness * x * x / (2.0 * ramp)
+    return stiffness * (x - 0.5 * ramp)
+
+
+@njit(cache=True, inline="always")
+def steric_slope(x, stiffness, ramp):
+    """``F'(x)``, the radial stiffness of a pair at overlap ``x`` (``steric_magnitude``)."""
+    if x < ramp:
+        return stiffness * x / ramp
+    return stiffness
+
+
 @njit(cache=True)
-def steric_energy(positions, n_fil, N, a, stiffness):
-    """Soft-core repulsion between non-bonded beads: ``U(r) = (k/2) (2a - r)^2`` for ``r < 2a``.
+def steric_energy(positions, n_fil, N, a, stiffness, ramp=0.0):
+    """Soft-core repulsion between non-bonded beads, ``U(x)`` of the overlap ``x = 2a - r``:
+    ``(k/2) x^2`` for ``r < 2a`` with a hard onset (``ramp = 0``); with an onset ramp of depth
+    ``ramp``, ``k x^3 / (6 ramp)`` below it and ``k (x^2/2 - ramp x/2 + ramp^2/6)`` beyond
+    (``steric_magnitude`` is ``U'``).
 
     Zero, with zero force, from contact on (so nothing changes while beads stay apart); the
     force grows linearly with the overlap. Harmonic rather than Lennard-Jones because its
@@ -75,12 +97,18 @@ def steric_energy(positions, n_fil, N, a, stiffness):
             dz = positions[i, 2] - positions[j, 2]
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
             if r < contact:
-                energy += 0.5 * stiffness * (contact - r) ** 2
+                x = contact - r
+                if x < ramp:
+                    energy += stiffness * x ** 3 / (6.0 * ramp)
+                elif ramp > 0.0:
+                    energy += stiffness * (0.5 * x * x - 0.5 * ramp * x + ramp * ramp / 6.0)
+                else:
+                    energy += 0.5 * stiffness * x ** 2
     return energy
 
 
 @njit(cache=True)
-def steric_force(positions, n_fil, N, a, stiffness, out):
+def steric_force(positions, n_fil, N, a, stiffness, out, ramp=0.0):
     """Add ``-grad steric_energy`` to ``out`` ``(n, 3)``; returns ``out``."""
     n = n_fil * N
     contact = 2.0 * a
@@ -94,7 +122,7 @@ def steric_force(positions, n_fil, N, a, stiffness, out):
             dz = positions[i, 2] - positions[j, 2]
             r = np.sqrt(dx * dx + dy * dy + dz * dz)
             if r < contact:
-                scale = stiffness * (contact - r) / r
+                scale = steric_magnitude(contact - r, stiffness, ramp) / r
                 out[i, 0] += scale * dx
                 out[i, 1] += scale * dy
                 out[i, 2] += scale * dz
@@ -223,7 +251,7 @@ def closest_pair_cells(positions, n_fil, N, cutoff, interfilament_only):
 
 
 @njit(cache=True)
-def steric_force_cells(positions, n_fil, N, a, stiffness, out):
+def steric_force_cells(positions, n_fil, N, a, stiffness, out, ramp=0.0):
     """``steric_force`` by a cell list (the same pairs, summed in another order)."""
     first, second, distance = _neighbour_pairs(positions, n_fil, N, 2.0 * a, False)
     contact = 2.0 * a
@@ -234,7 +262,7 @@ def steric_force_cells(positions, n_fil, N, a, stiffness, out):
         dx = positions[i, 0] - positions[j, 0]
         dy = positions[i, 1] - positions[j, 1]
         dz = positions[i, 2] - positions[j, 2]
-        scale = stiffness * (contact - r) / r
+        scale = steric_magnitude(contact - r, stiffness, ramp) / r
         out[i, 0] += scale * dx
         out[i, 1] += scale * dy
         out[i, 2] += scale * dz
@@ -368,13 +396,13 @@ def _periodic_pairs(positions, n_fil, N, cutoff, interfilament_only, skip_bonded
 
 
 @njit(cache=True)
-def steric_force_periodic(positions, n_fil, N, a, stiffness, box, out):
+def steric_force_periodic(positions, n_fil, N, a, stiffness, box, out, ramp=0.0):
     """``steric_force`` under the minimum image in ``box``."""
     first, second, distance, delta = _periodic_pairs(positions, n_fil, N, 2.0 * a, False,
                                                      True, box)
     contact = 2.0 * a
     for k in range(first.shape[0]):
-        scale = stiffness * (contact - distance[k]) / distance[k]
+        scale = steric_magnitude(contact - distance[k], stiffness, ramp) / distance[k]
         for c in range(3):
             out[first[k], c] += scale * delta[k, c]
             out[second[k], c] -= scale * delta[k, c]
@@ -406,49 +434,63 @@ def closest_pair(positions, n_fil, N, cutoff, interfilament_only=False, box=None
     return closest_pair_cells(positions, n_fil, N, float(cutoff), bool(interfilament_only))
 
 
-def add_steric_force(positions, n_fil, N, a, stiffness, out, box=None):
+def add_steric_force(positions, n_fil, N, a, stiffness, out, box=None, ramp=0.0):
     """``steric_force`` (all pairs, today's summation order) up to ``CELL_LIST_MIN_BEADS``
-    beads, ``steric_force_cells`` beyond; ``steric_force_periodic`` in a periodic ``box``."""
+    beads, ``steric_force_cells`` beyond; ``steric_force_periodic`` in a periodic ``box``.
+    ``ramp``: the onset ramp's depth (``steric_magnitude``; 0, a hard onset)."""
+    ramp = float(ramp)
     if box is not None:
-        return steric_force_periodic(positions, n_fil, N, a, stiffness, _box_array(box), out)
+        return steric_force_periodic(positions, n_fil, N, a, stiffness, _box_array(box), out,
+                                     ramp)
     if n_fil * N <= CELL_LIST_MIN_BEADS:
-        return steric_force(positions, n_fil, N, a, stiffness, out)
-    return steric_force_cells(positions, n_fil, N, a, stiffness, out)
+        return steric_force(positions, n_fil, N, a, stiffness, out, ramp)
+    return steric_force_cells(positions, n_fil, N, a, stiffness, out, ramp)
 
 
 # --------------------------------------------------------------------------------------------
 # The repulsion inside an implicit step: its radial stiffness between beads in contact
 
-def steric_contacts(positions, n_fil, N, a, box=None):
-    """``(first, second, normals)`` of ``steric_contacts_free``, or in a periodic ``box`` the
-    pairs in contact under the minimum image and the normals of their minimum images."""
+def steric_contacts(positions, n_fil, N, a, box=None, stiffness=1.0, ramp=0.0):
+    """``(first, second, normals, stiffnesses)``: the non-bonded pairs in contact (``r < 2a``;
+    in a periodic ``box`` under the minimum image), the unit normals ``(r_i - r_j) / r`` of
+    those (minimum) images ``(m, 3)`` and each pair's radial stiffness ``F'`` ``(m,)``
+    (``steric_slope``: ``stiffness`` itself with a hard onset), where ``steric_force`` acts."""
     if box is None:
-        return steric_contacts_free(positions, n_fil, N, a)
-    first, second, distance, delta = _periodic_pairs(positions, n_fil, N, 2.0 * a, False, True,
-                                                     _box_array(box))
-    return first, second, delta / distance[:, None]
+        first, second, distance = _neighbour_pairs(positions, n_fil, N, 2.0 * a, False)
+        normals = _normals(positions, first, second, distance)
+    else:
+        first, second, distance, delta = _periodic_pairs(positions, n_fil, N, 2.0 * a, False,
+                                                         True, _box_array(box))
+        normals = delta / distance[:, None]
+    return first, second, normals, _slopes(distance, 2.0 * a, float(stiffness), float(ramp))
 
 
 @njit(cache=True)
-def steric_contacts_free(positions, n_fil, N, a):
-    """``(first, second, normals)``: the non-bonded pairs in contact (``r < 2a``, cell list)
-    and their unit normals ``(r_i - r_j) / r`` ``(m, 3)``, where ``steric_force`` acts."""
-    first, second, distance = _neighbour_pairs(positions, n_fil, N, 2.0 * a, False)
+def _normals(positions, first, second, distance):
     normals = np.empty((first.shape[0], 3))
     for k in range(first.shape[0]):
         for c in range(3):
             normals[k, c] = (positions[first[k], c] - positions[second[k], c]) / distance[k]
-    return first, second, normals
+    return normals
+
+
+@njit(cache=True)
+def _slopes(distance, contact, stiffness, ramp):
+    out = np.empty(distance.shape[0])
+    for k in range(distance.shape[0]):
+        out[k] = steric_slope(contact - distance[k], stiffness, ramp)
+    return out
 
 
 @njit(cache=True)
 def contact_stiffness_times(first, second, normals, stiffness, u):
-    """``C u`` for ``u`` flattened ``(3n,)``: ``C = k sum_pairs (n n^T) (e_i - e_j)(e_i - e_j)^T``,
-    the radial part of the Hessian of ``steric_energy`` at the pairs in contact.
+    """``C u`` for ``u`` flattened ``(3n,)``: ``C = sum_pairs k_p (n n^T) (e_i - e_j)(e_i - e_j)^T``,
+    the radial part of the Hessian of ``steric_energy`` at the pairs in contact; ``stiffness``
+    holds each pair's ``k_p`` ``(m,)`` (``steric_contacts``).
 
-    The full Hessian adds ``-k (2a - r) / r (I - n n^T)`` per pair, a softening across the
-    normal that is not stiff; ``C`` is positive semi-definite and carries all the stiffness
-    (``k`` along the line of centres), which is what an implicit step must take implicitly.
+    The full Hessian adds ``-F(x) / r (I - n n^T)`` per pair, a softening across the normal
+    that is not stiff; ``C`` is positive semi-definite and carries all the stiffness (``k_p``
+    along the line of centres), which is what an implicit step must take implicitly.
     """
     out = np.zeros(u.shape[0])
     for p in range(first.shape[0]):
@@ -457,7 +499,7 @@ def contact_stiffness_times(first, second, normals, stiffness, u):
         s = 0.0
         for c in range(3):
             s += normals[p, c] * (u[i + c] - u[j + c])
-        s *= stiffness
+        s *= stiffness[p]
         for c in range(3):
             out[i + c] += s * normals[p, c]
             out[j + c] -= s * normals[p, c]
@@ -484,7 +526,7 @@ def contact_stiffness_entries(first, second, normals, stiffness):
                 for d in range(3):
                     rows[k] = i + c
                     cols[k] = j + d
-                    values[k] = sign * stiffness * normals[p, c] * normals[p, d]
+                    values[k] = sign * stiffness[p] * normals[p, c] * normals[p, d]
                     k += 1
     return rows, cols, values
 
@@ -503,7 +545,7 @@ def contact_stiffness_matrix(first, second, normals, stiffness, n):
 def contact_filament_blocks(first, second, normals, stiffness, n_fil, N):
     """``C`` seen by each filament alone, for the Krylov preconditioner: ``(filaments, blocks)``,
     the filaments touching anything and their ``(3N, 3N)`` blocks. A pair on one filament enters
-    whole; a pair of two filaments gives each bead ``k n n^T`` (its partner held fixed)."""
+    whole; a pair of two filaments gives each bead ``k_p n n^T`` (its partner held fixed)."""
     touched = np.zeros(n_fil, dtype=np.int64)
     for p in range(first.shape[0]):
         touched[first[p] // N] = 1
@@ -520,7 +562,7 @@ def contact_filament_blocks(first, second, normals, stiffness, n_fil, N):
         j = 3 * (second[p] - fj * N)
         for c in range(3):
             for d in range(3):
-                value = stiffness * normals[p, c] * normals[p, d]
+                value = stiffness[p] * normals[p, c] * normals[p, d]
                 blocks[slot[fi], i + c, i + d] += value
                 blocks[slot[fj], j + c, j + d] += value
                 if fi == fj:

@@ -22,6 +22,8 @@ from .fields import (CONTACT_MODES, INTEGRATOR_NAMES, MAX_BEADS_PER_FILAMENT,  #
                      SUMMATIONS, TRAJECTORY_MODES, config_fields)
 from .validation import ConfigError, choice, in_range, is_number, positive
 
+#: Deepest onset ramp of the repulsion, in a (``steric_ramp``): one radius of overlap.
+MAX_STERIC_RAMP = 1.0
 #: Largest initial perturbation, in L: beyond it the start is no longer a perturbed straight
 #: filament (and pairs at d = 0.2 start in contact).
 MAX_PERTURBATION = 0.1
@@ -83,7 +85,14 @@ def _scene_fields() -> tuple:
 
 
 def _validate_repulsion(self) -> None:
-    """The implicit repulsion's needs (a config ``self``)."""
+    """The onset ramp and the implicit repulsion's needs (a config ``self``)."""
+    if isinstance(self.steric_ramp, bool) or not is_number(self.steric_ramp) \
+            or not 0.0 <= self.steric_ramp <= MAX_STERIC_RAMP:
+        raise ConfigError("steric_ramp", f"must be a number in [0, {MAX_STERIC_RAMP:g}] a "
+                                         f"(got {self.steric_ramp!r})")
+    if self.steric_ramp > 0.0 and self.contact != "repel":
+        raise ConfigError("steric_ramp", f"shapes the repulsion of contact 'repel' (got contact "
+                                         f"{self.contact!r})")
     if self.repulsion != "implicit":
         return
     if self.contact != "repel":
@@ -339,7 +348,9 @@ class SimulationConfig(config_fields()):
             stiffness = self.steric_strength * system.total_force / self.N / system.a
             if self.thermal:  # thermal kicks must not push beads through: k >= c kT / a^2
                 stiffness = max(stiffness, THERMAL_STERIC * system.thermal_energy / system.a**2)
-            system = dataclasses.replace(system, steric_stiffness=float(stiffness), _cache={})
+            system = dataclasses.replace(system, steric_stiffness=float(stiffness),
+                                         steric_ramp=float(self.steric_ramp) * system.a,
+                                         _cache={})
         return system, scene, positions
 
     @property

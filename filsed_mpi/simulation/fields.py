@@ -76,6 +76,10 @@ steric_strength : float
     Stiffness ``k`` of that repulsion in units of ``(F_e / N) / a``: one bead's share of
     the external force pushes two beads into each other by ``a / steric_strength``
     (default 100: 1% of a radius).
+steric_ramp : float
+    Depth of the repulsion's onset ramp in units of ``a`` (``model.contacts.steric_magnitude``):
+    the stiffness grows linearly from 0 at contact to ``k`` at this overlap, so the force is
+    C^1 in the distance (0, the default: the hard onset, force ``k x`` from contact).
 repulsion : {"explicit", "implicit"} or None
     How the implicit scheme treats that repulsion: ``explicit`` evaluates it at the
     extrapolated state (stable only for steps below about ``gamma0 / k``, which crowds of
@@ -298,6 +302,10 @@ FIELDS = (
     Field("steric_strength", float, 100.0, "1",
           "stiffness of the repulsion in units of (F_e/N)/a, > 0 (100: one bead's weight "
           "overlaps two beads by 1%% of a radius)", range=(1e-3, 1e6)),
+    Field("steric_ramp", float, 0.0, "a",
+          "depth of the repulsion's onset ramp in units of a, in [0, 1]: its stiffness grows "
+          "from 0 at contact to the full --steric-strength at this overlap (a C^1 force, "
+          "docs/model.md); 0: a hard onset", identity=0.0),
     Field("error_estimate", bool, True, "1", group=None, numerics=True),
     Field("trajectory", str, "every", "1",
           "bead positions kept in the run file's H5MD trajectory: at every sample, the final "
@@ -369,7 +377,7 @@ FIELD = {f.name: f for f in FIELDS}
 #: the listed ones of its group, in ``FIELDS`` order).
 CLI_ORDER = ("scene", "B", "d", "N", "mobility", "t_end", "L", "gamma0", "force", "tilt",
              "pin_separation", "contact", "filaments", "radius", "box", "number_density", "aspect",
-             "orientation", "initial", "steric_strength",
+             "orientation", "initial", "steric_strength", "steric_ramp",
              "repulsion", "perturbation", "seed", "kT", "no_field", "integrator", "order",
              "solver", "summation", "dt", "rtol", "output_interval", "bead_mass", "trajectory")
 #: The options that say which system runs, shared by ``simulate`` and ``convergence``.

@@ -48,6 +48,10 @@ class FilamentSystem:
     steric_stiffness : float
         Stiffness of the steric repulsion between non-bonded beads (``model.contacts``), force
         per length; 0 switches it off (the default: the paper's model has no excluded volume).
+    steric_ramp : float
+        Depth of the repulsion's onset ramp, in length units: its stiffness grows from 0 at
+        contact to ``steric_stiffness`` at this overlap (``model.contacts.steric_magnitude``,
+        a C^1 force); 0 (default) is a hard onset.
     kT : float
         Thermal energy in units of ``F_e L`` (0: deterministic); ``thermal_energy`` is it in
         simulation units.
@@ -70,6 +74,7 @@ class FilamentSystem:
     separation_target: tuple = (0.0, 0.0, 0.0)
     bead_mass: float | None = None
     steric_stiffness: float = 0.0
+    steric_ramp: float = 0.0
     kT: float = 0.0
     no_field: bool = False
     box: tuple | None = None
@@ -177,7 +182,7 @@ class FilamentSystem:
             return self.external_forces
         forces = self.external_forces.copy()
         add_steric_force(positions, self.n_fil, self.N, self.a, self.steric_stiffness, forces,
-                         self.box)
+                         self.box, self.steric_ramp)
         return forces
 
     def closest_pair(self, positions, cutoff: float, interfilament_only: bool = False):
@@ -186,7 +191,8 @@ class FilamentSystem:
 
     def steric_contacts(self, positions):
         """``model.contacts.steric_contacts`` of these beads (the minimum image in a box)."""
-        return steric_contacts(positions, self.n_fil, self.N, self.a, self.box)
+        return steric_contacts(positions, self.n_fil, self.N, self.a, self.box,
+                               self.steric_stiffness, self.steric_ramp)
 
     @property
     def thermal_energy(self) -> float:

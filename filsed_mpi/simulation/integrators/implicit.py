@@ -119,11 +119,11 @@ class ImplicitIntegrator(Integrator):
         m = self.system
         if not self.implicit_repulsion or h == 0.0:
             return None, external
-        first, second, normals = m.steric_contacts(r_star)
+        first, second, normals, stiffnesses = m.steric_contacts(r_star)
         if first.shape[0] == 0:
             return None, external
-        contacts = (first, second, normals, m.steric_stiffness)
-        shift = contact_stiffness_times(first, second, normals, m.steric_stiffness,
+        contacts = (first, second, normals, stiffnesses)
+        shift = contact_stiffness_times(first, second, normals, stiffnesses,
                                         (psi - r_star).reshape(-1))
         return contacts, external - shift.reshape(-1, 3)
 
