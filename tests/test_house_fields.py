@@ -41,7 +41,7 @@ OLD_SWEEP_OWNED = {"scene", "B", "d", "pin_separation", "t_end", "seed", "filame
 #: were (issue 19: scene ``suspension``), and the axes they add.
 ADDED_IDENTITY_OPTIONAL = {"box": None, "number_density": None, "aspect": None,
                            "orientation": None, "steric_ramp": 0.0}
-ADDED_SWEEP_AXES = {"number_density"}
+ADDED_SWEEP_AXES = {"number_density", "steric_ramp"}
 
 
 def _source(relative):

@@ -148,3 +148,29 @@ def test_cost_grows_with_beads_and_steps():
         estimated_cost(small)
     assert estimated_cost(SimulationConfig(scene="single", N=10, t_end=2.0)) == \
         2 * estimated_cost(small)
+
+
+def test_a_registry_axis_outside_the_fixed_ones_spans_the_product():
+    # steric_ramp is an axis of the registry that no scene owns: it multiplies the tasks, and
+    # its identity value (0, the hard onset) leaves the other tasks' identities as they were
+    suspension = """
+[sweep]
+scenes = ["suspension"]
+B = [1]
+number_density = [0.5, 2.0]
+filaments = 4
+seeds = [0, 1]
+t_end = 0.5
+[run]
+N = 8
+"""
+    plain = parse_sweep(suspension)
+    ramped = parse_sweep(suspension.replace("seeds =", "steric_ramp = [0.0, 0.5]\nseeds ="))
+    assert len(ramped.tasks) == 2 * len(plain.tasks) == 8
+    assert set(plain.task_ids()) < set(ramped.task_ids())
+    assert sorted({t.config.steric_ramp for t in ramped.tasks}) == [0.0, 0.5]
+    assert all(("-r0.5" in t.label) == (t.config.steric_ramp == 0.5)
+               for t in ramped.tasks)
+    with pytest.raises(SweepError, match="steric_ramp"):
+        parse_sweep(suspension.replace("seeds =", "steric_ramp = [0.5]\nseeds =")
+                    + "steric_ramp = 0.5\n")

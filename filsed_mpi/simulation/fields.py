@@ -305,7 +305,8 @@ FIELDS = (
     Field("steric_ramp", float, 0.0, "a",
           "depth of the repulsion's onset ramp in units of a, in [0, 1]: its stiffness grows "
           "from 0 at contact to the full --steric-strength at this overlap (a C^1 force, "
-          "docs/model.md); 0: a hard onset", identity=0.0),
+          "docs/model.md); 0: a hard onset", identity=0.0, axis=("steric_ramp",),
+          label=_when("-r{:g}")),
     Field("error_estimate", bool, True, "1", group=None, numerics=True),
     Field("trajectory", str, "every", "1",
           "bead positions kept in the run file's H5MD trajectory: at every sample, the final "

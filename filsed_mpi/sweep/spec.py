@@ -402,6 +402,13 @@ def _scene_axes(source, scene, sweep, run_fields, override):
         elif key in local:
             values = list(dict.fromkeys(_values(source, origin[key], local[key])))
         axes[name] = values
+    for key, name in AXIS_FIELDS.items():  # every other axis of the registry (steric_ramp)
+        if name in axes or name == "scene" or _owner(name) is not None or key not in local:
+            continue
+        if name in local_run:
+            raise SweepError(source, origin[key], f"give {key} in [sweep] (an axis) or in "
+                                                  f"[run] (one value), not both")
+        axes[name] = list(dict.fromkeys(_values(source, origin[key], local[key])))
     return SceneAxes(scene, origin, local_run, t_end, axes)
 
 
