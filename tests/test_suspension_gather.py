@@ -150,3 +150,68 @@ def test_summary_of_one_seed_has_no_interval_and_says_so():
     assert s["seeds"] == 1 and s["v_mean"] == 0.7 and math.isnan(s["v_mean_ci95_lo"])
     assert s["note"] == "one seed: no interval"
     assert "no interval against" in suspensions.verdicts([s])[0]
+
+
+def test_a_tree_of_suspensions_only_reports_what_it_holds(gathered, capsys):
+    """Issue 19 trial: a sweep of suspension runs only gets no empty paper sections; its
+    first section is ``## Suspensions``, and gather's last line names its tables."""
+    report = (gathered / "report.md").read_text()
+    headers = [line for line in report.splitlines() if line.startswith("## ")]
+    assert headers[0] == "## Suspensions"
+    for paper in ("## Exponents", "## Threshold", "## The paper's claims", "## The appendix"):
+        assert not any(h.startswith(paper) for h in headers), paper
+    assert not report.startswith("# The paper, reproduced")
+    assert "8 suspension" in report.splitlines()[2]
+    capsys.readouterr()
+    assert main(["gather", str(gathered)]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert "suspensions_summary.csv" in last and "exponents.csv" not in last
+
+
+def _summary_of(values_by_quantity, seeds):
+    """One summary row over ``seeds`` synthetic seeds (quantity -> its values)."""
+    base = dict(B=1.0, N=6, filaments=3, number_density=0.5, outcome="completed",
+                v_single=0.5, v_vertical=0.8)
+    rows = [dict(base, **{q: values_by_quantity.get(q, [0.7] * seeds)[k]
+                          for q in suspensions.SUMMARY_QUANTITIES}) for k in range(seeds)]
+    (s,) = suspensions.summary_rows(rows)
+    return s
+
+
+def test_intervals_of_two_seeds_are_kept_and_said_to_be_wide():
+    """Two seeds: the 95% t interval is mean +- 12.7 standard errors and goes below 0 for a
+    positive S_h; it is kept as computed, and the summary, table and verdicts say 2 seeds."""
+    s = _summary_of({"S_h": [0.2, 1.8], "ratio": [0.6, 0.9]}, seeds=2)
+    assert s["seeds"] == 2 and s["S_h_ci95_lo"] == pytest.approx(1.0 - 12.706 * 0.8 / 1, rel=1e-3)
+    assert s["S_h_ci95_lo"] < 0  # not clipped
+    assert "2 seeds" in s["note"] and "wide" in s["note"] and "12.7" in s["note"]
+    section = "\n".join(suspensions.report_section([dict(s, outcome="completed")], [s]))
+    assert "| 2 (< 3) |" in section and "fewer than 3 seeds" in section
+    assert f"S_h = {s['S_h']:.3g} [{s['S_h_ci95_lo']:.3g}, " in section
+    assert all("(2 seeds)" in line for line in suspensions.verdicts([s])
+               if "[" in line)
+    three = _summary_of({"S_h": [0.2, 1.8, 1.0]}, seeds=3)
+    assert three["note"] == "" and "(< 3)" not in "\n".join(
+        suspensions.report_section([dict(three, outcome="completed")], [three]))
+    assert not any("seeds)" in line for line in suspensions.verdicts([three]))
+
+
+def test_error_bars_below_zero_stay_whole_on_linear_axes_and_end_at_the_bottom_of_log_axes():
+    from filsed_mpi.analysis import plots
+
+    x, y = np.array([1.0, 2.0]), np.array([0.5, 2.0])
+    lo, hi = np.array([-0.4, 1.5]), np.array([1.4, 2.5])
+    fig, ax = plots.new_figure()
+    bars = suspensions.errorbar(ax, x, y, lo, hi, fmt="o")
+    ends = np.concatenate(bars.lines[2][0].get_segments())[:, 1]
+    assert ends.min() == pytest.approx(-0.4)  # drawn as computed, below 0
+    fig, ax = plots.new_figure()
+    ax.set_yscale("log")
+    bars = suspensions.errorbar(ax, x, y, lo, hi, fmt="o")
+    segments = bars.lines[2][0].get_segments()
+    assert all(np.all(np.asarray(seg)[:, 1] > 0) for seg in segments)
+    bottom = ax.get_ylim()[0]
+    assert bottom > 0 and np.asarray(segments[0])[:, 1].min() == pytest.approx(bottom)
+    arrows = [line for line in ax.lines if line.get_marker() == "v"]
+    assert len(arrows) == 1 and arrows[0].get_xdata()[0] == 1.0  # the bar that goes on
+

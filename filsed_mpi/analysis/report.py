@@ -30,7 +30,10 @@ claims of ``laws.py`` on it, and writes into ``DIR`` (paths from ``store.sweepdi
   ``suspension_fluctuations``.
 - ``figures/*.png`` and ``*.pdf`` (``plots.py``), and ``report.md`` with all of it, the list
   of missing (pending, unfinished) and failed tasks, and the claims of docs/model.md §7 with
-  their verdicts (``claims.CLAIMS``).
+  their verdicts (``claims.CLAIMS``). A tree that holds no task of the paper's scenes
+  (``PAPER_SCENES``: only suspensions or clouds, say) gets a ``report.md`` of what it holds:
+  its sections (``## Suspensions`` first) and task lists, without the paper's exponents,
+  threshold, claims and appendix, which would all be empty (``holds_paper``).
 
 ``print_summary`` is the part of ``gather`` that goes to stdout.
 """
@@ -49,6 +52,7 @@ from .laws import OUT_OF_RANGE, all_exponents, fmt
 from .measure import MISSING, T_SHORT, UNUSABLE, Runs, collect, phase_points
 from .report_figures import (_scene_label, make_figures, shape_figures,  # noqa: F401
                              write_shape_figures)
+from ..simulation.scenes import PAIR_SCENES
 
 __all__ = ["write_report", "print_summary", "make_figures", "shape_figures",
            "write_shape_figures", "exponent_row", "EXPONENT_COLUMNS"]
@@ -60,6 +64,10 @@ EXPONENT_COLUMNS = ("scene", "B", "quantity", "measurement", "exponent", "stderr
                     "window_accepted", "window_shift", "paper", "verdict",
                     "exponent_vs_centre_distance", "stderr_vs_centre_distance", "note")
 PHASE_COLUMNS = ("d", "B", "outcome", "reason", "source", "name")
+#: The paper's scenes: a tree that holds tasks of none of them (only suspensions or clouds,
+#: say) gets a report of what it holds, without the paper's exponents, threshold, claims and
+#: appendix (``holds_paper``).
+PAPER_SCENES = ("single",) + tuple(PAIR_SCENES)
 THRESHOLD_COLUMNS = ("d", "B_lo", "B_hi", "ratio", "estimate", "resolved", "monotone")
 
 
@@ -124,6 +132,19 @@ def _scope_note(sweep, exponent_rows):
                f"d <= 0.5 L, small-B ones B <= 50: `analysis/laws.py`, `reaches_regime`); they "
                f"are neither reproduced nor contradicted.", ""]
     return md
+
+
+def holds_paper(rows) -> bool:
+    """Whether the tree's ``rows`` hold a task of a paper scene (``PAPER_SCENES``), finished
+    or not; an empty tree counts as the paper's (its report says "no data" claim by claim)."""
+    return not rows or any(r.get("scene") in PAPER_SCENES for r in rows)
+
+
+def _held_scenes(rows):
+    counts = {}
+    for r in rows:
+        counts[r.get("scene")] = counts.get(r.get("scene"), 0) + 1
+    return ", ".join(f"{n} {scene}" for scene, n in sorted(counts.items(), key=str))
 
 
 def _task_lists(missing, failed):
@@ -298,26 +319,42 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
             suspension_stems.append(stem)
 
     n_sweeps = len(find_sweep_directories(directory))
-    md = [f"# The paper, reproduced: {os.path.basename(os.path.abspath(directory))}", "",
-          f"{len(rows)} tasks ({len(rows) - len(missing)} finished, {len(failed)} failed or inaccurate, "
-          f"{len(missing)} missing) from {n_sweeps} sweep "
-          f"director{'y' if n_sweeps == 1 else 'ies'}. "
-          f"Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
-          f"`filsed_mpi/analysis/measure.py`, laws, claims and verdict rules in "
-          f"`filsed_mpi/analysis/laws.py`.", ""]
-    md += _scope_note(sweep, exponent_rows)
-    md += _task_lists(missing, failed)
-    md += _exponent_table(exponent_rows) + [""]
-    md += _threshold_table(bracket_rows, points) + [""]
-    md += _claims_section(claim_list)
-    if ensemble_rows:
-        md += [""] + ensembles.report_section(ensemble_rows)
-    if cloud_rows:
-        md += [""] + clouds.report_section(cloud_rows)
+    paper = holds_paper(rows)
+    counted = (f"{len(rows)} tasks ({len(rows) - len(missing)} finished, {len(failed)} failed "
+               f"or inaccurate, {len(missing)} missing) from {n_sweeps} sweep "
+               f"director{'y' if n_sweeps == 1 else 'ies'}")
+    name = os.path.basename(os.path.abspath(directory))
+    if paper:
+        md = [f"# The paper, reproduced: {name}", "",
+              f"{counted}. Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
+              f"`filsed_mpi/analysis/measure.py`, laws, claims and verdict rules in "
+              f"`filsed_mpi/analysis/laws.py`.", ""]
+        md += _scope_note(sweep, exponent_rows)
+    else:  # what the tree holds, first; none of the paper's (empty) sections
+        md = [f"# Sweep report: {name}", "",
+              f"{counted}: {_held_scenes(rows)}. The tree holds no task of the paper's scenes "
+              f"({', '.join(PAPER_SCENES)}): the paper's exponents, threshold, claims and "
+              f"appendix are left out of this report.", ""]
+    sections = []
     if suspension_rows:
-        md += [""] + suspensions.report_section(suspension_rows, suspension_summary,
-                                                suspension_stems)
-    md += [""] + _appendix_section()
+        sections.append(suspensions.report_section(suspension_rows, suspension_summary,
+                                                   suspension_stems))
+    if cloud_rows:
+        sections.append(clouds.report_section(cloud_rows))
+    if ensemble_rows:
+        sections.append(ensembles.report_section(ensemble_rows))
+    if paper:
+        md += _task_lists(missing, failed)
+        md += _exponent_table(exponent_rows) + [""]
+        md += _threshold_table(bracket_rows, points) + [""]
+        md += _claims_section(claim_list)
+        for section in reversed(sections):  # the paper's order: ensembles, clouds, suspensions
+            md += [""] + section
+        md += [""] + _appendix_section()
+    else:
+        for section in sections:
+            md += section + [""]
+        md += _task_lists(missing, failed)
     md += ["", "## Figures", ""]
     if figures_set != "all":
         md += [f"The {len(figures)} figures the report rests on (PNG"
@@ -331,7 +368,7 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
     return dict(missing=missing, failed=failed, exponents=exponents, brackets=brackets,
                 claims=claim_list, figures=figures, points=points, ensembles=ensemble_rows,
                 clouds=cloud_rows, suspensions=suspension_rows,
-                suspension_summary=suspension_summary)
+                suspension_summary=suspension_summary, paper=paper)
 
 
 def _write_with_units(sweep, name, columns, rows, units):
@@ -384,6 +421,11 @@ def print_summary(report, directory):
     for s in report.get("suspension_summary") or []:
         print(f"suspension B={s['B']:g} N={s['N']} M={s['filaments']} "
               f"nL3={s['number_density']:g}: v_mean/v_single = "
-              f"{suspensions._interval(s, 'ratio', 4)} over {s['seeds']} seed(s)")
-    print(f"report -> {SweepDirectory(directory).file('report.md')}, exponents.csv, "
-          f"phase_diagram.csv, {len(report['figures'])} figures")
+              f"{suspensions._interval(s, 'ratio', 4, mark=False)} over {s['seeds']} "
+              f"seed(s)" + (f" (fewer than {suspensions.FEW_SEEDS}: a wide interval)"
+                            if suspensions.few_seeds(s) else ""))
+    tables = (["exponents.csv", "phase_diagram.csv"] if report.get("paper", True) else []) + (
+        ["suspensions.csv", "suspensions_summary.csv"] if report.get("suspensions") else []) + (
+        ["clouds.csv"] if report.get("clouds") else [])
+    print(f"report -> {SweepDirectory(directory).file('report.md')}, "
+          + "".join(f"{t}, " for t in tables) + f"{len(report['figures'])} figures")

@@ -15,7 +15,12 @@ L/tau_c); ``ratio = v_mean / v_single`` with its error ``v_mean_error / v_single
 ``summary_rows`` (``SUMMARY_COLUMNS``): per ``(B, N, filaments, number_density)`` over the
 usable seeds (outcome not failed or inaccurate): their number and, per quantity, the mean of
 the time averages and its 95% Student-t interval over seeds (``ensembles.mean_interval``; one
-seed: NaN, said in ``note``).
+seed: NaN, said in ``note``). An interval from fewer than ``FEW_SEEDS`` (3) seeds is kept as
+computed, and said to be wide: with 2 seeds it is the mean +- 12.7 standard errors (Student's
+t at 1 degree of freedom), and a bound of a positive quantity (a speed, ``v_rms``, ``S_h``) may
+fall below 0; ``note``, the report's table and verdicts and ``gather``'s lines say so, and the
+figures draw such bars whole on linear axes (``errorbar``: on a log axis the part at or below 0
+becomes an arrow at the axis' bottom, never hidden).
 
 Figures (``FIGURES``): ``suspension_speed``, ``suspension_orientation``,
 ``suspension_streamers``, ``suspension_fluctuations``. ``report_section``: the summary table,
@@ -24,6 +29,7 @@ the figures and verdicts computed from the summary.
 import math
 
 import numpy as np
+from scipy import stats
 
 from . import plots
 from .ensembles import mean_interval
@@ -39,6 +45,9 @@ QUANTITY_UNITS = {"v_mean": "L/tau_c", "v_rms_z": "L/tau_c", "v_rms_h": "L/tau_c
                   "cos2": "1", "S_h": "1", "ratio": "1"}
 #: Grouping of the summary: the tasks of one group differ only in the seed.
 GROUP = ("B", "N", "filaments", "number_density")
+#: Seeds from which an interval over seeds is no longer called wide: below this (2 seeds) the
+#: 95% Student-t factor is 12.7 (4.3 at 3 seeds), and the summary says so.
+FEW_SEEDS = 3
 #: Isotropic ``<cos^2 theta>``; Poisson ``S_h``.
 ISOTROPIC_COS2 = 1.0 / 3.0
 POISSON_S = 1.0
@@ -47,7 +56,8 @@ COLUMNS = (("name", "B", "N", "filaments", "number_density", "box", "seed", "out
             "t_final", "samples")
            + tuple(c for q in QUANTITIES for c in (q, f"{q}_error"))
            + ("v_single", "v_vertical", "ratio", "ratio_error"))
-#: The config fields' units from the registry (``number_density``: ``L^-3``, i.e. ``n L^3``).
+#: The config fields' units from the registry (``number_density``: ``1``, the dimensionless
+#: ``n L^3``).
 CONFIG_UNITS = {name: unit_of(name) for name in ("B", "N", "filaments", "number_density",
                                                   "box", "seed")}
 UNITS = dict(CONFIG_UNITS, **{q: QUANTITY_UNITS[q] for q in QUANTITIES},
@@ -153,9 +163,25 @@ def summary_rows(srows):
         s["v_single"] = float(np.mean([m["v_single"] for m in members]))
         s["v_vertical"] = float(np.mean([m["v_vertical"] for m in members]))
         s["vertical_ratio"] = s["v_vertical"] / s["v_single"]
-        s["note"] = "one seed: no interval" if len(members) == 1 else ""
+        s["note"] = few_seeds_note(len(members))
         out.append(s)
     return out
+
+
+def few_seeds_note(seeds) -> str:
+    """The summary's ``note`` for an interval over ``seeds`` seeds: empty from ``FEW_SEEDS``."""
+    if seeds == 1:
+        return "one seed: no interval"
+    if 1 < seeds < FEW_SEEDS:
+        t = float(stats.t.ppf(0.975, seeds - 1))
+        return (f"{seeds} seeds: a wide interval (mean +- {t:.3g} standard errors); bounds "
+                f"below 0 of a positive quantity as computed")
+    return ""
+
+
+def few_seeds(s) -> bool:
+    """Whether the summary row ``s`` has an interval from fewer than ``FEW_SEEDS`` seeds."""
+    return 1 < s["seeds"] < FEW_SEEDS
 
 
 def _by_B(summary):
@@ -165,12 +191,48 @@ def _by_B(summary):
     return {k: sorted(v, key=lambda s: s["number_density"]) for k, v in sorted(out.items())}
 
 
-def _bars(sel, q):
-    """Error bars of the 95% interval of ``q`` (none where NaN: one seed)."""
-    y = np.array([s[q] for s in sel])
-    lo = np.nan_to_num(y - np.array([s[f"{q}_ci95_lo"] for s in sel]))
-    hi = np.nan_to_num(np.array([s[f"{q}_ci95_hi"] for s in sel]) - y)
-    return y, np.vstack([lo, hi])
+def _bars(sel, q, scale=1.0):
+    """``(y, lo, hi)`` of ``q`` and its 95% interval over seeds, divided by ``scale`` (NaN
+    bounds with one seed)."""
+    y = np.array([s[q] for s in sel], dtype=float) / scale
+    lo = np.array([s[f"{q}_ci95_lo"] for s in sel], dtype=float) / scale
+    hi = np.array([s[f"{q}_ci95_hi"] for s in sel], dtype=float) / scale
+    return y, lo, hi
+
+
+def errorbar(ax, x, y, lo, hi, **style):
+    """``ax.errorbar`` of ``y`` with the interval ``[lo, hi]`` (no bar where a bound is NaN:
+    one seed), every bar whole on a linear axis, a bound below 0 included (an interval of
+    few seeds is shown as computed). On a log ``y`` axis a bound at or below 0 has no place:
+    its bar is drawn down to the axis' bottom, where a downward arrow says that it goes on
+    (to ``lo <= 0``); the bottom is a third of the smallest positive value drawn. Returns
+    the ``ErrorbarContainer``."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    below = np.zeros(y.shape, dtype=bool)
+    if ax.get_yscale() == "log":
+        below = np.isfinite(lo) & (lo <= 0)
+        shown = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in (y, lo, hi)])
+        if below.any() and shown.size:
+            bottom = float(shown.min()) / 3.0
+            lo = np.where(below, bottom, lo)
+            ax.set_ylim(bottom=bottom)
+    yerr = np.vstack([np.nan_to_num(y - lo), np.nan_to_num(hi - y)])
+    bars = ax.errorbar(x, y, yerr=yerr, **style)
+    if below.any():
+        ax.plot(x[below], lo[below], "v", ms=4, color=bars.lines[0].get_color(),
+                clip_on=False)
+    return bars
+
+
+def _legend(ax, summary):
+    """The legend; its title says so where an interval is from fewer than ``FEW_SEEDS``
+    seeds (drawn as computed, below 0 included: a line at 0 shows where that is)."""
+    few = any(few_seeds(s) for s in summary)
+    if few and ax.get_yscale() == "linear":
+        ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.legend(fontsize="x-small", frameon=False, title_fontsize="x-small",
+              title=f"intervals of < {FEW_SEEDS} seeds: wide, as computed" if few else None)
 
 
 def _label(key, keys):
@@ -188,13 +250,12 @@ def speed_figure(summary, path=None):
     ax.axhline(1.0, color="k", lw=0.8)
     for k, (key, sel) in enumerate(groups.items()):
         colour = f"C{k}"
-        y, bars = _bars(sel, "ratio")
-        ax.errorbar([s["number_density"] for s in sel], y, yerr=bars, fmt="o-", ms=3, lw=1,
-                    capsize=2, color=colour, label=_label(key, groups))
+        errorbar(ax, [s["number_density"] for s in sel], *_bars(sel, "ratio"), fmt="o-", ms=3,
+                 lw=1, capsize=2, color=colour, label=_label(key, groups))
         ax.axhline(sel[0]["vertical_ratio"], color=colour, ls="--", lw=0.8)
     ax.set_xlabel(r"$n L^3$")
     ax.set_ylabel(r"$\langle v \rangle / v_{\mathrm{single}}$")
-    ax.legend(fontsize="x-small", frameon=False)
+    _legend(ax, summary)
     if path:
         plots.save_figure(fig, path)
     return fig
@@ -211,12 +272,12 @@ def fluctuation_figure(summary, path=None):
         single = np.array([s["v_single"] for s in sel])
         for q, face, fmt, name in (("v_rms_z", f"C{k}", "o-", "vertical"),
                                    ("v_rms_h", "none", "o:", "horizontal")):
-            y, bars = _bars(sel, q)
-            ax.errorbar(x, y / single, yerr=bars / single, fmt=fmt, ms=3, lw=1, capsize=2,
-                        color=f"C{k}", mfc=face, label=f"{_label(key, groups)}, {name}")
+            errorbar(ax, x, *_bars(sel, q, single), fmt=fmt, ms=3, lw=1, capsize=2,
+                     color=f"C{k}", mfc=face,
+                     label=f"{_label(key, groups)}, {name}")
     ax.set_xlabel(r"$n L^3$")
     ax.set_ylabel(r"$v_{rms} / v_{\mathrm{single}}$")
-    ax.legend(fontsize="x-small", frameon=False)
+    _legend(ax, summary)
     if path:
         plots.save_figure(fig, path)
     return fig
@@ -268,8 +329,8 @@ def streamer_figure(srows, path=None):
 FIGURES = (
     ("suspension_speed", speed_figure, True,
      "suspensions: mean settling speed over the isolated horizontal filament's against n L^3 "
-     "per B (95% intervals over seeds, none with one seed); solid line 1, dashed: the "
-     "isolated vertical filament"),
+     "per B (95% intervals over seeds, none with one seed, wide and drawn as computed with "
+     "fewer than 3); solid line 1, dashed: the isolated vertical filament"),
     ("suspension_orientation", orientation_figure, False,
      "suspensions: <cos^2 theta> of the end-to-end vectors with gravity against time, mean "
      "over seeds, per (B, n L^3); dotted: isotropic 1/3"),
@@ -278,7 +339,8 @@ FIGURES = (
      "wave vectors against time, mean over seeds; dotted: Poisson 1"),
     ("suspension_fluctuations", fluctuation_figure, True,
      "suspensions: vertical (filled) and horizontal (open) velocity fluctuations over the "
-     "isolated filament's speed against n L^3 per B (95% intervals over seeds)"),
+     "isolated filament's speed against n L^3 per B (95% intervals over seeds, wide and drawn "
+     "as computed with fewer than 3)"),
 )
 
 
@@ -292,11 +354,14 @@ def _g(x, digits=3):
     return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}g}"
 
 
-def _interval(s, q, digits=3):
+def _interval(s, q, digits=3, mark=True):
+    """``mean [lo, hi]`` of ``q``; ``mark``: followed by ``(2 seeds)`` where the interval is
+    from fewer than ``FEW_SEEDS`` seeds."""
     lo, hi = s[f"{q}_ci95_lo"], s[f"{q}_ci95_hi"]
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return f"{_g(s[q], digits)} (one seed)"
-    return f"{_g(s[q], digits)} [{_g(lo, digits)}, {_g(hi, digits)}]"
+    return f"{_g(s[q], digits)} [{_g(lo, digits)}, {_g(hi, digits)}]" + (
+        f" ({s['seeds']} seeds)" if mark and few_seeds(s) else "")
 
 
 def compare(s, q, reference):
@@ -377,10 +442,20 @@ def report_section(srows, summary, stems=()):
           "| B | N | M | n L^3 | seeds | v_mean/v_single | v_vertical/v_single | v_rms_z (L/tau_c) | "
           "v_rms_h (L/tau_c) | cos2 | S_h |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
+        cells = [_interval(s, q, mark=False) for q in ("ratio", "v_rms_z", "v_rms_h", "cos2",
+                                                       "S_h")]
+        seeds = f"{s['seeds']} (< {FEW_SEEDS})" if few_seeds(s) else f"{s['seeds']}"
         md.append(f"| {s['B']:g} | {s['N']} | {s['filaments']} | {s['number_density']:g} | "
-                  f"{s['seeds']} | {_interval(s, 'ratio')} | {_g(s['vertical_ratio'])} | "
-                  f"{_interval(s, 'v_rms_z')} | {_interval(s, 'v_rms_h')} | "
-                  f"{_interval(s, 'cos2')} | {_interval(s, 'S_h')} |")
+                  f"{seeds} | {cells[0]} | {_g(s['vertical_ratio'])} | {cells[1]} | "
+                  f"{cells[2]} | {cells[3]} | {cells[4]} |")
+    few = [s for s in summary if few_seeds(s)]
+    if few:
+        md += ["", f"{len(few)} of {len(summary)} rows have their intervals from fewer than "
+                   f"{FEW_SEEDS} seeds (seeds marked `< {FEW_SEEDS}`): with 2 seeds a 95% "
+                   f"Student-t interval is the mean +- 12.7 standard errors, so wide that a "
+                   f"bound of a positive quantity (v_mean, v_rms, cos2, S_h) can fall below 0. "
+                   f"They are shown as computed, not clipped; their verdicts say `(2 seeds)` "
+                   f"and rest on little: run more seeds before reading them."]
     md += ["", "Verdicts (from the table; an interval is over seeds, one seed gives none):", ""]
     md += verdicts(summary)
     if stems:
