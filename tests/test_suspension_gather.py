@@ -215,3 +215,34 @@ def test_error_bars_below_zero_stay_whole_on_linear_axes_and_end_at_the_bottom_o
     arrows = [line for line in ax.lines if line.get_marker() == "v"]
     assert len(arrows) == 1 and arrows[0].get_xdata()[0] == 1.0  # the bar that goes on
 
+
+def test_status_lists_a_suspension_task_by_its_density_and_seed(gathered, tmp_path, capsys):
+    """``status`` (and ``run``'s closing table, the same view): a suspension task shows its
+    filaments, number density and seed, and its v_mean where it finished; a pending one too."""
+    import shutil
+
+    tree = tmp_path / "copy"
+    shutil.copytree(gathered, tree)
+    table = pd.read_csv(gathered / "suspensions.csv")
+    pending = table.iloc[0]
+    for suffix in (".h5", ".json"):
+        (tree / "tasks" / f"{pending['name']}{suffix}").unlink()
+    capsys.readouterr()
+    assert main(["status", str(tree)]) == 75  # work remains
+    lines = capsys.readouterr().out.splitlines()
+    header = lines[1].split()
+    assert header[:5] == ["scene", "B", "filaments", "number_density", "seed"]
+    assert header[-1] == "v_mean" and "d" not in header
+    rows = [line.split() for line in lines[2:10]]
+    shown = {(float(r[1]), float(r[3]), int(r[4])): r for r in rows}
+    assert len(shown) == 8  # every task told apart
+    for row in table.itertuples():
+        cells = shown[(row.B, row.number_density, row.seed)]
+        assert cells[2] == "3"
+        if row.name == pending["name"]:
+            assert cells[5] == "pending" and len(cells) == 6  # nothing measured yet
+        else:
+            assert cells[5] == "completed"
+            assert float(cells[-1]) == pytest.approx(
+                read_series(gathered / "tasks" / f"{row.name}.h5")["v_mean"][-1], rel=1e-3)
+

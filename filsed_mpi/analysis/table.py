@@ -205,11 +205,21 @@ def summary_row(summary: dict) -> dict:
     return row
 
 
+#: What tells one suspension task from another in the short view (beside ``B``: the parts of
+#: its label ``suspension-B1000-M16-n2-s3``) and its mean settling speed (L/tau_c, where it
+#: finished): ``format_table`` adds them where a suspension task is listed.
+SUSPENSION_VIEW = (("filaments", "number_density", "seed"), ("v_mean",))
+
+
 def _sort_key(row):
     def number(value):
         return -math.inf if value is None else float(value)
+    # a suspension's tasks by their identity (SUSPENSION_VIEW) too; other scenes as before
+    suspension = tuple(number(row.get(c)) if row.get("scene") == "suspension" else -math.inf
+                       for c in SUSPENSION_VIEW[0])
     return (SCENE_ORDER.get(row.get("scene"), 99), str(row.get("scene")), number(row.get("B")),
-            number(row.get("d")), bool(row.get("pin_separation")), str(row.get("task_id")))
+            number(row.get("d")), bool(row.get("pin_separation"))) + suspension + (
+        str(row.get("task_id")),)
 
 
 def gather(directory, write: bool = True) -> ResultsTable:
@@ -318,10 +328,21 @@ def write_hdf5(path: str, table: ResultsTable, dimension: str = "task") -> None:
 
 
 def format_table(table: ResultsTable, columns=None, limit=None) -> str:
-    """A short fixed-width text view (for ``status`` and the end of ``run``)."""
-    columns = columns or [c for c in ("scene", "B", "d", "outcome", "t_final", "steps",
-                                      "wall_time_s", "A_1", "v_1") if c in table.columns]
+    """A short fixed-width text view (for ``status`` and the end of ``run``): scene, ``B``,
+    ``d``, outcome, cost, ``A_1`` and ``v_1``; where a suspension task is listed also its
+    ``filaments``, ``number_density`` and ``seed`` (after ``B``) and ``v_mean`` (last,
+    ``SUSPENSION_VIEW``)."""
     shown = table.rows if limit is None else table.rows[:limit]
+    if not columns:
+        columns = [c for c in ("scene", "B", "d", "outcome", "t_final", "steps",
+                               "wall_time_s", "A_1", "v_1") if c in table.columns]
+        if any(row.get("scene") == "suspension" for row in shown) and "B" in columns:
+            identity, result = SUSPENSION_VIEW
+            at = columns.index("B") + 1
+            columns[at:at] = [c for c in identity if c in table.columns]
+            columns += [c for c in result if c in table.columns]
+            if all(row.get("d") is None for row in shown):
+                columns.remove("d")  # (a suspension has none)
 
     def text(value):
         if value is None:
