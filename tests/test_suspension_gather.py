@@ -246,3 +246,20 @@ def test_status_lists_a_suspension_task_by_its_density_and_seed(gathered, tmp_pa
             assert float(cells[-1]) == pytest.approx(
                 read_series(gathered / "tasks" / f"{row.name}.h5")["v_mean"][-1], rel=1e-3)
 
+
+def test_number_density_is_the_dimensionless_n_L3_everywhere(gathered):
+    """One convention: the field holds n L^3, its unit is "1" in the registry, the run
+    file's /parameters, results.units.csv and both suspension tables' sidecars."""
+    import h5py
+
+    from filsed_mpi.simulation.fields import unit_of
+
+    assert unit_of("number_density") == "1"
+    path = next((gathered / "tasks").glob("*.h5"))
+    with h5py.File(path, "r") as h5:
+        unit = h5["parameters/number_density"].attrs["unit"]
+    assert (unit.decode() if isinstance(unit, bytes) else unit) == "1"
+    for sidecar in ("results.units.csv", "suspensions.units.csv",
+                    "suspensions_summary.units.csv"):
+        units = dict(csv.reader(open(gathered / sidecar)))
+        assert units["number_density"] == "1", sidecar

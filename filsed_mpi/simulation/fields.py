@@ -137,8 +137,8 @@ box : tuple of 3 floats or None
     triply periodic box (RPY by spectral Ewald, ``model.ewald``). Given, or set from
     ``number_density`` when the config is made (then both are held and must agree).
 number_density : float or None
-    Scene ``suspension``: ``n L^3 = M L^3 / (Lx Ly Lz)``; with ``filaments`` and ``aspect``
-    it sets the box.
+    Scene ``suspension``: the dimensionless ``n L^3 = M L^3 / (Lx Ly Lz)`` (unit ``"1"``:
+    filaments per ``L^3``); with ``filaments`` and ``aspect`` it sets the box.
 aspect : tuple of 3 floats or None
     Scene ``suspension`` with ``number_density``: edge ratios of the box (``None``: a cube).
 orientation : {"isotropic", "horizontal"} or None
@@ -351,9 +351,10 @@ FIELDS = (
           "scene suspension: edges LX LY LZ in L of the triply periodic box, each in [0.5, "
           "1e3] (or give --number-density)", identity=None, nargs=3,
           metavar=("LX", "LY", "LZ")),
-    Field("number_density", float | None, None, "L^-3",
-          "scene suspension: filaments per volume n L^3, in [1e-6, 100]; sets the box from "
-          "--filaments and --aspect (unset: from --box)", identity=None,
+    Field("number_density", float | None, None, "1",
+          "scene suspension: the dimensionless number density n L^3 (filaments per L^3), in "
+          "[1e-6, 100]; sets the box from "
+          "--filaments and --aspect (unset: from --box)", identity=None, metavar="NL3",
           axis=("number_density",), label=_given("-n{:g}")),
     Field("aspect", tuple | None, None, "1",
           "scene suspension with --number-density: the box's edge ratios AX AY AZ, each in "
