@@ -322,9 +322,12 @@ def _movie_options(p):
     p.add_argument("--window", default="follow", choices=("follow", "fixed"),
                    help="follow: a square window that moves with the centre of mass; fixed: "
                         "one window holding every frame")
-    p.add_argument("--fps", type=int, default=20, help="frames per second of the movie")
-    p.add_argument("--stride", type=int, default=1, help="draw every STRIDE-th stored frame")
-    p.add_argument("--dpi", type=int, default=100, help="pixels per inch (the frame is 4 in)")
+    p.add_argument("--fps", type=int, default=20,
+                   help="frames per second of the movie, in [1, 120]")
+    p.add_argument("--stride", type=int, default=1,
+                   help="draw every STRIDE-th stored frame, >= 1")
+    p.add_argument("--dpi", type=int, default=100,
+                   help="pixels per inch (the frame is 4 in), in [10, 1000]")
 
 
 def _threshold_options(p):
@@ -749,6 +752,11 @@ def gather(args) -> int:
     return 0
 
 
+#: The movie's integer options: frames per second; every STRIDE-th stored frame (a stride
+#: beyond the run's frames draws its first one alone); pixels per inch of a 4-inch frame.
+MOVIE_FPS, MOVIE_STRIDE, MOVIE_DPI = (1, 120), (1, None), (10, 1000)
+
+
 def movie(args) -> int:
     import io
 
@@ -758,8 +766,12 @@ def movie(args) -> int:
 
     fmt = args.format or ("gif" if (args.out or "").lower().endswith(".gif") else "mp4")
     out = args.out or default_output(args.run_file, fmt)
-    if args.fps < 1 or args.stride < 1 or args.dpi < 10:
-        return _error("movie", "--fps and --stride must be >= 1, --dpi >= 10")
+    for option, value, (low, high) in (("--fps", args.fps, MOVIE_FPS),
+                                       ("--stride", args.stride, MOVIE_STRIDE),
+                                       ("--dpi", args.dpi, MOVIE_DPI)):
+        if value < low or (high is not None and value > high):  # one line, exit 2
+            allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
+            return _error("movie", f"{option}: must be an integer {allowed} (got {value})")
     try:
         data, sealed = read_sealed(args.run_file)  # its seal before a byte is drawn
     except RunFileError as error:

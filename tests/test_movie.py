@@ -79,3 +79,44 @@ def test_a_missing_imageio_ffmpeg_falls_back_to_a_gif_with_a_notice(tmp_path, ca
     assert len(notes) == 1 and "GIF" in notes[0] and str(tmp_path / "run.gif") in notes[0]
     assert not (tmp_path / "run.mp4").exists()
     assert (tmp_path / "run.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def _suspension(M, N=6, frames=3, box=(3.0, 3.0, 4.0)):
+    """A synthetic suspension trajectory: ``M`` straight horizontal filaments in ``box``."""
+    rng = np.random.default_rng(1)
+    s = np.linspace(-0.5, 0.5, N)
+    centres = rng.uniform(0.0, 1.0, (M, 3)) * np.asarray(box)
+    beads = (centres[:, None, :] + s[None, :, None] * np.array([1.0, 0.0, 0.0])).reshape(-1, 3)
+    positions = np.stack([beads - [0.0, 0.0, 0.1 * k] for k in range(frames)])
+    return dict(time=np.linspace(0.0, 1.0, frames), positions=positions,
+                filament=np.repeat(np.arange(M), N), n_filaments=M, N=N, scene="suspension",
+                parameters=dict(B=100.0, filaments=M, box=list(box)),
+                position_error=np.zeros(frames))
+
+
+def test_a_suspension_of_many_filaments_has_a_short_legend(tmp_path):
+    """16 filaments share four colours: the legend is the box and one entry for all of them
+    (not 16 entries, not none); a few filaments are named one by one, beside the box."""
+    fig, draw, frames = movie.movie_figure(_suspension(16))
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert texts == ["periodic box", "16 filaments (colours repeat)"] and frames == 3
+    fig, _, _ = movie.movie_figure(_suspension(3))
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert sorted(texts) == ["filament 1", "filament 2", "filament 3", "periodic box"]
+    out = tmp_path / "suspension.gif"
+    assert movie.render(_suspension(16), out, fmt="gif", dpi=30) == 3
+
+
+@pytest.mark.parametrize("option, value, allowed", [("--stride", "0", ">= 1"),
+                                                    ("--stride", "-3", ">= 1"),
+                                                    ("--fps", "0", "in [1, 120]"),
+                                                    ("--dpi", "5000", "in [10, 1000]")])
+def test_a_bad_movie_option_is_one_line_naming_it_and_its_range(tmp_path, capsys, option,
+                                                                 value, allowed):
+    run = tmp_path / "run.h5"
+    _final_only_run_file(run)
+    assert main(["movie", str(run), "--format", "gif", option, value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"filsed_mpi movie: error: {option}: must be an integer {allowed} "
+                   f"(got {value})"]
+    assert not (tmp_path / "run.gif").exists()

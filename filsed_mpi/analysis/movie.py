@@ -101,6 +101,26 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
         import matplotlib
 
         matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg_path()
+    fig, draw, frames = movie_figure(trajectory, window=window, stride=stride, dpi=dpi,
+                                     size=size, title=title)
+    writer = (FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-vf",
+                                                         "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+              if fmt == "mp4" else PillowWriter(fps=fps))
+    # the writer's own loop (what FuncAnimation.save does, less its two extra draws a frame)
+    with writer.saving(fig, str(out), dpi):
+        for i in range(frames):
+            draw(i)
+            writer.grab_frame()
+    logger.info("wrote %s: %d frames", out, frames)
+    return frames
+
+
+def movie_figure(trajectory, *, window="follow", stride=1, dpi=100, size=4.0, title=None):
+    """``(figure, draw, frames)``: the movie's figure, laid out, and ``draw(i)`` that puts
+    frame ``i`` of the ``frames`` drawn (every ``stride``-th stored one) on it. The legend
+    names up to ``len(COLOURS)`` filaments one by one; more (a cloud, a suspension) share
+    colours and get no entry each: a suspension's legend is the periodic box and one entry
+    for all of its filaments."""
     time = np.asarray(trajectory["time"], dtype=float)[::stride]
     positions = np.asarray(trajectory["positions"], dtype=float)[::stride]
     filament = np.asarray(trajectory["filament"])
@@ -134,10 +154,16 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
         ax.add_patch(Rectangle((0.0, 0.0), box[0], box[2], fill=False, lw=0.8, ls="--",
                                color="0.4", label="periodic box"))
     marker = 2.5 if n_filaments <= len(COLOURS) else 1.0
+    few = n_filaments <= len(COLOURS)
     lines = [ax.plot([], [], "o-", ms=marker, lw=1.2, color=COLOURS[k % len(COLOURS)],
-                     label=f"filament {k + 1}")[0] for k in range(n_filaments)]
-    if 1 < n_filaments <= len(COLOURS):  # a cloud's colours repeat: no legend
+                     label=f"filament {k + 1}" if few else None)[0]
+             for k in range(n_filaments)]
+    if few and n_filaments > 1:
         ax.legend(loc="lower right", fontsize="x-small", frameon=False)
+    elif box is not None:  # many filaments, colours repeating: the box and one entry for all
+        handles = [ax.patches[0], lines[0]]
+        ax.legend(handles, ["periodic box", f"{n_filaments} filaments (colours repeat)"],
+                  loc="lower right", fontsize="x-small", frameon=False)
     clock = ax.text(0.03, 0.97, "", transform=ax.transAxes, ha="left", va="top",
                     fontsize="small", family="monospace")
     ax.annotate("", xy=(0.92, 0.78), xytext=(0.92, 0.95), xycoords="axes fraction",
@@ -160,16 +186,7 @@ def render(trajectory, out, *, fmt="mp4", window="follow", fps=20, stride=1, dpi
     draw(int(np.argmax(np.abs(centres).sum(axis=1))))
     fig.canvas.draw()
     fig.set_layout_engine("none")
-    writer = (FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-vf",
-                                                         "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
-              if fmt == "mp4" else PillowWriter(fps=fps))
-    # the writer's own loop (what FuncAnimation.save does, less its two extra draws a frame)
-    with writer.saving(fig, str(out), dpi):
-        for i in range(len(time)):
-            draw(i)
-            writer.grab_frame()
-    logger.info("wrote %s: %d frames", out, len(time))
-    return len(time)
+    return fig, draw, len(time)
 
 
 def make_movie(path, out, trajectory=None, **options):
@@ -220,5 +237,5 @@ def default_output(path, fmt):
     return f"{stem}.{fmt}"
 
 
-__all__ = ["render", "make_movie", "mp4_or_gif", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
+__all__ = ["render", "movie_figure", "make_movie", "mp4_or_gif", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
            "default_output"]
