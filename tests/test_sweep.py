@@ -148,3 +148,42 @@ def test_cost_grows_with_beads_and_steps():
         estimated_cost(small)
     assert estimated_cost(SimulationConfig(scene="single", N=10, t_end=2.0)) == \
         2 * estimated_cost(small)
+
+
+SUSPENSION_SWEEP = ("[sweep]\nscenes = ['suspension']\nB = [10]\nfilaments = 3\n{sweep}\n"
+                    "[run]\nN = 6\n{run}\n")
+
+
+@pytest.mark.parametrize("sweep_lines, run_lines, key, words", [
+    ("", "aspect = [1, 1, 2]", "run.aspect", "goes with number_density"),
+    ("", "", "box", "(or number_density with filaments)"),
+])
+def test_a_sweep_files_config_errors_use_its_keys_not_options(sweep_lines, run_lines, key,
+                                                              words):
+    """Issue 19 trial: a config error from a sweep file names the file's keys
+    (``number_density``), not the ``simulate`` options (``--number-density``)."""
+    with pytest.raises(SweepError) as error:
+        parse_sweep(SUSPENSION_SWEEP.format(sweep=sweep_lines, run=run_lines),
+                    source="bad.toml")
+    assert error.value.key == key
+    assert words in str(error.value) and "--" not in str(error.value)
+
+
+def test_a_density_that_makes_the_box_too_small_is_the_densitys_error():
+    """3 filaments at n L^3 = 60 make a 0.37 L cube, below the 0.5 L edge: the error names
+    number_density (the key the user wrote) and the densities a cube allows."""
+    from filsed_mpi.simulation.validation import ConfigError
+
+    with pytest.raises(SweepError) as error:
+        parse_sweep(SUSPENSION_SWEEP.format(sweep="number_density = [1, 60]", run=""),
+                    source="bad.toml")
+    assert error.value.key == "sweep.number_density"
+    assert "makes the box 0.368403 x 0.368403 x 0.368403 L" in str(error.value)
+    assert "n L^3 in [1e-06, 24] for 3 filaments" in str(error.value)
+    with pytest.raises(ConfigError) as cli:  # the same on the command line's config
+        SimulationConfig(scene="suspension", filaments=3, N=6, number_density=60.0).validate()
+    assert cli.value.field == "number_density"
+    # a box given out of range stays the box's error
+    with pytest.raises(ConfigError) as given:
+        SimulationConfig(scene="suspension", filaments=3, N=6, box=(0.3, 1.0, 1.0)).validate()
+    assert given.value.field == "box"

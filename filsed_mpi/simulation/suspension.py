@@ -169,6 +169,16 @@ class SuspensionScene(ManyFilamentScene):
             raise ConfigError("box", f"scene {self.name!r} needs the box edges LX LY LZ in L, "
                                      f"each in [{BOX_RANGE[0]:g}, {BOX_RANGE[1]:g}] (or "
                                      f"--number-density with --filaments)")
+        if config.number_density is not None and _set_by_density(config) and not all(
+                is_number(x) and BOX_RANGE[0] <= x <= BOX_RANGE[1] for x in config.box):
+            M = int(config.filaments)
+            cube = "" if config.aspect is not None else (
+                f"; in a cube n L^3 in [{max(DENSITY_RANGE[0], M / BOX_RANGE[1] ** 3):.3g}, "
+                f"{min(DENSITY_RANGE[1], M / BOX_RANGE[0] ** 3):.3g}] for {M} filaments")
+            raise ConfigError("number_density", f"{config.number_density:g} with {M} "
+                                                f"filaments makes the box {_edges(config.box)}: "
+                                                f"each edge must be in [{BOX_RANGE[0]:g}, "
+                                                f"{BOX_RANGE[1]:g}] L{cube}")
         _triple("box", config.box, BOX_RANGE)
         if config.initial is not None:
             self.validate_initial(config, box=tuple(float(x) for x in config.box))
@@ -208,6 +218,15 @@ class SuspensionScene(ManyFilamentScene):
             raise ConfigError("box", f"random placement failed: {error}: give a larger box, "
                                      f"a lower density or fewer filaments") from None
         return suspension_scene(M, box), positions, rng
+
+
+def _set_by_density(config) -> bool:
+    """Whether the config's box is the one its number density sets (``defaults``)."""
+    try:
+        return bool(np.allclose(box_of(config.filaments, config.number_density, config.aspect),
+                                config.box, rtol=1e-12, atol=0.0))
+    except (TypeError, ValueError, ZeroDivisionError, FloatingPointError):
+        return False
 
 
 def _filled(*values) -> bool:

@@ -37,6 +37,7 @@ import itertools
 import json
 import logging
 import math
+import re
 import tomllib
 import typing
 from dataclasses import dataclass
@@ -655,6 +656,20 @@ def _names(types):
     return " or ".join(words.get(t, getattr(t, "__name__", str(t))) for t in types)
 
 
+#: ``simulate`` options as a config error writes them (``--number-density``), longest first,
+#: and the sweep file's key for each (``number_density``): ``sweep_words``.
+_OPTION_KEYS = sorted(((f.option, f.name) for f in FIELD.values()), key=lambda p: -len(p[0]))
+_OPTION = re.compile("|".join(re.escape(option) for option, _ in _OPTION_KEYS) + r"(?![\w-])")
+
+
+def sweep_words(message: str) -> str:
+    """A config error's ``message`` in a sweep file's words: every ``simulate`` option of a
+    field (``--number-density``, ``--box``) written as its key (``number_density``, ``box``).
+    """
+    keys = dict(_OPTION_KEYS)
+    return _OPTION.sub(lambda match: keys[match.group(0)], message)
+
+
 def _validated(source, origin, values):
     try:
         return with_initial(SimulationConfig(**values)).validate()
@@ -662,7 +677,7 @@ def _validated(source, origin, values):
         key = origin.get(error.field, error.field)
         if error.field == "output_interval" and "output_interval" not in origin:
             key = origin.get("dt", "run.output_interval")
-        reason = error.message
+        reason = sweep_words(error.message)
         label = values["scene"] + f" B={values['B']:g}" + (
             f" d={values['d']:g}" if values.get("d") is not None else "")
         raise SweepError(source, key, f"{reason} (task {label})") from None
