@@ -237,5 +237,6 @@ def default_output(path, fmt):
     return f"{stem}.{fmt}"
 
 
-__all__ = ["render", "movie_figure", "make_movie", "mp4_or_gif", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
+__all__ = ["render", "movie_figure", "make_movie", "mp4_or_gif", "ffmpeg_path", "MissingPackage",
+           "FORMATS", "WINDOWS",
            "default_output"]
