@@ -247,3 +247,47 @@ def test_the_file_read_is_the_file_checked(tmp_path):
     positions, digest = initial.read_initial_file(str(path))
     assert digest == hashlib.sha256(path.read_bytes()).hexdigest()
     assert np.array_equal(positions, beads) and positions.dtype == np.float64
+
+
+def test_a_run_file_starts_from_its_final_positions(tmp_path):
+    """Issue 19 trial: ``--initial run.h5`` (written by simulate, no ``/positions``) starts
+    from the run's end, ``/final/positions`` split by ``/parameters/N``, bit for bit."""
+    from filsed_mpi.api import simulate
+    from filsed_mpi.store.runfile import read_final_positions
+
+    beads = _beads(filaments=3)
+    np.save(tmp_path / "start.npy", beads)
+    run = simulate(scene="cloud", initial=str(tmp_path / "start.npy"), N=N, B=100.0,
+                   t_end=0.004, dt=0.002, output_interval=0.002)
+    path = run.write(str(tmp_path / "run.h5"))
+    final = read_final_positions(path)
+    assert not np.array_equal(final, beads.reshape(-1, 3))  # it moved
+    positions, digest = initial.read_initial_file(path)
+    np.testing.assert_array_equal(positions, final.reshape(3, N, 3))
+    config = with_initial(_config(path)).validate()
+    np.testing.assert_array_equal(config.initial_positions, final.reshape(3, N, 3))
+    with pytest.raises(ConfigError) as error:  # the run's N, said as for any file
+        with_initial(SimulationConfig(scene="cloud", initial=str(path), N=10)).validate()
+    assert "N = 8" in str(error.value)
+
+
+@pytest.mark.parametrize("fill, words", [
+    (lambda h5: h5.create_dataset("final/velocities", data=np.zeros((16, 3))),
+     "no dataset '/positions' (positions (M, N, 3) in L) nor '/final/positions'"),
+    (lambda h5: h5.create_dataset("final/positions", data=np.zeros((16, 3))),
+     "no '/parameters/N'"),
+    (lambda h5: (h5.create_dataset("final/positions", data=np.zeros((15, 3))),
+                 h5.create_dataset("parameters/N", data=8)), "not a whole number"),
+    (lambda h5: (h5.create_dataset("final/positions", data=np.zeros((16, 3))),
+                 h5.create_dataset("parameters/N", data=8.0)), "scalar integer"),
+    (lambda h5: (h5.create_dataset("final/positions", data=np.zeros((16, 3))),
+                 h5.create_dataset("parameters/N", data=2)), "must be in [3,"),
+    (lambda h5: (h5.create_dataset("final/positions", shape=(10 ** 9 * 8, 3), dtype="f8",
+                                   chunks=(1000, 3), compression="gzip"),
+                 h5.create_dataset("parameters/N", data=8)), "filaments, must be in [1,"),
+])
+def test_a_file_without_positions_says_which_datasets_a_start_needs(tmp_path, fill, words):
+    path = _h5(tmp_path / "not.h5", fill)
+    message, peak = _refusal(path)
+    assert words in message
+    assert peak < 50e6  # a declared 8e9 beads is refused from the shape, nothing read

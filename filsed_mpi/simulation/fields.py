@@ -146,7 +146,8 @@ orientation : {"isotropic", "horizontal"} or None
     sphere or in the horizontal plane (``None`` is resolved to ``isotropic``).
 initial : str or None
     Scene ``cloud`` or ``suspension``: an ``.npy`` file, or an ``.h5`` file with the dataset
-    ``/positions``, of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
+    ``/positions`` (or a run file: its ``/final/positions``, ``store.initial.RUN_DATASET``),
+    of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
     ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``; no non-bonded beads closer than ``2a``;
     finite). Replaces the random placement (``perturbation`` still applies). The path
     and the SHA-256 of the file's bytes are part of a task's identity (``store.initial``).
@@ -341,7 +342,8 @@ FIELDS = (
           axis=("radius",), sweep_only=True, label=_given("-R{:g}")),
     Field("initial", str | None, None, "1",
           "scene cloud or suspension (with --box): start from these bead positions, an .npy "
-          "or an .h5 (dataset /positions) shaped (M, N, 3) in L (docs/clouds.md)", metavar="FILE", identity=None),
+          "or an .h5 (dataset /positions) shaped (M, N, 3) in L, or a run file of simulate "
+          "(its /final/positions) (docs/clouds.md)", metavar="FILE", identity=None),
     Field("repulsion", str | None, None, "1",
           "how the implicit scheme takes that repulsion: explicit (at the extrapolated state; "
           "steps below about gamma0/k once beads touch) or implicit (its stiffness inside the "

@@ -2,7 +2,10 @@
 
 A cloud may start from the beads of a file instead of a random placement (docs/clouds.md): an
 ``.npy`` file, or an ``.h5`` file with the dataset ``/positions``, of bead positions
-``(M, N, 3)`` in L. ``simulation/`` reads no file: the faces that build a run (``simulate``,
+``(M, N, 3)`` in L; or a run file written by ``simulate --out`` (or a sweep's task), whose
+``/final/positions`` ``(M N, 3)`` in L are its end, split into filaments by its
+``/parameters/N`` (``RUN_DATASET``, ``RUN_BEADS``: read only where ``/positions`` is absent,
+with the same checks, the scalar ``N`` checked before it shapes anything). ``simulation/`` reads no file: the faces that build a run (``simulate``,
 ``api.simulate``, the sweep's tasks) call :func:`with_initial`, which reads the file and gives
 the config its beads (``SimulationConfig.with_initial_positions``); the config then checks
 their content (``scenes.check_initial_positions``: shape, ``N``, bonds, overlaps) in
@@ -34,6 +37,10 @@ from .atomic import file_kind
 
 #: Dataset of an ``.h5`` initial-positions file.
 INITIAL_DATASET = "positions"
+#: A run file's end (``store.runfile``: ``(n_beads, 3)`` in L) and its beads per filament,
+#: the start taken from a run file that has no ``/positions``.
+RUN_DATASET = "final/positions"
+RUN_BEADS = "parameters/N"
 
 #: Largest positions array a config may hold: ``MAX_FILAMENTS`` filaments of
 #: ``MAX_BEADS_PER_FILAMENT`` beads, 3 float64 coordinates each (240 MB).
@@ -180,23 +187,66 @@ def _resolve(h5, path: str):
     return node
 
 
-def _positions_dataset(h5):
-    """``/positions`` of an open file, refused unless it is a dataset stored in the file."""
+def _positions_dataset(h5, name=INITIAL_DATASET, missing_ok=False):
+    """The dataset ``/name`` of an open file, refused unless it is a dataset stored in the
+    file; ``None`` where there is none and ``missing_ok``."""
     import h5py
 
-    dataset = _resolve(h5, "/" + INITIAL_DATASET)
+    dataset = _resolve(h5, "/" + name)
     if dataset is None:
-        raise InitialFileError(f"no dataset '/{INITIAL_DATASET}'")
+        if missing_ok:
+            return None
+        raise InitialFileError(f"no dataset '/{name}'")
     if not isinstance(dataset, h5py.Dataset):
-        raise InitialFileError(f"'/{INITIAL_DATASET}' is not a dataset")
+        raise InitialFileError(f"'/{name}' is not a dataset")
     if dataset.is_virtual:
-        raise InitialFileError(f"'/{INITIAL_DATASET}' is a virtual dataset (its data live in "
+        raise InitialFileError(f"'/{name}' is a virtual dataset (its data live in "
                                f"other files): positions must be stored in the file itself")
     if dataset.external:
-        raise InitialFileError(f"'/{INITIAL_DATASET}' has external raw storage (in "
+        raise InitialFileError(f"'/{name}' has external raw storage (in "
                                f"{dataset.external[0][0]!r}): positions must be stored in the "
                                f"file itself")
     return dataset
+
+
+def _read(dataset, name):
+    try:
+        return dataset[()]
+    except (OSError, ValueError, RuntimeError) as error:
+        raise InitialFileError(f"'/{name}' cannot be read (damaged: "
+                               f"{error})".replace("\n", " ")) from None
+
+
+def _beads_per_filament(h5) -> int:
+    """A run file's ``/parameters/N``: a scalar integer in [3, MAX_BEADS_PER_FILAMENT]."""
+    dataset = _positions_dataset(h5, RUN_BEADS, missing_ok=True)
+    if dataset is None:
+        raise InitialFileError(f"has '/{RUN_DATASET}' but no '/{RUN_BEADS}' to split it into "
+                               f"filaments: not a run file of simulate")
+    if dataset.shape != () or np.dtype(dataset.dtype).kind not in "iu":
+        raise InitialFileError(f"'/{RUN_BEADS}' must be a scalar integer (got shape "
+                               f"{dataset.shape}, dtype {dataset.dtype})")
+    N = int(_read(dataset, RUN_BEADS))
+    if not 3 <= N <= MAX_BEADS_PER_FILAMENT:
+        raise InitialFileError(f"'/{RUN_BEADS}' = {N} beads per filament, must be in "
+                               f"[3, {MAX_BEADS_PER_FILAMENT}]")
+    return N
+
+
+def _run_file_positions(h5, dataset) -> np.ndarray:
+    """A run file's ``/final/positions`` ``(M N, 3)`` as ``(M, N, 3)``: its shape and
+    ``/parameters/N`` checked before a byte of the positions is read."""
+    if dataset.shape is None or len(dataset.shape) != 2 or dataset.shape[1] != 3:
+        raise InitialFileError(f"'/{RUN_DATASET}' must have shape (M N, 3) (got "
+                               f"{dataset.shape})")
+    N = _beads_per_filament(h5)
+    beads = int(dataset.shape[0])
+    if beads % N:
+        raise InitialFileError(f"'/{RUN_DATASET}' holds {beads} beads, not a whole number of "
+                               f"filaments of N = {N} ('/{RUN_BEADS}')")
+    shape = (beads // N, N, 3)
+    _check_layout(shape, dataset.dtype)
+    return _read(dataset, RUN_DATASET).reshape(shape)
 
 
 def _from_h5(data: bytes) -> np.ndarray:
@@ -207,20 +257,23 @@ def _from_h5(data: bytes) -> np.ndarray:
     except OSError as error:
         raise InitialFileError(f"not an HDF5 file ({error})".replace("\n", " ")) from None
     with h5:
-        dataset = _positions_dataset(h5)
+        dataset = _positions_dataset(h5, missing_ok=True)
+        if dataset is None:  # a run file of simulate: its end
+            final = _positions_dataset(h5, RUN_DATASET, missing_ok=True)
+            if final is None:
+                raise InitialFileError(f"no dataset '/{INITIAL_DATASET}' (positions (M, N, 3) "
+                                       f"in L) nor '/{RUN_DATASET}' (a run file's end)")
+            return _run_file_positions(h5, final)
         if dataset.shape is None:
             raise InitialFileError(f"'/{INITIAL_DATASET}' is empty (no shape)")
         _check_layout(dataset.shape, dataset.dtype)
-        try:
-            return dataset[()]
-        except (OSError, ValueError, RuntimeError) as error:
-            raise InitialFileError(f"'/{INITIAL_DATASET}' cannot be read (damaged: "
-                                   f"{error})".replace("\n", " ")) from None
+        return _read(dataset, INITIAL_DATASET)
 
 
 def read_initial_file(path: str) -> tuple:
     """``(positions, sha256)``: the bead positions ``(M, N, 3)`` in L (float64) of an ``.npy``
-    file or of the dataset ``/positions`` of an ``.h5`` file, and the SHA-256 (hex) of the
+    file or of the dataset ``/positions`` of an ``.h5`` file (a run file without it: its
+    ``/final/positions`` split by ``/parameters/N``), and the SHA-256 (hex) of the
     file's bytes. ``InitialFileError`` (module docstring) before any data for a file that
     cannot be a start."""
     data = read_bytes(path)
@@ -255,6 +308,7 @@ def with_initial(config):
         raise ConfigError("initial", f"{path}: {error}".replace("\n", " ")) from None
     except Exception as error:  # noqa: BLE001 (any unreadable file is the user's input)
         raise ConfigError("initial", f"{path}: not readable as .npy or as .h5 with dataset "
-                                     f"/{INITIAL_DATASET} ({type(error).__name__}: "
+                                     f"/{INITIAL_DATASET} or /{RUN_DATASET} "
+                                     f"({type(error).__name__}: "
                                      f"{error})".replace("\n", " ")) from None
     return config.with_initial_positions(beads, sha256=digest)
