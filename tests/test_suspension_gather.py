@@ -150,3 +150,116 @@ def test_summary_of_one_seed_has_no_interval_and_says_so():
     assert s["seeds"] == 1 and s["v_mean"] == 0.7 and math.isnan(s["v_mean_ci95_lo"])
     assert s["note"] == "one seed: no interval"
     assert "no interval against" in suspensions.verdicts([s])[0]
+
+
+def test_a_tree_of_suspensions_only_reports_what_it_holds(gathered, capsys):
+    """Issue 19 trial: a sweep of suspension runs only gets no empty paper sections; its
+    first section is ``## Suspensions``, and gather's last line names its tables."""
+    report = (gathered / "report.md").read_text()
+    headers = [line for line in report.splitlines() if line.startswith("## ")]
+    assert headers[0] == "## Suspensions"
+    for paper in ("## Exponents", "## Threshold", "## The paper's claims", "## The appendix"):
+        assert not any(h.startswith(paper) for h in headers), paper
+    assert not report.startswith("# The paper, reproduced")
+    assert "8 suspension" in report.splitlines()[2]
+    capsys.readouterr()
+    assert main(["gather", str(gathered)]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert "suspensions_summary.csv" in last and "exponents.csv" not in last
+
+
+def _summary_of(values_by_quantity, seeds):
+    """One summary row over ``seeds`` synthetic seeds (quantity -> its values)."""
+    base = dict(B=1.0, N=6, filaments=3, number_density=0.5, outcome="completed",
+                v_single=0.5, v_vertical=0.8)
+    rows = [dict(base, **{q: values_by_quantity.get(q, [0.7] * seeds)[k]
+                          for q in suspensions.SUMMARY_QUANTITIES}) for k in range(seeds)]
+    (s,) = suspensions.summary_rows(rows)
+    return s
+
+
+def test_intervals_of_two_seeds_are_kept_and_said_to_be_wide():
+    """Two seeds: the 95% t interval is mean +- 12.7 standard errors and goes below 0 for a
+    positive S_h; it is kept as computed, and the summary, table and verdicts say 2 seeds."""
+    s = _summary_of({"S_h": [0.2, 1.8], "ratio": [0.6, 0.9]}, seeds=2)
+    assert s["seeds"] == 2 and s["S_h_ci95_lo"] == pytest.approx(1.0 - 12.706 * 0.8 / 1, rel=1e-3)
+    assert s["S_h_ci95_lo"] < 0  # not clipped
+    assert "2 seeds" in s["note"] and "wide" in s["note"] and "12.7" in s["note"]
+    section = "\n".join(suspensions.report_section([dict(s, outcome="completed")], [s]))
+    assert "| 2 (< 3) |" in section and "fewer than 3 seeds" in section
+    assert f"S_h = {s['S_h']:.3g} [{s['S_h_ci95_lo']:.3g}, " in section
+    assert all("(2 seeds)" in line for line in suspensions.verdicts([s])
+               if "[" in line)
+    three = _summary_of({"S_h": [0.2, 1.8, 1.0]}, seeds=3)
+    assert three["note"] == "" and "(< 3)" not in "\n".join(
+        suspensions.report_section([dict(three, outcome="completed")], [three]))
+    assert not any("seeds)" in line for line in suspensions.verdicts([three]))
+
+
+def test_error_bars_below_zero_stay_whole_on_linear_axes_and_end_at_the_bottom_of_log_axes():
+    from filsed_mpi.analysis import plots
+
+    x, y = np.array([1.0, 2.0]), np.array([0.5, 2.0])
+    lo, hi = np.array([-0.4, 1.5]), np.array([1.4, 2.5])
+    fig, ax = plots.new_figure()
+    bars = suspensions.errorbar(ax, x, y, lo, hi, fmt="o")
+    ends = np.concatenate(bars.lines[2][0].get_segments())[:, 1]
+    assert ends.min() == pytest.approx(-0.4)  # drawn as computed, below 0
+    fig, ax = plots.new_figure()
+    ax.set_yscale("log")
+    bars = suspensions.errorbar(ax, x, y, lo, hi, fmt="o")
+    segments = bars.lines[2][0].get_segments()
+    assert all(np.all(np.asarray(seg)[:, 1] > 0) for seg in segments)
+    bottom = ax.get_ylim()[0]
+    assert bottom > 0 and np.asarray(segments[0])[:, 1].min() == pytest.approx(bottom)
+    arrows = [line for line in ax.lines if line.get_marker() == "v"]
+    assert len(arrows) == 1 and arrows[0].get_xdata()[0] == 1.0  # the bar that goes on
+
+
+def test_status_lists_a_suspension_task_by_its_density_and_seed(gathered, tmp_path, capsys):
+    """``status`` (and ``run``'s closing table, the same view): a suspension task shows its
+    filaments, number density and seed, and its v_mean where it finished; a pending one too."""
+    import shutil
+
+    tree = tmp_path / "copy"
+    shutil.copytree(gathered, tree)
+    table = pd.read_csv(gathered / "suspensions.csv")
+    pending = table.iloc[0]
+    for suffix in (".h5", ".json"):
+        (tree / "tasks" / f"{pending['name']}{suffix}").unlink()
+    capsys.readouterr()
+    assert main(["status", str(tree)]) == 75  # work remains
+    lines = capsys.readouterr().out.splitlines()
+    header = lines[1].split()
+    assert header[:5] == ["scene", "B", "filaments", "number_density", "seed"]
+    assert header[-1] == "v_mean" and "d" not in header
+    rows = [line.split() for line in lines[2:10]]
+    shown = {(float(r[1]), float(r[3]), int(r[4])): r for r in rows}
+    assert len(shown) == 8  # every task told apart
+    for row in table.itertuples():
+        cells = shown[(row.B, row.number_density, row.seed)]
+        assert cells[2] == "3"
+        if row.name == pending["name"]:
+            assert cells[5] == "pending" and len(cells) == 6  # nothing measured yet
+        else:
+            assert cells[5] == "completed"
+            assert float(cells[-1]) == pytest.approx(
+                read_series(gathered / "tasks" / f"{row.name}.h5")["v_mean"][-1], rel=1e-3)
+
+
+def test_number_density_is_the_dimensionless_n_L3_everywhere(gathered):
+    """One convention: the field holds n L^3, its unit is "1" in the registry, the run
+    file's /parameters, results.units.csv and both suspension tables' sidecars."""
+    import h5py
+
+    from filsed_mpi.simulation.fields import unit_of
+
+    assert unit_of("number_density") == "1"
+    path = next((gathered / "tasks").glob("*.h5"))
+    with h5py.File(path, "r") as h5:
+        unit = h5["parameters/number_density"].attrs["unit"]
+    assert (unit.decode() if isinstance(unit, bytes) else unit) == "1"
+    for sidecar in ("results.units.csv", "suspensions.units.csv",
+                    "suspensions_summary.units.csv"):
+        units = dict(csv.reader(open(gathered / sidecar)))
+        assert units["number_density"] == "1", sidecar

@@ -141,8 +141,8 @@ box : tuple of 3 floats or None
     triply periodic box (RPY by spectral Ewald, ``model.ewald``). Given, or set from
     ``number_density`` when the config is made (then both are held and must agree).
 number_density : float or None
-    Scene ``suspension``: ``n L^3 = M L^3 / (Lx Ly Lz)``; with ``filaments`` and ``aspect``
-    it sets the box.
+    Scene ``suspension``: the dimensionless ``n L^3 = M L^3 / (Lx Ly Lz)`` (unit ``"1"``:
+    filaments per ``L^3``); with ``filaments`` and ``aspect`` it sets the box.
 aspect : tuple of 3 floats or None
     Scene ``suspension`` with ``number_density``: edge ratios of the box (``None``: a cube).
 orientation : {"isotropic", "horizontal"} or None
@@ -150,7 +150,8 @@ orientation : {"isotropic", "horizontal"} or None
     sphere or in the horizontal plane (``None`` is resolved to ``isotropic``).
 initial : str or None
     Scene ``cloud`` or ``suspension``: an ``.npy`` file, or an ``.h5`` file with the dataset
-    ``/positions``, of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
+    ``/positions`` (or a run file: its ``/final/positions``, ``store.initial.RUN_DATASET``),
+    of bead positions ``(M, N, 3)`` in L (N must equal ``N``; bonds
     ``L / (N - 1)`` to ``INITIAL_BOND_RTOL``; no non-bonded beads closer than ``2a``;
     finite). Replaces the random placement (``perturbation`` still applies). The path
     and the SHA-256 of the file's bytes are part of a task's identity (``store.initial``).
@@ -350,7 +351,8 @@ FIELDS = (
           axis=("radius",), sweep_only=True, label=_given("-R{:g}")),
     Field("initial", str | None, None, "1",
           "scene cloud or suspension (with --box): start from these bead positions, an .npy "
-          "or an .h5 (dataset /positions) shaped (M, N, 3) in L (docs/clouds.md)", metavar="FILE", identity=None),
+          "or an .h5 (dataset /positions) shaped (M, N, 3) in L, or a run file of simulate "
+          "(its /final/positions) (docs/clouds.md)", metavar="FILE", identity=None),
     Field("repulsion", str | None, None, "1",
           "how the implicit scheme takes that repulsion: explicit (at the extrapolated state; "
           "steps below about gamma0/k once beads touch) or implicit (its stiffness inside the "
@@ -360,9 +362,10 @@ FIELDS = (
           "scene suspension: edges LX LY LZ in L of the triply periodic box, each in [0.5, "
           "1e3] (or give --number-density)", identity=None, nargs=3,
           metavar=("LX", "LY", "LZ")),
-    Field("number_density", float | None, None, "L^-3",
-          "scene suspension: filaments per volume n L^3, in [1e-6, 100]; sets the box from "
-          "--filaments and --aspect (unset: from --box)", identity=None,
+    Field("number_density", float | None, None, "1",
+          "scene suspension: the dimensionless number density n L^3 (filaments per L^3), in "
+          "[1e-6, 100]; sets the box from "
+          "--filaments and --aspect (unset: from --box)", identity=None, metavar="NL3",
           axis=("number_density",), label=_given("-n{:g}")),
     Field("aspect", tuple | None, None, "1",
           "scene suspension with --number-density: the box's edge ratios AX AY AZ, each in "
