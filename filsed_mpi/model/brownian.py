@@ -266,6 +266,14 @@ def projected_mobility_times(positions, v, n_fil, N, mobility):
     n3 = v.shape[0]
     M = np.empty((n3, n3))
     record_matrix(positions, mobility, M)
+    return projected_matrix_times(M, positions, v, n_fil, N)
+
+
+@njit(cache=True)
+def projected_matrix_times(M, positions, v, n_fil, N):
+    """``M~ v`` of ``projected_mobility_times`` with the mobility ``M`` at ``positions`` given
+    (dense ``(3n, 3n)``: one filament's block, any fluid)."""
+    n3 = v.shape[0]
     Mv = M @ v
     W = times_constraint_transpose(M, positions, n_fil, N, False)
     GW = constraint_jacobian_times(positions, W, n_fil, N, False)

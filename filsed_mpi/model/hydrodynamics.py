@@ -44,6 +44,8 @@ class FreeSpace:
     a: float
     summation: str = "direct"
     eps: float = DEFAULT_EPS
+    #: The numba kernels that form ``M`` from ``record`` (the dense Brownian step) serve it.
+    dense_kernels = True
 
     def __post_init__(self):
         if self.kind not in MOBILITY_KINDS.values():
@@ -108,6 +110,8 @@ class PeriodicBox:
     box: tuple
     tol: float = DEFAULT_TOL
     kind: int = RPY
+    #: No ``record``: the Brownian step takes the matrix-free path (``model.brownian_products``).
+    dense_kernels = False
 
     def __post_init__(self):
         if self.kind != RPY:

@@ -54,7 +54,7 @@ with ``dx > 0`` it is the ``tilt`` above); and of the whole cloud, from the fila
 """
 import numpy as np
 
-from ..model.brownian import projected_mobility_times
+from ..model.brownian import projected_matrix_times
 from ..model.contacts import closest_interfilament_distance
 from .statistics import MIN_AVERAGE_SAMPLES, blocking
 
@@ -145,8 +145,8 @@ def thermal_observables(system, positions: np.ndarray, origin) -> dict:
         for c in range(3):
             ones = np.zeros(3 * N)
             ones[c::3] = 1.0
-            total += ones @ projected_mobility_times(np.ascontiguousarray(f), ones, 1, N,
-                                                     hydrodynamics.record)
+            # (the filament's own block M, so any fluid: free space or a periodic box)
+            total += ones @ projected_matrix_times(M, np.ascontiguousarray(f), ones, 1, N)
         constrained.append(kT * total / (3 * N**2))
     return {"tangent_correlation": float(by_k[0]), "tangent_correlation_k": by_k,
             "R_ee": np.linalg.norm(filaments[:, -1] - filaments[:, 0], axis=1) / L,

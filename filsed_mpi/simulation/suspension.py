@@ -136,9 +136,12 @@ class SuspensionScene(ManyFilamentScene):
         if config.integrator != "implicit":
             raise ConfigError("integrator", f"scene {self.name!r} runs on the implicit scheme "
                                             f"(got {config.integrator!r})")
-        if config.thermal:
-            raise ConfigError("kT", f"scene {self.name!r} is deterministic for now: the noise "
-                                    f"in a periodic box needs its Brownian drift (issue 21)")
+        if config.thermal and config.solver == "dense":
+            # the box has no dense Brownian kernels: its noise is the matrix-free step
+            # (Lanczos root, GMRES, drift from products; docs/thermal.md "Noise in a box")
+            raise ConfigError("solver", f"scene {self.name!r} with kT > 0 takes the "
+                                        f"matrix-free Brownian step: krylov or auto (got "
+                                        f"'dense')")
         super().validate(config)
 
     def validate_fields(self, config) -> None:

@@ -40,27 +40,37 @@ even after ``max_split_depth`` halvings ends the run ``failed``.
 import numpy as np
 
 from ...model.brownian import BrownianStep, brownian_displacement
+from ...model.brownian_products import products_brownian_displacement
 from ...model.constraints import largest_bond_change
 from ...model.lanczos import DEFAULT_TOL as LANCZOS_TOL
 from ...model.lanczos import lanczos_sqrt_times
 from .base import IntegrationFailure, Integrator
-from .saddle import DenseSaddlePoint
+from .saddle import DenseSaddlePoint, KrylovSaddlePoint
 
 #: Generator state words of ``state()`` (PCG64: 128-bit state and increment, as uint64 pairs).
 _MASK = (1 << 64) - 1
 #: Beads from which ``square_root = "auto"`` takes the Lanczos root instead of the dense
 #: Cholesky factor (measured crossover, docs/thermal.md "Krylov square root").
 LANCZOS_CROSSOVER = 200
+#: Relative residual of the GMRES solves of the matrix-free step (saddle point, drift): far
+#: below the Lanczos root's ``LANCZOS_TOL``, so the root's error is the step's
+#: (docs/thermal.md "Noise in a box").
+PRODUCTS_TOL = 1e-6
 #: The square roots of the mobility the noise can use.
 SQUARE_ROOTS = ("auto", "cholesky", "lanczos")
 
 
-def choose_square_root(square_root: str, n_beads: int) -> str:
-    """``cholesky`` or ``lanczos``: ``auto`` is Lanczos from ``LANCZOS_CROSSOVER`` beads."""
+def choose_square_root(square_root: str, n_beads: int, dense_kernels: bool = True) -> str:
+    """``cholesky`` or ``lanczos``: ``auto`` is Lanczos from ``LANCZOS_CROSSOVER`` beads, or
+    at any size where the fluid has no dense kernels (``dense_kernels`` False: a periodic
+    box, whose noise is the matrix-free step's); ``cholesky`` there is refused."""
     if square_root not in SQUARE_ROOTS:
         raise ValueError(f"square_root must be one of {', '.join(SQUARE_ROOTS)}")
     if square_root == "auto":
-        return "lanczos" if n_beads >= LANCZOS_CROSSOVER else "cholesky"
+        return "lanczos" if n_beads >= LANCZOS_CROSSOVER or not dense_kernels else "cholesky"
+    if square_root == "cholesky" and not dense_kernels:
+        raise ValueError("square_root 'cholesky' needs the dense kernels of free space; this "
+                         "fluid takes the matrix-free step (lanczos)")
     return square_root
 
 
@@ -138,9 +148,14 @@ class BrownianIntegrator(Integrator):
         self.recent_noise = []  # the last two xi (main only), for the shadow
         self.subdivided_steps = 0  # steps split on a Brownian bridge (_bridged_step)
         self.hydrodynamics = system.hydrodynamics
-        self.saddle_point = DenseSaddlePoint(system, self.hydrodynamics)
-        self.square_root = choose_square_root(square_root, system.n_beads)
+        self.square_root = choose_square_root(
+            square_root, system.n_beads, getattr(self.hydrodynamics, "dense_kernels", True))
         self.products = hydrodynamics if hydrodynamics is not None else self.hydrodynamics
+        # the Lanczos root goes with the matrix-free step (products only, any fluid); the
+        # Cholesky factor with the dense fused kernel
+        self.saddle_point = (KrylovSaddlePoint(system, self.products, PRODUCTS_TOL)
+                             if self.square_root == "lanczos"
+                             else DenseSaddlePoint(system, self.hydrodynamics))
         self.lanczos_tol = float(lanczos_tol)
         # Lanczos roots taken, their iterations in all, the most in one (0: Cholesky)
         self.lanczos_calls = self.lanczos_iterations = self.lanczos_max = 0
@@ -208,10 +223,14 @@ class BrownianIntegrator(Integrator):
         try:
             step = BrownianStep(dt, self.theta, self.kT, m.kappa / m.b**3, self.rfd_delta * m.b,
                                 self.metric, self.drift, self.hessian)
-            root_xi = self._lanczos_root(r, xi) if self.square_root == "lanczos" \
-                else np.empty(0)
-            displacement = brownian_displacement(r, external, xi, W, m.n_fil, m.N, step,
-                                                 self.hydrodynamics.record, root_xi)
+            if self.square_root == "lanczos":
+                displacement, info = products_brownian_displacement(
+                    r, external, self._lanczos_root(r, xi), W, m.n_fil, m.N, step,
+                    self.products, PRODUCTS_TOL)
+                self.saddle_point.counters.count_krylov(info)
+            else:
+                displacement = brownian_displacement(r, external, xi, W, m.n_fil, m.N, step,
+                                                     self.hydrodynamics.record, np.empty(0))
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"Brownian step failed: {error}") from error
         new_positions = r + displacement
@@ -225,6 +244,7 @@ class BrownianIntegrator(Integrator):
         """``M^(1/2) xi`` (flat) by Lanczos from the products, counted; not converged in
         ``model.lanczos.MAX_ITERATIONS``: ``IntegrationFailure`` (the step is split)."""
         result = lanczos_sqrt_times(self.products, r, xi, self.lanczos_tol)
+        self.saddle_point.counters.mobility_products += result.iterations
         self.lanczos_calls += 1
         self.lanczos_iterations += result.iterations
         self.lanczos_max = max(self.lanczos_max, result.iterations)
