@@ -157,7 +157,7 @@ def test_defaults_are_a_clouds_and_the_box_follows_the_density():
     ({"filaments": 4, "box": (2, 2, 2), "aspect": (1, 1, 2)}, "aspect", "number-density"),
     ({"filaments": 4, "number_density": 1e3}, "number_density", "[1e-06, 100]"),
     ({"filaments": 4, "box": (2, 2, 2), "mobility": "oseen"}, "mobility", "RPY"),
-    ({"filaments": 4, "box": (2, 2, 2), "kT": 0.1}, "kT", "deterministic"),
+    ({"filaments": 4, "box": (2, 2, 2), "kT": 0.1, "solver": "dense"}, "solver", "matrix-free"),
     ({"filaments": 4, "box": (2, 2, 2), "integrator": "inertial"}, "integrator", "implicit"),
     ({"filaments": 4, "box": (2, 2, 2), "radius": 1.0}, "radius", "cloud"),
     ({"filaments": 4, "box": (2, 2, 2), "orientation": "vertical"}, "orientation", "isotropic"),
