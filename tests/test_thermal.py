@@ -324,6 +324,49 @@ def test_free_chain_bond_correlations_and_end_to_end_distance():
     assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)
 
 
+def _montesi_chain(K, dt_over_tau_b, steps, mobility="none", **options):
+    """Montesi, Morse & Pasquali (J. Chem. Phys. 122, 084903, 2005): a 9-bead chain at
+    ``K = kappa / (b kT)``; ``(mean, error)`` (blocking) of ``<t_i . t_{i+k}>`` for
+    ``k = 1, 2, 3`` and ``<R^2>``, and the exact ``(coth K - 1/K)^k`` and discrete-chain
+    ``<R^2>``."""
+    from filsed_mpi.tools.thermal import bond_correlation, end_to_end_squared
+
+    def measure(t):
+        return [np.mean(np.sum(t[:-k] * t[k:], axis=1)) for k in (1, 2, 3)] + \
+            [np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2]
+
+    values = _equilibrium_series(9, K, mobility, dt_over_tau_b, steps, measure, **options)
+    mean, error = blocked_mean(values)
+    c = bond_correlation(K)
+    return mean, error, np.array([c, c**2, c**3, end_to_end_squared(K, 9)])
+
+
+def test_montesi_morse_pasquali_stiff_chain_k10():
+    """``N = 9``, ``K = 10``, free draining, ``dt = 0.0066 tau_b`` (``lambda dt = 1.06``),
+    1.5e4 steps: ``<cos theta> = coth K - 1/K = 0.90000``, the tangent correlations
+    ``0.9^k`` (k = 2, 3) and ``<R^2>`` within 3 standard errors, ``<cos theta>`` to 0.3 %
+    (3 % of ``1 - <cos theta>``). Measured (this run): -0.20 +- 0.24 %, -0.31 +- 0.95 %,
+    -0.33 +- 2.2 %, +0.20 +- 1.7 % (4e4 steps: -0.06 +- 0.13 %). Without the stochastic
+    drift (``drift=False``) the same run fails: ``<cos theta>`` +2.35 +- 0.25 %, 9 sigma."""
+    mean, error, exact = _montesi_chain(10.0, 0.0066, 15_000)
+    assert exact[0] == pytest.approx(0.90000, abs=5e-6)
+    assert error[0] < 0.003 * exact[0]
+    assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)
+
+
+def test_montesi_morse_pasquali_floppy_chain_k1():
+    """``N = 9``, ``K = 1``, free draining, ``dt = 0.01 tau_b`` (``lambda dt = 0.16``), 2e4
+    steps: ``<cos theta> = coth K - 1/K = 0.31304``, ``0.31304^2`` and ``<R^2>`` within 3
+    standard errors. A weak test (``<cos theta>`` to ~5 %: the bonds of a floppy chain are
+    nearly independent, each sample carries little): it tells ``K = 1`` from ``K = 2`` (0.537)
+    or from a chain without bending (0) by tens of sigma, not a 1 % bias. Measured: +3.1 +- 4.2 %,
+    +7 +- 22 %, ``<R^2>`` -0.2 +- 6.6 %."""
+    mean, error, exact = _montesi_chain(1.0, 0.01, 20_000)
+    assert exact[0] == pytest.approx(0.31304, abs=5e-6)
+    assert error[0] < 0.08 * exact[0]
+    assert np.all(np.abs(mean - exact)[[0, 1, 3]] < 3 * error[[0, 1, 3]]), (mean, error, exact)
+
+
 # ----------------------------------------------------------------------------- large steps
 STIFF = dict(scene="single", N=20, B=10.0, kT=0.1, mobility="rpy", order=1, dt=2e-3,
              t_end=0.012, output_interval=0.004, contact="ignore")
