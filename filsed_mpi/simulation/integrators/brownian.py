@@ -94,10 +94,13 @@ def set_generator_state(rng, words) -> None:
 class BrownianIntegrator(Integrator):
     """The Brownian step of the module docstring.
 
-    It composes what it needs: the dense mobility and its Cholesky factor through
-    ``system.hydrodynamics`` (inside ``model.brownian``, by the mobility record), the
-    projection of ``Integrator`` and the dense saddle point (``DenseSaddlePoint``) for the
-    instantaneous velocities and ``diagnose``. Its ``state()`` keeps the keys of the implicit
+    It composes what it needs. With the Cholesky root: the dense mobility and its factor
+    through ``system.hydrodynamics`` (inside ``model.brownian``, by the mobility record) and
+    the dense saddle point (``DenseSaddlePoint``) for the instantaneous velocities and
+    ``diagnose``. With the Lanczos root: the matrix-free step
+    (``model.brownian_products``: products and the filaments' own blocks only, any fluid, a
+    periodic box included) and ``KrylovSaddlePoint`` for the velocities; its products and
+    GMRES iterations count into the run's counters. The projection is ``Integrator``'s. Its ``state()`` keeps the keys of the implicit
     integrator's (no multistep history, no Krylov guesses), so older checkpoints load.
 
     Parameters
