@@ -215,3 +215,23 @@ def test_a_noisy_suspension_runs_matrix_free_through_simulate(capsys):
     assert summary["gmres_iterations"] > 0
     assert summary["mobility_matrices"] == 0
 
+
+
+def test_a_noisy_suspension_resumes_bitwise(tmp_path):
+    """A noisy box run stopped after 3 steps, checkpointed and resumed equals the uninterrupted
+    run bit for bit (main, shadow, series): the matrix-free step keeps no state beyond the
+    generator's (GMRES starts cold, the Lanczos root and the Ewald products are deterministic)."""
+    from filsed_mpi.simulation.solver import Simulation
+    from test_thermal import resumed_through_a_checkpoint
+
+    config = SimulationConfig(scene="suspension", filaments=3, N=5, box=(2.0, 2.0, 2.0),
+                              B=100.0, kT=0.01, dt=1e-3, t_end=0.006, output_interval=0.002,
+                              seed=4)
+    whole = Simulation(config)
+    assert whole.run().outcome == "completed"
+    resumed = resumed_through_a_checkpoint(config, 3, tmp_path / "box.ckpt.h5")
+    np.testing.assert_array_equal(resumed.integrator.positions, whole.integrator.positions)
+    np.testing.assert_array_equal(resumed.shadow.integrator.positions,
+                                  whole.shadow.integrator.positions)
+    for name, values in whole.series.arrays().items():
+        np.testing.assert_array_equal(resumed.series.arrays()[name], values)

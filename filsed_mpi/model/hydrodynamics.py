@@ -14,7 +14,9 @@ precision ``eps`` of ``model.summation``). It has the face of libMobility's solv
 - ``cholesky(positions)`` / ``sqrt_times(positions, xi)``: ``L`` with ``M = L L^T`` and
   ``L xi``, the square root the Brownian noise needs (dense Cholesky);
 - ``record``: ``(gamma0, a, kind)``, the parameter record numba kernels take where they need
-  ``M`` at positions only they know (``model.brownian``'s random finite difference);
+  ``M`` at positions only they know (``model.brownian``'s dense step); ``dense_kernels`` says
+  whether a fluid has it (a periodic box has not: its noise is ``model.brownian_products``'s
+  step from products only);
 - ``displacement(r_i, r_j)``: the separation the contact geometry uses (here plain
   ``r_i - r_j``; a periodic box gives the minimum image, a wall a half-space).
 

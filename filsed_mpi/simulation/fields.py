@@ -115,8 +115,9 @@ solver : {"dense", "krylov", "auto"}
     ``KRYLOV_MIN_FILAMENTS`` filaments, dense otherwise (docs/numerics.md, "Many
     filaments: the Krylov step"). ``krylov`` is for the implicit scheme only. With noise
     (``kT > 0``) it chooses the square root of the mobility: ``krylov`` the Lanczos root
-    (``model.lanczos``), ``dense`` the Cholesky factor, ``auto`` Lanczos from
-    ``integrators.brownian.LANCZOS_CROSSOVER`` beads (docs/thermal.md).
+    (``model.lanczos``) with the matrix-free step (``model.brownian_products``), ``dense``
+    the Cholesky factor, ``auto`` Lanczos from ``integrators.brownian.LANCZOS_CROSSOVER``
+    beads, and always in a periodic box (docs/thermal.md, "Noise in a box").
 summation : {"direct", "fmm", "auto"}
     How the Krylov step sums its mobility products (``model.summation``): ``direct``
     (numba-parallel over beads), ``fmm`` (FMM3D, the optional ``fmm3dpy``; precision a
