@@ -355,6 +355,21 @@ def _metric_solve_constraints(positions, rhs_in, n_fil, N):
 
 
 @njit(cache=True)
+def multiplier_bond_forces(mu, t, n_fil, N, n):
+    """``(n, 3)``: the forces ``-mu_k t_k`` on bead ``k + 1`` and ``+mu_k t_k`` on bead ``k`` of
+    every bond (``t`` its unit vector, ``mu`` one multiplier per bond)."""
+    out = np.zeros((n, 3))
+    for f in range(n_fil):
+        for j in range(N - 1):
+            k = f * (N - 1) + j
+            p = f * N + j
+            for c in range(3):
+                out[p + 1, c] -= mu[k] * t[k, c]
+                out[p, c] += mu[k] * t[k, c]
+    return out
+
+
+@njit(cache=True)
 def normal_drift(positions, M, n_fil, N):
     """The normal part of ``div_s M~`` exactly: ``-G^T H^-1 (D^2 g : M~)`` (apply ``G`` to
     ``Pi_jk d_k M~_ij`` and use ``G M~ = 0``), with ``M`` the mobility at ``positions``.
@@ -392,13 +407,5 @@ def normal_drift(positions, M, n_fil, N):
                         s += sign * value
                     total += weight * s
             rhs[k] = total / length
-    mu = _metric_solve_constraints(positions, rhs, n_fil, N)
-    out = np.zeros((n, 3))
-    for f in range(n_fil):
-        for j in range(N - 1):
-            k = f * (N - 1) + j
-            p = f * N + j
-            for c in range(3):
-                out[p + 1, c] -= mu[k] * t[k, c]
-                out[p, c] += mu[k] * t[k, c]
-    return out
+    return multiplier_bond_forces(_metric_solve_constraints(positions, rhs, n_fil, N), t,
+                                  n_fil, N, n)

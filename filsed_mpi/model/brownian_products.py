@@ -37,11 +37,11 @@ import time as wallclock
 import numpy as np
 from numba import njit
 
-from .brownian import (_metric_solve_constraints, manifold_hessian, metric_force, normal_drift,
+from .brownian import (_metric_solve_constraints, manifold_hessian, metric_force,
+                       multiplier_bond_forces, normal_drift,
                        projected_matrix_times, tangent_projection)
 from .constraints import unit_bond_vectors
-from .krylov import (FilamentPreconditioner, Filaments, SaddlePointOperator, _factorise,
-                     filament_parts, gmres)
+from .krylov import FilamentPreconditioner, Filaments, SaddlePointOperator, filament_parts, gmres
 from .velocity import _force_on_manifold
 
 
@@ -69,12 +69,7 @@ class ManifoldPreconditioner(FilamentPreconditioner):
         A, W, G = filament_parts(positions, 0.0, 0.0, n_fil, N, self_mobility)
         if h != 0.0:
             A = A + h * np.matmul(self_mobility, blocks)
-        A_inverse, self.Y, self.S_inverse = _factorise(A, W, G, h == 0.0)
-        self.A_inverse = None if h == 0.0 else A_inverse
-        self.G = G
-        self.n_fil, self.N = n_fil, N
-        self.n3 = 3 * n_fil * N
-        self.nb = n_fil * (N - 1)
+        self._factorised(A, W, G, h, n_fil, N)
 
 
 @njit(cache=True)
@@ -119,16 +114,8 @@ def probe_normal_drift(positions, probe, response, n_fil, N):
                 along_p += dp * t[k, c]
                 along_q += dq * t[k, c]
             rhs[k] = (dot - along_p * along_q) / np.sqrt(length)
-    mu = _metric_solve_constraints(positions, rhs, n_fil, N)
-    out = np.zeros((n, 3))
-    for f in range(n_fil):
-        for j in range(N - 1):
-            k = f * (N - 1) + j
-            p = f * N + j
-            for c in range(3):
-                out[p + 1, c] -= mu[k] * t[k, c]
-                out[p, c] += mu[k] * t[k, c]
-    return out
+    return multiplier_bond_forces(_metric_solve_constraints(positions, rhs, n_fil, N), t,
+                                  n_fil, N, n)
 
 
 def _solve(operator, b, preconditioner, tol, max_iterations):

@@ -168,6 +168,10 @@ class FilamentPreconditioner:
             filaments, blocks = contact_filament_blocks(*contacts, n_fil, N)
             for f, block in zip(filaments, blocks):
                 A[f] += h * (self_mobility[f] @ block)
+        self._factorised(A, W, G, h, n_fil, N)
+
+    def _factorised(self, A, W, G, h, n_fil, N):
+        """Keep the Schur factorisation of the blocks ``[A_f, -W_f; G_f, 0]``."""
         A_inverse, self.Y, self.S_inverse = _factorise(A, W, G, h == 0.0)
         self.A_inverse = None if h == 0.0 else A_inverse
         self.G = G
