@@ -21,6 +21,7 @@ import numpy as np
 
 from ..simulation.config import SimulationConfig
 from ..store import runfile
+from ..store.atomic import read_hdf5
 from ..store.initial import with_initial
 
 #: Config fields whose unset value (None) the run file stores as the string "none".
@@ -43,7 +44,7 @@ def load_trajectory(path) -> dict:
 
 
 def _final_only(path) -> dict:
-    with h5py.File(path, "r") as h5:
+    with read_hdf5(path) as h5:
         positions = h5["final/positions"][:]
         parameters = {}
         for key, value in h5.attrs.items():

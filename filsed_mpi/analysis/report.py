@@ -101,9 +101,8 @@ DEFAULT_SWEEP_MARKER = "# The default sweep of `mpirun -n 2 python -m filsed_mpi
 
 def _is_default_sweep(sweep):
     try:
-        with open(sweep.spec_path, encoding="utf-8") as handle:
-            return handle.read().startswith(DEFAULT_SWEEP_MARKER)
-    except OSError:
+        return sweep.read_spec().startswith(DEFAULT_SWEEP_MARKER)  # (never through a link)
+    except (OSError, ValueError):
         return False
 
 
@@ -220,9 +219,13 @@ def write_report(directory, tol=0.1, figures="all", pdf=True):
     snapshots of every pair run and the distributions of every ensemble observable, which
     ``gather`` leaves out unless asked); ``pdf``: a PDF beside every PNG.
     """
-    figures_set, formats = figures, ("png", "pdf") if pdf else ("png",)
     sweep = SweepDirectory(directory)
-    sweep.guard()  # its tables, report and figures/ are written through no link
+    with sweep.guarded():  # its tables, report and figures/ are written through no link
+        return _write_report(sweep, directory, tol, figures, pdf)
+
+
+def _write_report(sweep, directory, tol, figures, pdf):
+    figures_set, formats = figures, ("png", "pdf") if pdf else ("png",)
     rows = collect(directory)
     runs = Runs(rows)
     missing = [r for r in rows if r.get("outcome") in MISSING]

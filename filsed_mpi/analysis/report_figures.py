@@ -204,14 +204,15 @@ def write_shape_figures(directory, which=("shapes_single",), formats=("png",)):
     end of ``run``/``default`` draws) into ``DIR/figures`` in ``formats`` (PNG: a PDF is
     ``gather --pdf``'s); returns the paths written."""
     sweep = SweepDirectory(directory)
-    runs = Runs(collect(directory, write_table=False, recursive=False))
-    written = []
-    drawn = [_single_shapes_figure(runs)] if which == ("shapes_single",) else \
-        [f for f in shape_figures(runs) if f[0] in which]
-    for item in drawn:
-        if item is not None:
-            written += plots.save_figure(item[1], os.path.join(sweep.figures, item[0]),
-                                         formats=formats)
+    with sweep.guarded(move_links=False):  # figures/ is written through no link
+        runs = Runs(collect(directory, write_table=False, recursive=False))
+        written = []
+        drawn = [_single_shapes_figure(runs)] if which == ("shapes_single",) else \
+            [f for f in shape_figures(runs) if f[0] in which]
+        for item in drawn:
+            if item is not None:
+                written += plots.save_figure(item[1], os.path.join(sweep.figures, item[0]),
+                                             formats=formats)
     return written
 
 

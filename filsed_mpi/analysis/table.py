@@ -216,9 +216,14 @@ def gather(directory, write: bool = True) -> ResultsTable:
     """The table of a sweep directory (a path or a ``SweepDirectory``); also writes
     ``results.csv`` and ``results.h5`` there."""
     sweep = directory if isinstance(directory, SweepDirectory) else SweepDirectory(directory)
-    rows, units = [], {}
     tasks = sweep.read_manifest()["tasks"]
-    sweep.guard(move_links=write)  # no link followed: refused, or moved aside before a write
+    # no link followed: refused, or moved aside before a write (released at the end)
+    with sweep.guarded(move_links=write):
+        return _gather(sweep, tasks, write)
+
+
+def _gather(sweep, tasks, write):
+    rows, units = [], {}
     for task_id, entry in tasks.items():
         name = entry["name"]
         # only what verifies against its seal is tabulated (store.integrity); a damaged or

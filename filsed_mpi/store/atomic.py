@@ -17,9 +17,13 @@ Confined directories (a sweep directory: ``confine``). Below a confined root no 
 followed: a write whose target name is a link hands the link to the root's ``on_link`` (the
 sweep directory moves it to its quarantine, unresolved) and then writes a new file under the
 name; a directory between the root and the file that is a link is refused (``LinkRefused``).
-``open_no_follow`` opens a file with ``O_NOFOLLOW``: locks, logs and every read of the store.
-docs/clusters.md, "Links in a sweep directory", says the same.
+``open_no_follow`` opens a file with ``O_NOFOLLOW``: locks, logs and every read of the store;
+``open_regular`` is the reader's face of it (a regular file or a one-line refusal, a FIFO never
+waited on). A confinement lasts while someone holds it: ``confine`` and ``release`` are counted
+per root (``confined`` pairs them), so a process that works on many sweep directories in turn
+keeps no table of them all. docs/clusters.md, "Links in a sweep directory", says the same.
 """
+import contextlib
 import errno
 import io
 import os
@@ -34,17 +38,52 @@ class LinkRefused(OutputPathError):
     """A symbolic link inside a confined directory where a file or directory must be."""
 
 
-#: Confined roots (absolute, lexical paths) -> what to do with a link found at a target name.
+class FileKindError(ValueError):
+    """Something at a path that is not a regular file (a directory, FIFO, device, socket);
+    ``mode`` is its ``st_mode``, the message says what it is, in one line."""
+
+    def __init__(self, path, mode):
+        self.path, self.mode = path, mode
+        super().__init__(f"{path} is {file_kind(mode)}, not a regular file")
+
+
+#: Confined roots (absolute, lexical paths) -> ``[on_link, holders]``: what to do with a link
+#: found at a target name, and how many ``confine`` calls have not been released yet.
 _CONFINED = {}
 
 
 def confine(root: str, on_link=None) -> None:
-    """From now on, no write below ``root`` follows a symbolic link (module docstring).
+    """From now on, until as many ``release(root)`` as ``confine(root)`` calls, no write below
+    ``root`` follows a symbolic link (module docstring).
 
     ``on_link(path)`` is called with a link found where a file is to be written (it must move
     the link away without following it); None refuses the write instead (``LinkRefused``).
+    A root confined already keeps its first ``on_link``.
     """
-    _CONFINED[os.path.abspath(root)] = on_link
+    entry = _CONFINED.setdefault(os.path.abspath(root), [on_link, 0])
+    entry[1] += 1
+
+
+def release(root: str) -> None:
+    """Undo one ``confine(root)``; the root is no longer confined once the last is undone (a
+    root not confined: nothing happens)."""
+    root = os.path.abspath(root)
+    entry = _CONFINED.get(root)
+    if entry is None:
+        return
+    entry[1] -= 1
+    if entry[1] <= 0:
+        del _CONFINED[root]
+
+
+@contextlib.contextmanager
+def confined(root: str, on_link=None):
+    """``confine(root, on_link)`` for the ``with`` block, released at its end."""
+    confine(root, on_link)
+    try:
+        yield
+    finally:
+        release(root)
 
 
 def confinement(path: str):
@@ -54,7 +93,7 @@ def confinement(path: str):
     if not roots:
         return None
     root = max(roots, key=len)
-    return root, _CONFINED[root]
+    return root, _CONFINED[root][0]
 
 
 def check_no_link_between(root: str, path: str) -> None:
@@ -80,6 +119,27 @@ def open_no_follow(path: str, flags: int = os.O_RDONLY, mode: int = 0o644) -> in
     except OSError as error:
         if error.errno == errno.ELOOP and os.path.islink(path):
             raise LinkRefused(f"{path} is a symbolic link: refusing to follow it") from None
+        raise
+
+
+def open_regular(path: str, follow_links: bool = False):
+    """The regular file ``path`` opened for reading (a binary file object), never through a
+    link unless ``follow_links`` (``open_no_follow``: ``LinkRefused``), never a FIFO waited on
+    (``O_NONBLOCK``) nor a directory, device or socket read (``FileKindError``, from the opened
+    descriptor: what is checked is what is read). ``FileNotFoundError`` for a missing file."""
+    flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)
+    if follow_links:
+        descriptor = os.open(path, flags)
+    else:
+        descriptor = open_no_follow(path, flags)
+    try:
+        mode = os.fstat(descriptor).st_mode
+        if not stat.S_ISREG(mode):
+            raise FileKindError(path, mode)
+        os.set_blocking(descriptor, True)
+        return os.fdopen(descriptor, "rb")
+    except BaseException:
+        os.close(descriptor)
         raise
 
 
@@ -241,6 +301,21 @@ def hdf5_image(fill, libver=None) -> bytes:
     with h5py.File(buffer, "w", libver=libver) as h5:
         fill(h5)
     return buffer.getvalue()
+
+
+@contextlib.contextmanager
+def read_hdf5(source):
+    """An HDF5 file open for reading: ``source`` a path (``open_regular``: never through a
+    link, never a FIFO, device or directory; the HDF5 library gets the opened file, not the
+    name) or a file object holding the bytes (``io.BytesIO``) as it is."""
+    import h5py
+
+    if hasattr(source, "read"):
+        with h5py.File(source, "r") as h5:
+            yield h5
+        return
+    with open_regular(str(source)) as handle, h5py.File(handle, "r") as h5:
+        yield h5
 
 
 def write_hdf5(path: str, fill, keep_previous: str | None = None) -> bytes:

@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 from .. import code_version
-from .atomic import write_hdf5
+from .atomic import read_hdf5, write_hdf5
 
 logger = logging.getLogger(__name__)
 
@@ -114,7 +114,7 @@ def load_checkpoint(path: str, task_id: str | None = None) -> dict:
     if not os.path.exists(path):
         raise CheckpointError(f"{path}: no such checkpoint")
     try:
-        with h5py.File(path, "r") as h5:
+        with read_hdf5(path) as h5:
             version = int(h5.attrs["format"])
             if version != CHECKPOINT_FORMAT:
                 raise CheckpointError(f"{path}: format {version}, this code reads "

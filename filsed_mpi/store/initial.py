@@ -9,7 +9,8 @@ their content (``scenes.check_initial_positions``: shape, ``N``, bonds, overlaps
 ``validate()``.
 
 The file is untrusted input (it may sit on a shared file system, come from a colleague or be
-planted). It is read once, whole, into memory, and only if it is a regular file of at most
+planted). It is read once, whole, into memory (once per process: ``read_initial_file``
+keeps what it read by the file's identity), and only if it is a regular file of at most
 ``MAX_INITIAL_BYTES`` (a directory, FIFO, device or socket is named as such and never opened
 for reading: a FIFO would block). Its shape, dtype and layout are read from its metadata (the
 ``.npy`` header, the HDF5 dataset's ``shape``, ``dtype``, links and storage) before any of its
@@ -55,6 +56,14 @@ def read_bytes(path: str, limit: int = MAX_INITIAL_BYTES) -> bytes:
     ``InitialFileError`` for a missing file, a directory, a FIFO, a device or a socket (none
     of them is opened for reading), and for a file larger than ``limit`` (from its size, and
     again while reading: a file that grows is cut off, not read without end)."""
+    handle, _ = _open_checked(path, limit)
+    with handle:
+        return _read_all(handle, limit)
+
+
+def _open_checked(path, limit):
+    """``(handle, fstat)`` of the regular file ``path`` opened for reading (``read_bytes``'s
+    refusals, all before a byte is read)."""
     try:
         info = os.stat(path)
     except FileNotFoundError:
@@ -75,20 +84,40 @@ def read_bytes(path: str, limit: int = MAX_INITIAL_BYTES) -> bytes:
         descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as error:
         raise InitialFileError(f"cannot be read ({error.strerror or error})") from None
-    with os.fdopen(descriptor, "rb", buffering=0) as handle:
-        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
-            raise InitialFileError(f"is not a regular file "
-                                   f"({file_kind(os.fstat(descriptor).st_mode)})")
-        data = bytearray()
-        while True:
-            chunk = handle.read(_CHUNK)
-            if not chunk:
-                break
-            data += chunk
-            if len(data) > limit:
-                raise InitialFileError(f"holds more than the {limit} bytes an initial file "
-                                       f"may have")
+    handle = os.fdopen(descriptor, "rb", buffering=0)
+    info = os.fstat(descriptor)
+    if not stat.S_ISREG(info.st_mode):
+        handle.close()
+        raise InitialFileError(f"is not a regular file ({file_kind(info.st_mode)})")
+    return handle, info
+
+
+def _read_all(handle, limit) -> bytes:
+    data = bytearray()
+    while True:
+        chunk = handle.read(_CHUNK)
+        if not chunk:
+            break
+        data += chunk
+        if len(data) > limit:
+            raise InitialFileError(f"holds more than the {limit} bytes an initial file "
+                                   f"may have")
     return bytes(data)
+
+
+#: ``read_initial_file``'s results by file identity (``_identity``): the tasks of a sweep that
+#: start from one file read, check and hash it once per process, not once per task. The
+#: ``_KNOWN_KEPT`` newest are kept.
+_KNOWN = {}
+_KNOWN_KEPT = 4
+
+
+def _identity(path, info) -> tuple:
+    """What makes two reads one file with one content: its absolute name (which also says how
+    it is parsed), device, inode, size, and modification and change times in ns (a write, a
+    truncation or a rename over it changes one of them)."""
+    return (os.path.abspath(path), info.st_dev, info.st_ino, info.st_size, info.st_mtime_ns,
+            info.st_ctime_ns)
 
 
 def _check_layout(shape, dtype) -> None:
@@ -222,14 +251,27 @@ def read_initial_file(path: str) -> tuple:
     """``(positions, sha256)``: the bead positions ``(M, N, 3)`` in L (float64) of an ``.npy``
     file or of the dataset ``/positions`` of an ``.h5`` file, and the SHA-256 (hex) of the
     file's bytes. ``InitialFileError`` (module docstring) before any data for a file that
-    cannot be a start."""
-    data = read_bytes(path)
+    cannot be a start.
+
+    A file this process has read before, unchanged since (``_identity`` of the opened file),
+    is not read, checked or hashed again: its positions (a copy) and hash are given back."""
+    handle, info = _open_checked(path, MAX_INITIAL_BYTES)
+    key = _identity(path, info)
+    with handle:
+        if key in _KNOWN:
+            positions, digest = _KNOWN[key]
+            return positions.copy(), digest
+        data = _read_all(handle, MAX_INITIAL_BYTES)
     digest = hashlib.sha256(data).hexdigest()
     if str(path).lower().endswith((".h5", ".hdf5")):
         beads = _from_h5(data)
     else:
         beads = _from_npy(data)
-    return np.array(beads, dtype=np.float64), digest
+    positions = np.array(beads, dtype=np.float64)
+    _KNOWN[key] = (positions.copy(), digest)
+    while len(_KNOWN) > _KNOWN_KEPT:
+        del _KNOWN[next(iter(_KNOWN))]
+    return positions, digest
 
 
 def read_initial(path: str) -> np.ndarray:

@@ -138,65 +138,72 @@ def read_sealed(path: str) -> tuple:
     """``(bytes, sealed)`` of the run file ``path``, its seal checked first.
 
     With a summary beside it (``summary_path_of``) the file's bytes must match its seal
-    (``verify``); without one, only a run file of a format before seals (``format_version``
-    below ``runfile.SEALED_SINCE_FORMAT``, or none) is read, with ``sealed`` False: a later
-    one's damage could not be seen. ``RunFileError`` in one line otherwise (a missing file, a
-    directory, a FIFO or device (never opened), a damaged or unsealed file). The bytes are
-    those checked: read them (``io.BytesIO``), not the path again.
+    (``verify``); without one, only a run file of a format before seals (``is_before_seals``)
+    is read, with ``sealed`` False: a later one's damage could not be seen. ``RunFileError`` in
+    one line otherwise (a missing file, a symbolic link (never followed, neither the run file's
+    nor its summary's: ``store.atomic.open_regular``), a directory, a FIFO or device (never
+    read), a damaged or unsealed file). The bytes are those checked: read them
+    (``io.BytesIO``), not the path again.
     """
     import os
     import stat
 
-    from .atomic import file_kind
+    from .atomic import FileKindError, LinkRefused, file_kind, open_regular
 
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        raise RunFileError(f"{path}: no such run file") from None
-    except OSError as error:
-        raise RunFileError(f"{path}: cannot be read ({error.strerror or error})") from None
-    if stat.S_ISDIR(mode):
-        raise RunFileError(f"{path}: is a directory, not a run file")
-    if not stat.S_ISREG(mode):
-        raise RunFileError(f"{path}: is not a regular file ({file_kind(mode)})")
     summary = summary_path_of(path)
     try:
-        with open(path, "rb") as handle:
+        with open_regular(path) as handle:
             data = handle.read()
         text = None
         if os.path.lexists(summary):
-            if not os.path.isfile(summary):
-                raise RunFileError(f"{path}: its summary {summary} is not a regular file")
-            with open(summary, encoding="utf-8", errors="replace") as handle:
-                text = handle.read()
+            with open_regular(summary) as handle:
+                text = handle.read().decode("utf-8", errors="replace")
+    except FileNotFoundError as error:
+        if error.filename is not None and os.path.abspath(error.filename) == \
+                os.path.abspath(summary):
+            raise RunFileError(f"{path}: its summary {summary} vanished while read") from None
+        raise RunFileError(f"{path}: no such run file") from None
+    except LinkRefused:
+        raise RunFileError(f"{path}: a symbolic link (it or its summary {summary}): run files "
+                           f"are never read through a link; name the file itself") from None
+    except FileKindError as error:
+        if error.path == summary:
+            raise RunFileError(f"{path}: its summary {summary} is not a regular file") \
+                from None
+        if stat.S_ISDIR(error.mode):
+            raise RunFileError(f"{path}: is a directory, not a run file") from None
+        raise RunFileError(f"{path}: is not a regular file ({file_kind(error.mode)})") \
+            from None
     except OSError as error:
         raise RunFileError(f"{path}: cannot be read ({error.strerror or error})") from None
     if text is not None:
         problem = verify(text, data)
         if problem is None:
             return data, True
-        if not (problem.startswith("summary unsealed") and _before_seals(data) is True):
+        if not (problem.startswith("summary unsealed") and is_before_seals(data)):
             raise RunFileError(f"{path}: {problem} (its seal is in {summary})")
         return data, False  # a task finished before seals, with its unsealed summary
-    legacy = _before_seals(data)
-    if legacy is None:
+    version = run_file_format(data)
+    if version is None:
         raise RunFileError(f"{path}: not an HDF5 file (damaged or truncated), and no sealed "
                            f"summary {summary} beside it")
-    if not legacy:
+    if version == 0:
+        raise RunFileError(f"{path}: not a readable run file (an HDF5 file, but not a run "
+                           f"file: no format_version; and no sealed summary {summary} "
+                           f"beside it)")
+    if not is_before_seals(data):
         raise RunFileError(f"{path}: no sealed summary {summary} beside it, so its content "
                            f"cannot be checked (simulate --out and sweeps write one)")
     return data, False
 
 
-def _before_seals(data: bytes):
-    """True for the bytes of an HDF5 file of a run-file format before seals (its
-    ``format_version`` below ``runfile.SEALED_SINCE_FORMAT``, or none), False for a later one,
-    None for bytes HDF5 cannot open."""
+def run_file_format(data: bytes):
+    """The ``format_version`` (an int >= 1) of a run file's bytes; 0 for an HDF5 file without
+    a readable one (not a run file: every run file ever written has it), None for bytes HDF5
+    cannot open."""
     import io
 
     import h5py
-
-    from .runfile import SEALED_SINCE_FORMAT
 
     try:
         with h5py.File(io.BytesIO(data), "r") as h5:
@@ -204,6 +211,18 @@ def _before_seals(data: bytes):
     except Exception:  # noqa: BLE001 (any damage: the caller says what is known)
         return None
     try:
-        return version is None or int(version) < SEALED_SINCE_FORMAT
+        version = int(version)
     except (TypeError, ValueError):
-        return False
+        return 0
+    return version if version >= 1 else 0
+
+
+def is_before_seals(data: bytes) -> bool:
+    """The one rule for a legacy run file (``read_sealed``, ``SweepDirectory.is_finished``):
+    the bytes of a run file of a format before seals (``format_version`` an integer from 1
+    to below ``runfile.SEALED_SINCE_FORMAT``). An unsealed summary beside it is legacy, not
+    damage; beside any other file (a later format, no format_version, not HDF5) it is damage."""
+    from .runfile import SEALED_SINCE_FORMAT
+
+    version = run_file_format(data)
+    return version is not None and 1 <= version < SEALED_SINCE_FORMAT

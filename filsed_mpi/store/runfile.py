@@ -67,7 +67,7 @@ import h5py
 import numpy as np
 
 from .. import code_version
-from .atomic import hdf5_image, write_bytes
+from .atomic import hdf5_image, read_hdf5, write_bytes
 from ..simulation.fields import FIELD_UNITS
 from ..simulation.observables import THERMAL_UNITS, UNITS
 from ..simulation.record import RunRecord, RunReport, derived_units  # noqa: F401 (derived_units: readers)
@@ -276,7 +276,7 @@ def read_trajectory(path: str) -> dict:
     L, "step": (frames,) int}``. A run written with ``trajectory = "none"`` has no frames
     (shapes ``(0, ...)``); one with ``"final"`` has the last sample only.
     """
-    with h5py.File(path, "r") as h5:
+    with read_hdf5(path) as h5:
         parameters = {}
         for key, dataset in h5["parameters"].items():
             value = dataset[()]
@@ -310,7 +310,7 @@ def read_series(path: str) -> dict:
     """``{name: array}`` of a run file's ``/timeseries`` (``t`` and every observable) and
     ``/errors`` (``NAME_error``)."""
     out = {}
-    with h5py.File(path, "r") as h5:
+    with read_hdf5(path) as h5:
         for name in h5["timeseries"]:
             out[name] = h5["timeseries"][name][:]
         if "errors" in h5:
@@ -322,14 +322,14 @@ def read_series(path: str) -> dict:
 def read_extras(path) -> dict:
     """The extras a run computed for its readers (``RunRecord.extras``: a cloud's
     ``v_single``, L/tau_c); empty for a file written before extras."""
-    with h5py.File(path, "r") as h5:
+    with read_hdf5(path) as h5:
         return {key[len("extra_"):]: _scalar(value) for key, value in h5.attrs.items()
                 if key.startswith("extra_")}
 
 
 def read_final_positions(path: str) -> np.ndarray:
     """``/final/positions`` of a run file: the bead positions ``(n_beads, 3)`` at the end, in L."""
-    with h5py.File(path, "r") as h5:
+    with read_hdf5(path) as h5:
         return h5["final/positions"][:]
 
 
@@ -350,7 +350,7 @@ def read_record(path) -> RunRecord:
     a run file written before this reader has no ``contact_beads``: ``(-1, -1)``)."""
     from ..simulation.config import SimulationConfig
 
-    with h5py.File(path, "r") as h5:
+    with read_hdf5(path) as h5:
         names = SimulationConfig.field_names()
         parameters = {key: _scalar(h5["parameters"][key][()]) for key in h5["parameters"]
                       if key in names}

@@ -24,14 +24,17 @@ the files of ``tasks/``, ``checkpoints/``, ``logs/`` or at ``.lock`` is moved to
 below the directory is confined (``store.atomic.confine``): a link found at a name about to be
 written goes to quarantine the same way, and every read opens with ``O_NOFOLLOW``.
 """
+import contextlib
 import datetime
+import io
 import json
 import logging
 import os
 import re
 
 from . import integrity
-from .atomic import LinkRefused, confine, is_temporary, open_no_follow, write_text
+from .atomic import (LinkRefused, confine, is_temporary, open_no_follow, open_regular,
+                     release, write_text)
 from .checkpoint import previous_path
 from .lock import LOCK_NAME, DirectoryLock
 
@@ -70,6 +73,7 @@ class SweepDirectory:
 
     def __init__(self, path: str):
         self.path = str(path)
+        self._confined = False  # whether this object holds a confinement of its path
 
     def __repr__(self):
         return f"SweepDirectory({self.path!r})"
@@ -134,7 +138,8 @@ class SweepDirectory:
         """
         problem = self.verify(name)
         return problem is None or (problem.startswith("summary unsealed")
-                                   and _legacy_run_file(self.result_path(name)))
+                                   and integrity.is_before_seals(
+                                       _read(self.result_path(name), text=False) or b""))
 
     def quarantine(self, name: str, reason: str) -> list:
         """Move a damaged task's files to ``quarantine/`` (kept for inspection, never read
@@ -143,11 +148,8 @@ class SweepDirectory:
         moved = []
         for path in (self.result_path(name), self.summary_path(name)):
             if os.path.lexists(path):
-                if os.path.islink(self.file("quarantine")):
-                    raise LinkRefused(f"{self.file('quarantine')} is a symbolic link: "
-                                      f"refusing to move {path} through it")
-                os.makedirs(self.file("quarantine"), exist_ok=True)
-                target = self.file("quarantine", f"{os.path.basename(path)}.{stamp}")
+                target = os.path.join(self.quarantine_folder(path),
+                                      f"{os.path.basename(path)}.{stamp}")
                 os.replace(path, target)
                 moved.append(target)
         if moved:
@@ -169,7 +171,9 @@ class SweepDirectory:
                     f"{self.file(sub)} is a symbolic link: a sweep directory's {sub}/ must be "
                     f"a real directory (nothing is read or written through a link); replace "
                     f"it with a directory")
-        confine(self.path, on_link=self.quarantine_link)
+        if not self._confined:
+            confine(self.path, on_link=self.quarantine_link)
+            self._confined = True
         moved = []
         if not move_links:
             return moved
@@ -184,18 +188,49 @@ class SweepDirectory:
                 moved.append(path)
         return moved
 
+    def release(self) -> None:
+        """Give back the confinement ``guard`` took (``store.atomic.release``); a no-op if this
+        object holds none. Writes below the directory are confined while anyone holds one."""
+        if self._confined:
+            release(self.path)
+            self._confined = False
+
+    @contextlib.contextmanager
+    def guarded(self, move_links: bool = True):
+        """``guard(move_links)`` for a ``with`` block (its value: the links moved), released
+        at the end if the block took the confinement (not if this object held it already)."""
+        held = self._confined
+        try:
+            yield self.guard(move_links)
+        finally:
+            if not held:
+                self.release()
+
+    def quarantine_folder(self, moving: str) -> str:
+        """``quarantine/``, made if missing: the one check before anything is moved there. A
+        symbolic link, or anything else that is not a real directory, under that name is
+        ``LinkRefused`` naming ``moving`` (nothing is moved through it)."""
+        quarantine = self.file("quarantine")
+        if os.path.islink(quarantine):
+            raise LinkRefused(f"{quarantine} is a symbolic link: refusing to move {moving} "
+                              f"through it")
+        try:
+            os.mkdir(quarantine)
+        except FileExistsError:
+            pass
+        if os.path.islink(quarantine) or not os.path.isdir(quarantine):
+            raise LinkRefused(f"{quarantine} is not a directory (a link or a file): refusing "
+                              f"to move {moving} there; make it a real directory")
+        return quarantine
+
     def quarantine_link(self, path: str) -> str:
         """Move the symbolic link ``path`` (inside the directory) to ``quarantine/`` without
         following it, say why in ``quarantine/README.txt`` and on the log; returns the new
         path."""
         stamp = _stamp()
         relative = os.path.relpath(path, self.path)
-        target = self.file("quarantine", f"{relative.replace(os.sep, '_')}.link.{stamp}")
-        quarantine = self.file("quarantine")
-        if os.path.islink(quarantine):
-            raise LinkRefused(f"{quarantine} is a symbolic link: refusing to move {path} "
-                              f"through it")
-        os.makedirs(quarantine, exist_ok=True)
+        quarantine = self.quarantine_folder(path)
+        target = os.path.join(quarantine, f"{relative.replace(os.sep, '_')}.link.{stamp}")
         points_to = os.readlink(path)  # (the link's text, not resolved)
         os.replace(path, target)  # a rename moves the link itself
         reason = (f"{relative} was a symbolic link (to {points_to!r}); moved here unfollowed: "
@@ -273,11 +308,8 @@ class SweepDirectory:
         ``sweep.toml``: ``resume --repair-manifest``); the old one goes to ``quarantine/``."""
         if os.path.lexists(self.manifest_path):
             stamp = _stamp()
-            if os.path.islink(self.file("quarantine")):
-                raise LinkRefused(f"{self.file('quarantine')} is a symbolic link: refusing to "
-                                  f"move {self.manifest_path} through it")
-            os.makedirs(self.file("quarantine"), exist_ok=True)
-            os.replace(self.manifest_path, self.file("quarantine", f"{self.MANIFEST}.{stamp}"))
+            quarantine = self.quarantine_folder(self.manifest_path)
+            os.replace(self.manifest_path, os.path.join(quarantine, f"{self.MANIFEST}.{stamp}"))
             self._note_quarantine(f"{stamp} {self.MANIFEST}: replaced by one rebuilt from "
                                   f"{self.SPEC} (resume --repair-manifest)")
         write_text(self.manifest_path, json.dumps(manifest, indent=1) + "\n")
@@ -394,35 +426,23 @@ def _stamp() -> str:
 
 
 def _open_text(path):
-    """``path`` opened for reading as text (as ``open(path)`` would), never through a link
-    (``OSError`` ``ELOOP``)."""
-    return os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW))
+    """``path`` opened for reading as UTF-8 text, never through a link (``LinkRefused``) nor
+    a FIFO, device or directory (``FileKindError``): ``store.atomic.open_regular``."""
+    return io.TextIOWrapper(open_regular(path), encoding="utf-8")
 
 
 def _read(path, text):
+    """The content of ``path`` (str or bytes), None when it does not exist; empty when it
+    cannot be read, is a link or is no regular file (``verify`` reports it as damaged)."""
     try:
-        descriptor = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+        handle = open_regular(path)
     except FileNotFoundError:
         return None
-    except OSError:
-        return "" if text else b""  # unreadable or a link: verify() reports it as damaged
+    except (OSError, ValueError):
+        return "" if text else b""
     try:
-        with os.fdopen(descriptor, "r" if text else "rb",
-                       **({"encoding": "utf-8"} if text else {})) as f:
-            return f.read()
+        with handle:
+            data = handle.read()
+        return data.decode("utf-8") if text else data
     except (OSError, UnicodeDecodeError):
         return "" if text else b""
-
-
-def _legacy_run_file(path) -> bool:
-    """A readable run file of a format before seals (1): its unsealed summary is legacy, not
-    damage. Every later run file is sealed, so an unsealed summary beside it is damage."""
-    from .runfile import SEALED_SINCE_FORMAT
-
-    try:
-        import h5py
-
-        with h5py.File(path, "r") as h5:
-            return int(h5.attrs["format_version"]) < SEALED_SINCE_FORMAT
-    except Exception:  # noqa: BLE001 (unreadable: not a legacy file we can trust)
-        return False

@@ -173,6 +173,7 @@ def run_sweep(sweep, directory, comm=None, verbose=False, command="run", threads
     with StopSignals():
         problem, lock = _open_directory(sweep, folder, comm, repair_manifest)
         if problem is not None:
+            folder.release()
             if rank == 0:
                 print(f"filsed_mpi {command}: error: {one_line(problem)}", file=sys.stderr)
             return EXIT_USAGE
@@ -181,6 +182,7 @@ def run_sweep(sweep, directory, comm=None, verbose=False, command="run", threads
         finally:
             if lock is not None:
                 lock.release()
+            folder.release()  # the confinement of its writes (SweepDirectory.guard)
 
 
 def _run_in(sweep, folder, comm, verbose, threads=None) -> int:
