@@ -753,7 +753,8 @@ def movie(args) -> int:
     import io
 
     from .analysis.frames import load_trajectory
-    from .analysis.movie import MissingPackage, default_output, make_movie, mp4_or_gif
+    from .analysis.movie import MissingPackage, check_output, default_output, make_movie, \
+        mp4_or_gif
     from .store.integrity import RunFileError, read_sealed
 
     fmt = args.format or ("gif" if (args.out or "").lower().endswith(".gif") else "mp4")
@@ -766,9 +767,9 @@ def movie(args) -> int:
         return _error("movie", error)
     fmt, out, notice = mp4_or_gif(fmt, out)
     try:
-        check_output_file(out)
+        check_output(out)  # (inside a sweep directory: never through a link)
     except OutputPathError as error:
-        return _error("movie", f"--out: {error}")
+        return _error("movie", f"--out: {error}" if args.out else error)
     try:
         trajectory = load_trajectory(io.BytesIO(data))
     except Exception as error:  # noqa: BLE001 (any unreadable content of the user's file)
@@ -783,7 +784,7 @@ def movie(args) -> int:
         frames, trajectory = make_movie(args.run_file, out, trajectory=trajectory, fmt=fmt,
                                         window=args.window, fps=args.fps, stride=args.stride,
                                         dpi=args.dpi)
-    except MissingPackage as error:
+    except (MissingPackage, OutputPathError) as error:
         return _error("movie", error)
     except OSError as error:
         return _error("movie", describe_os_error(error))

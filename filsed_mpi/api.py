@@ -366,13 +366,14 @@ def mdanalysis_universe(path: str):
     """
     import MDAnalysis
 
-    info = read_trajectory(io.BytesIO(read_sealed(path)[0]))
+    data = read_sealed(path)[0]
+    info = read_trajectory(io.BytesIO(data))
     n_beads = len(info["filament"])
     universe = MDAnalysis.Universe.empty(n_beads, n_residues=info["n_filaments"],
                                          atom_resindex=info["filament"], trajectory=False)
     import h5py
 
-    with h5py.File(path, "r") as h5:
+    with h5py.File(io.BytesIO(data), "r") as h5:  # the bytes checked, not the name again
         universe.add_TopologyAttr("bonds", [tuple(b) for b in h5["connectivity/bonds"][:]])
     universe.load_new(path, format=reduced_units_h5md_reader(), convert_units=False)
     return universe

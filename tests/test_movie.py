@@ -25,6 +25,7 @@ def _trajectory(frames=6, N=8):
 
 def _final_only_run_file(path, N=8):
     with h5py.File(path, "w") as h5:
+        h5.attrs["format_version"] = 1  # (every run file has one; format 1: before seals)
         h5.attrs["scene"] = "III"
         for key, value in dict(scene="III", B=10.0, d=0.5, N=N, L=1.0, gamma0=5.0,
                                force="none", mobility="oseen", pin_separation=False, tilt=0.0,

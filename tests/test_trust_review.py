@@ -248,3 +248,44 @@ def test_an_initial_file_is_read_and_hashed_once_per_process(tmp_path, monkeypat
     np.save(path, moved)  # another content at the same path: read and hashed anew
     third, other = initial.read_initial_file(str(path))
     assert len(reads) == 2 and other != digest and np.array_equal(third, moved)
+
+
+# --------------------------------------------------------------- item 2: the movie's default path
+
+VICTIM = b"precious bytes that no movie may replace\n"
+
+
+@pytest.mark.parametrize("given", ["default", "--out"])
+def test_a_link_at_the_movie_path_inside_a_sweep_is_refused_in_one_line(finished, tmp_path,
+                                                                       capsys, given):
+    directory = _copy(finished, tmp_path)
+    folder, name = _only_task(directory)
+    victim = tmp_path / "victim.gif"
+    victim.write_bytes(VICTIM)
+    out = folder.file("tasks", f"{name}.gif")  # the default name beside the run file
+    os.symlink(victim, out)
+    capsys.readouterr()
+    command = ["movie", folder.result_path(name), "--format", "gif", "--dpi", "20"]
+    assert main(command + (["--out", out] if given == "--out" else [])) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "symbolic link" in err[0] and out in err[0], err
+    assert victim.read_bytes() == VICTIM and os.path.islink(out)
+
+
+def test_the_movie_write_itself_is_confined(finished, tmp_path):
+    """A link planted after the check (between ``check_output`` and the write) is refused by
+    the write, not followed."""
+    from filsed_mpi.analysis.movie import make_movie
+
+    directory = _copy(finished, tmp_path)
+    folder, name = _only_task(directory)
+    victim = tmp_path / "victim.gif"
+    victim.write_bytes(VICTIM)
+    out = folder.file("tasks", f"{name}.gif")
+    os.symlink(victim, out)
+    with pytest.raises(LinkRefused):
+        make_movie(folder.result_path(name), out, fmt="gif", dpi=20)
+    assert victim.read_bytes() == VICTIM and confinement(out) is None
+    os.remove(out)
+    frames, _ = make_movie(folder.result_path(name), out, fmt="gif", dpi=20)
+    assert frames >= 1 and open(out, "rb").read(3) == b"GIF"

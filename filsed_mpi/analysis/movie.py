@@ -17,7 +17,11 @@ through the ``PillowWriter`` (Pillow comes with matplotlib). A missing ``imageio
 the ``movie`` command falls back to a GIF with a one-line notice (``mp4_or_gif``).
 
 The run file is untrusted until its seal verifies (``store.integrity.read_sealed``): a
-damaged file is one line, never a movie.
+damaged file is one line, never a movie. A movie inside a sweep directory (the default,
+``tasks/NAME.mp4`` beside its run file) is never written through a link: a link at its name,
+or among the directories below the sweep directory, is refused in one line before any frame
+is drawn (``check_output``) and again when the file is written (the write is confined,
+``store.atomic.confined``).
 """
 import io
 import logging
@@ -29,8 +33,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ..store.atomic import atomic_write
+from ..store.atomic import LinkRefused, atomic_write, check_output_file, confined
 from ..store.integrity import read_sealed
+from ..store.sweepdir import sweep_directory_of
 from .frames import describe, load_trajectory
 
 logger = logging.getLogger(__name__)
@@ -194,8 +199,29 @@ def make_movie(path, out, trajectory=None, **options):
             if os.path.exists(partial):
                 os.unlink(partial)
 
-    atomic_write(out, write)
+    folder = sweep_directory_of(out)
+    if folder is None:
+        atomic_write(out, write)
+    else:
+        with confined(folder.path, on_link=None):  # a link at out: LinkRefused, not followed
+            atomic_write(out, write)
     return frames[0], trajectory
+
+
+def check_output(out) -> str:
+    """``store.atomic.check_output_file(out)``, and inside a sweep directory no link at
+    ``out`` nor between the sweep directory and it (``LinkRefused``, one line; checked before
+    work, and again by ``make_movie``'s confined write)."""
+    folder = sweep_directory_of(out)
+    if folder is not None:
+        from ..store.atomic import check_no_link_between
+
+        check_no_link_between(folder.path, out)
+        if os.path.islink(out):
+            raise LinkRefused(f"{out} is a symbolic link inside the sweep directory "
+                              f"{folder.path}: refusing to write the movie through it (remove "
+                              f"it, or give --out elsewhere)")
+    return check_output_file(out)
 
 
 def mp4_or_gif(fmt, out) -> tuple:
@@ -221,4 +247,4 @@ def default_output(path, fmt):
 
 
 __all__ = ["render", "make_movie", "mp4_or_gif", "ffmpeg_path", "MissingPackage", "FORMATS", "WINDOWS",
-           "default_output"]
+           "default_output", "check_output"]

@@ -420,6 +420,20 @@ def find_sweep_directories(root: str, recursive: bool = True) -> list:
     return found
 
 
+def sweep_directory_of(path: str):
+    """The innermost sweep directory (a directory holding ``sweep.json``) among the
+    directories holding ``path`` (lexically, links not resolved), or None: what a file
+    written at ``path`` falls under (a movie beside ``tasks/NAME.h5``)."""
+    here = os.path.dirname(os.path.abspath(str(path)))
+    while True:
+        if os.path.lexists(os.path.join(here, SweepDirectory.MANIFEST)):
+            return SweepDirectory(here)
+        parent = os.path.dirname(here)
+        if parent == here:
+            return None
+        here = parent
+
+
 def _stamp() -> str:
     """The UTC time stamp of quarantined files (``20260101T120000Z``)."""
     return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
