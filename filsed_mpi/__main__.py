@@ -514,6 +514,8 @@ def stability(args) -> int:
 
 
 def bench(args) -> int:
+    from .store.atomic import write_text  # (every result file whole or not at all)
+
     mode = "products" if args.products else args.mode
     if mode == "products":
         from .tools.bench import run_products
@@ -537,9 +539,7 @@ def bench(args) -> int:
             return _error("bench", FINUFFT_MISSING)
         result = periodic_products(args.sizes or DEFAULT_SIZES)
         out = args.out or "bench/periodic.json"
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as handle:
-            json.dump(result, handle, indent=1)
+        write_text(out, json.dumps(result, indent=1))  # (atomically)
         print(f"wrote {out}")
         return 0
     if mode == "runner":
@@ -552,9 +552,7 @@ def bench(args) -> int:
                                    f"jobs/bench.toml in the source tree)")
         result = runner_benchmark(args.sweep, repeats=args.repeats)
         out = args.out or "bench/runner.json"
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as handle:
-            json.dump(result, handle, indent=1)
+        write_text(out, json.dumps(result, indent=1))  # (atomically)
         print(json.dumps(result, indent=1))
         print(f"wrote {out}")
         return 0
@@ -568,9 +566,7 @@ def bench(args) -> int:
             return _error("bench", f"--rtol: must be in [1e-10, 0.1] (got {args.rtol:g})")
         results = krylov_scaling(sizes, rtol=args.rtol, solvers=tuple(args.solvers))
         out = args.out or "bench/krylov.json"
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as handle:
-            json.dump(results, handle, indent=1)
+        write_text(out, json.dumps(results, indent=1))  # (atomically)
         print(f"wrote {out}")
         return 0
     out = args.out or "bench/bench.json"

@@ -289,3 +289,34 @@ def test_the_movie_write_itself_is_confined(finished, tmp_path):
     os.remove(out)
     frames, _ = make_movie(folder.result_path(name), out, fmt="gif", dpi=20)
     assert frames >= 1 and open(out, "rb").read(3) == b"GIF"
+
+
+# ------------------------------------------------------ item 2: the tools' files, whole or not at all
+
+def _stability_row(case, **extra):
+    return dict(case=case, outcome="completed", t_final=1.0, steps=3, rejected=0, wall_s=0.1,
+                max_bond_error=1e-9, position_error_L=1e-9, bending_energy_over_FeL=0.1,
+                reason="", **extra)
+
+
+def test_a_tool_table_that_fails_half_way_leaves_the_old_file_whole(tmp_path, monkeypatch):
+    from filsed_mpi.tools import convergence, stability
+
+    out = tmp_path / "stability.csv"
+    out.write_text("the previous table\n")
+    rows = iter([_stability_row("a"), _stability_row("b", unexpected=1)])
+    monkeypatch.setattr(stability, "run_case", lambda label, options: next(rows))
+    with pytest.raises(ValueError):  # the second row has a column the first has not
+        stability.run_suite(cases=[("a", {}), ("b", {})], out_path=str(out),
+                            echo=lambda *_: None)
+    assert out.read_text() == "the previous table\n" and os.listdir(tmp_path) == [out.name]
+    table = tmp_path / "convergence.csv"
+    table.write_text("the previous table\n")
+    with pytest.raises(ValueError):
+        convergence.write_table([{"not a field": 1}], str(table))
+    assert table.read_text() == "the previous table\n"
+    stability.run_suite(cases=[], out_path=None, echo=lambda *_: None)  # (no rows, no file)
+    rows = iter([_stability_row("a"), _stability_row("b")])
+    stability.run_suite(cases=[("a", {}), ("b", {})], out_path=str(out), echo=lambda *_: None)
+    assert out.read_text().splitlines()[0].startswith("case,outcome,t_final")
+    assert len(out.read_text().splitlines()) == 3

@@ -86,6 +86,32 @@ def save_figure(fig, path, formats=("png", "pdf")):
     return written
 
 
+def save_table(rows, path, fieldnames=None):
+    """``rows`` (dicts) as a CSV file at ``path``, through ``store.atomic.write_text``: the
+    tools' tables (``tools/`` writes files through this door only, docs/layout.md), whole or
+    not at all (a row that does not fit ``fieldnames`` fails before a byte is written)."""
+    import csv
+    import io
+
+    from ..store.atomic import write_text
+
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(fieldnames or rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text(str(path), buffer.getvalue())
+
+
+def save_json(value, path):
+    """``value`` as indented JSON at ``path``, through ``store.atomic.write_text`` (the
+    tools' benchmark results): serialised whole before a byte is written."""
+    import json
+
+    from ..store.atomic import write_text
+
+    write_text(str(path), json.dumps(value, indent=1))
+
+
 def _short_log_ticks(lo, hi):
     """Tick positions for a log axis from ``lo`` to ``hi`` (under two decades): the first
     of 1-2-5, 1..9 per decade that puts 2 to 6 ticks inside, else 2 rounded geometric steps."""

@@ -23,6 +23,7 @@ import time as wallclock
 
 import numpy as np
 
+from ..analysis.plots import save_json
 from ..model.mobility import OSEEN, mobility_times
 from ..simulation.config import SimulationConfig
 from ..simulation.solver import Simulation
@@ -188,9 +189,7 @@ def run_all(out_path=None, echo=print) -> dict:
     results = {"compile": compile_times(echo), "scaling": scaling(echo=echo),
                "headline": headline(echo), "single_to_steady": single_to_steady(echo=echo)}
     if out_path:
-        os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
-        with open(out_path, "w") as handle:
-            json.dump(results, handle, indent=1)
+        save_json(results, out_path)  # (atomically: store.atomic, through analysis.plots)
     return results
 
 
@@ -498,7 +497,5 @@ def run_products(out_path=None, echo=print, sizes=None) -> dict:
     """``bench --products``: the table of ``products`` into ``out_path`` (JSON)."""
     result = products(echo=echo) if sizes is None else products(sizes, echo=echo)
     if out_path:
-        os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
-        with open(out_path, "w") as handle:
-            json.dump(result, handle, indent=1)
+        save_json(result, out_path)  # (atomically: store.atomic, through analysis.plots)
     return result

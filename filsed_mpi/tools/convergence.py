@@ -14,16 +14,14 @@ of the full run, and the row is marked ``extrapolated``. That is how the inertia
 scheme, at ``1e-6`` per step, and explicit overdamped stepping, limited by the stiffest
 bending mode, enter the figure.
 """
-import csv
 import logging
-import os
 import time as wallclock
 
 import numpy as np
 
 from ..simulation.config import SimulationConfig
 from ..simulation.integrators import largest_bead_norm
-from ..analysis.plots import new_figure, save_figure
+from ..analysis.plots import new_figure, save_figure, save_table
 from ..simulation.solver import Simulation
 
 logger = logging.getLogger(__name__)
@@ -145,11 +143,8 @@ def add_fixed_step(add, options, integrator, dt, t_cmp, budget, reference):
 
 
 def write_table(rows, path):
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(FIELDS))
-        writer.writeheader()
-        writer.writerows(rows)
+    """The rows as CSV at ``path``, whole or not at all (``analysis.plots.save_table``)."""
+    save_table(rows, path, fieldnames=FIELDS)
 
 
 def work_precision_figure(rows, title="", path=None):

@@ -11,13 +11,12 @@ Findings the cases document (docs/numerics.md, "Stiff and extreme cases"):
   speeds diverge in finite time, and the run fails with that diagnosis. RPY does not.
 - with ``contact = "stop"`` the first contact ends the run as ``collide``; ``repel`` goes on.
 """
-import csv
 import logging
-import os
 import time as wallclock
 
 import numpy as np
 
+from ..analysis.plots import save_table
 from ..model.bending import bending_energy
 from ..simulation.config import SimulationConfig
 from ..simulation.solver import Simulation
@@ -79,9 +78,5 @@ def run_suite(cases=CASES, out_path=None, echo=print):
              f"  H_b/(F_e L) {row['bending_energy_over_FeL']:.3g}"
              + (f"\n{'':<28} reason: {row['reason']}" if row["reason"] else ""))
     if out_path:
-        os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
-        with open(out_path, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        save_table(rows, out_path)  # (atomically: store.atomic, through analysis.plots)
     return rows
