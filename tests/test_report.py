@@ -259,8 +259,32 @@ def test_default_sweep_report_says_smoke_test_first(tmp_path):
     rows = [{"exponent": -1.0, "verdict": "out of the asymptotic range"},
             {"exponent": -2.0, "verdict": "reproduced"}]
     md = "\n".join(report._scope_note(SweepDirectory(str(tmp_path)), rows))
-    assert md.startswith("**This is the default sweep, a smoke test")
+    assert md.startswith("This is the default sweep, a test of the whole pipeline")
     assert "1 of 2 fits are *out of the asymptotic range*" in md
+
+
+def test_the_default_sweep_report_opens_on_what_it_found(tmp_path):
+    """Issue 22, item 12: the first lines say how each scene's tasks ended, with the mobility
+    they ran with, the steady A and v of the completed ones and when the colliding ones
+    touched; then that it is no test of the paper, and why scene II runs with RPY."""
+    from filsed_mpi.store.sweepdir import SweepDirectory
+    from filsed_mpi.sweep.spec import DEFAULT_SWEEP_TOML
+
+    (tmp_path / "sweep.toml").write_text(DEFAULT_SWEEP_TOML)
+    tasks = [dict(scene="single", mobility="oseen", outcome="completed", A=0.05, v=1.2),
+             dict(scene="single", mobility="oseen", outcome="completed", A=0.4, v=1.6),
+             dict(scene="II", mobility="rpy", outcome="collide", contact_time=5.03, A_1=0.3),
+             dict(scene="II", mobility="rpy", outcome="collide", contact_time=2.5, A_1=0.3),
+             dict(scene="II", mobility="rpy", outcome="completed", A_1=0.2, v_1=2.0),
+             dict(scene="III", mobility="oseen", outcome="pending")]
+    md = report._scope_note(SweepDirectory(str(tmp_path)), [], tasks)
+    assert md[0].startswith("**What the default sweep found**")
+    assert md[2] == "- scene single (oseen, 2 tasks): 2 completed; completed: A = 0.05 .. 0.4 " \
+                    "L, v = 1.2 .. 1.6 L/tau_c"
+    assert md[3] == "- scene II (rpy, 3 tasks): 2 collide, 1 completed; completed: A = 0.2 L, " \
+                    "v = 2 L/tau_c; first contact at t = 2.5 .. 5.03 tau_c"
+    assert not any("scene III" in line for line in md)  # (a pending task found nothing yet)
+    assert "Scene II runs with RPY" in "\n".join(md)
 
 
 def test_out_of_range_rule():

@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from filsed_mpi.simulation.config import SimulationConfig
@@ -148,3 +149,23 @@ def test_cost_grows_with_beads_and_steps():
         estimated_cost(small)
     assert estimated_cost(SimulationConfig(scene="single", N=10, t_end=2.0)) == \
         2 * estimated_cost(small)
+
+
+def test_the_default_sweep_ends_clean_where_oseen_has_no_solution():
+    """Issue 22, item 12: scene II at B = 100, d = 0.5 ended `inaccurate` with Oseen (its pair
+    approaches into the tension singularity, docs/model.md §2: error estimate of A 0.53 of its
+    value); the default sweep runs scene II with RPY, where the pair meets (`collide`) with
+    small error estimates. The other scenes keep the paper's Oseen."""
+    from filsed_mpi.simulation.solver import Simulation
+
+    sweep = default_sweep()
+    assert {t.config.mobility for t in sweep.tasks if t.config.scene == "II"} == {"rpy"}
+    assert {t.config.mobility for t in sweep.tasks if t.config.scene != "II"} == {"oseen"}
+    (task,) = [t for t in sweep.tasks if t.config.scene == "II" and t.config.B == 100
+               and t.config.d == 0.5]
+    simulation = Simulation(task.config)
+    report = simulation.run()
+    assert report.outcome == "collide", report.reason
+    errors = simulation.errors()
+    assert np.max(np.abs(errors["A_error"])) < 1e-3  # L (A itself is about 0.15 L)
+    assert np.max(errors["position_error"]) < 1e-2  # L (Oseen: 3.9 L at B = 100, d = 0.2)

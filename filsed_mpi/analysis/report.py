@@ -106,17 +106,67 @@ def _is_default_sweep(sweep):
         return False
 
 
-def _scope_note(sweep, exponent_rows):
-    """The report's first words on what the sweep can test: the default sweep is a smoke test;
-    any sweep with fits outside their laws' regime says how many (laws.reaches_regime)."""
+#: Scene order of ``findings`` (the order of docs/model.md §5).
+_SCENES = ("single", "I", "II", "III")
+
+
+def _span(values, digits=3):
+    """``"x"`` or ``"x .. y"`` of the finite numbers among ``values`` (None if there are none)."""
+    numbers = sorted(float(v) for v in values if isinstance(v, (int, float)) and v == v)
+    if not numbers:
+        return None
+    low, high = f"{numbers[0]:.{digits}g}", f"{numbers[-1]:.{digits}g}"
+    return low if low == high else f"{low} .. {high}"
+
+
+def findings(rows) -> list:
+    """What a sweep's tasks found, one line a scene (markdown list items): the mobility they
+    ran with, how they ended (outcome counts), the range of the steady amplitude ``A`` (L) and
+    speed ``v`` (L/tau_c) of the completed ones (filament 1), and when the colliding ones
+    first touched (tau_c)."""
+    lines = []
+    scenes = sorted({r.get("scene") for r in rows if r.get("scene")},
+                    key=lambda s: (_SCENES.index(s) if s in _SCENES else 99, str(s)))
+    for scene in scenes:
+        mine = [r for r in rows if r.get("scene") == scene]
+        counts = {}
+        for row in mine:
+            counts[row.get("outcome")] = counts.get(row.get("outcome"), 0) + 1
+        mobility = "/".join(sorted({str(r.get("mobility")) for r in mine if r.get("mobility")}))
+        ended = ", ".join(f"{n} {outcome}" for outcome, n in sorted(counts.items(),
+                                                                    key=lambda kv: -kv[1]))
+        line = f"- scene {scene} ({mobility}, {len(mine)} tasks): {ended}"
+        done = [r for r in mine if r.get("outcome") == "completed"]
+        amplitude = _span(r.get("A", r.get("A_1")) for r in done)
+        speed = _span(r.get("v", r.get("v_1")) for r in done)
+        if amplitude and speed:
+            line += f"; completed: A = {amplitude} L, v = {speed} L/tau_c"
+        touched = _span(r.get("contact_time", r.get("t_final")) for r in mine
+                        if r.get("outcome") == "collide")
+        if touched:
+            line += f"; first contact at t = {touched} tau_c"
+        lines.append(line)
+    return lines
+
+
+def _scope_note(sweep, exponent_rows, rows=()):
+    """The report's first words: for the default sweep what it found (``findings``), then
+    what it can test (a smoke test of the pipeline, not the paper); any sweep with fits
+    outside their laws' regime says how many (laws.reaches_regime)."""
     fitted = [r for r in exponent_rows if "exponent" in r]
     out = [r for r in fitted if r["verdict"] == OUT_OF_RANGE]
     md = []
     if _is_default_sweep(sweep):
-        md += ["**This is the default sweep, a smoke test of the pipeline, not the paper**: its "
-               "distances (d = 0.2 .. 2 L) and flexibilities (B = 10, 100, 1000) do not reach "
-               "the asymptotic ranges of most of the paper's laws. `make paper` (jobs/paper.toml, "
-               "docs/paper.md) is the test of the paper.", ""]
+        found = findings([r for r in rows if r.get("outcome") not in MISSING])
+        if found:
+            md += ["**What the default sweep found** (steady values at its t_end):", ""]
+            md += found + [""]
+        md += ["This is the default sweep, a test of the whole pipeline on every scene, not of "
+               "the paper: its distances (d = 0.2 .. 2 L) and flexibilities (B = 10, 100, 1000) "
+               "do not reach the asymptotic ranges of most of the paper's laws. Scene II runs "
+               "with RPY: its pair approaches into the Oseen tension singularity "
+               "(docs/model.md §2), where the Oseen dynamics has no solution. `make paper` "
+               "(jobs/paper.toml, docs/paper.md) is the test of the paper.", ""]
     if out:
         md += [f"{len(out)} of {len(fitted)} fits are *{OUT_OF_RANGE}*: their window does not "
                f"reach the regime the law is stated for (far laws in d need d >= 3 L, near ones "
@@ -308,7 +358,7 @@ def _write_report(sweep, directory, tol, figures, pdf):
           f"Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
           f"`filsed_mpi/analysis/measure.py`, laws, claims and verdict rules in "
           f"`filsed_mpi/analysis/laws.py`.", ""]
-    md += _scope_note(sweep, exponent_rows)
+    md += _scope_note(sweep, exponent_rows, rows)
     md += _task_lists(missing, failed)
     md += _exponent_table(exponent_rows) + [""]
     md += _threshold_table(bracket_rows, points) + [""]

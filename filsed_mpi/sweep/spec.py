@@ -79,6 +79,9 @@ N = 30
 integrator = "implicit"     # adaptive steps at the default rtol = 1e-4
 output_interval = 0.1        # tau_c
 
+[scene.II]                   # the side-by-side pair approaches into the Oseen tension singularity
+mobility = "rpy"             # (docs/model.md §2), where Oseen has no solution: 5 completed, 7 collide
+
 [checkpoint]
 every = "%gs"
 """ % DEFAULT_CHECKPOINT_SECONDS
