@@ -461,3 +461,31 @@ def test_without_dt_the_noise_chooses_the_step_and_dt_overrides(capsys):
     assert summary["parameters"]["dt"] is None
     assert summary["thermal"]["dt"] == pytest.approx(0.01 / 1.5 * bond_diffusion_time(6, 0.25))
     assert summary["thermal_units"]["dt"] == "tau_c"
+
+
+def test_the_work_of_one_step_on_its_bridge_is_bounded(monkeypatch):
+    """Issue 22, item 7: a step far too large for its noise (here 2.7 tau_b: a bead moves
+    2.3 b rms per step) took up to 167 tries of its saddle point per step on the Brownian
+    bridge (1003 for 6 steps; the tree allows 511 per step). Now a step fails after
+    ``max_tries_per_step`` tries, saying how many tau_b it is and which step would pass."""
+    from filsed_mpi.simulation.integrators.brownian import BrownianIntegrator
+
+    per_step, step, try_step = [], BrownianIntegrator.step, BrownianIntegrator._try_step
+
+    def counted_step(self, dt):
+        per_step.append(0)
+        return step(self, dt)
+
+    def counted_try(self, *args):
+        per_step[-1] += 1
+        return try_step(self, *args)
+
+    monkeypatch.setattr(BrownianIntegrator, "step", counted_step)
+    monkeypatch.setattr(BrownianIntegrator, "_try_step", counted_try)
+    config = SimulationConfig(scene="single", N=10, B=100.0, kT=0.3, dt=0.02, t_end=0.1,
+                              mobility="rpy")
+    report = Simulation(config).run()
+    assert report.outcome == "failed" and report.steps == 0
+    assert max(per_step) == BrownianIntegrator.max_tries_per_step == 128
+    assert "tau_b" in report.reason and "pass unsplit below" in report.reason
+    assert "\n" not in report.reason

@@ -35,7 +35,9 @@ per sample is a strong-error estimate, the difference of their time averages the
 time-step bias of the main run. A step that is not accurate (a bond vector turning by more than a bond,
 a singular saddle point, a projection without solution: large steps on stiff or nearly straight
 chains) is split into half steps on the same Brownian path (``_bridged_step``); one that fails
-even after ``max_split_depth`` halvings ends the run ``failed``.
+even after ``max_split_depth`` halvings, or after ``max_tries_per_step`` tries in all (a
+time-free bound on one step's work), ends the run ``failed``, saying how many ``tau_b`` the
+step is and which step would pass unsplit.
 """
 import numpy as np
 
@@ -121,6 +123,13 @@ class BrownianIntegrator(Integrator):
     max_bond_change = 1.0
     #: Most halvings of one step (2^8 = 256 sub-steps).
     max_split_depth = 8
+    #: Most tries of one step's saddle point on its Brownian bridge, all depths together: a
+    #: time-free bound on the work of one step (the tree of ``max_split_depth`` could take 511;
+    #: a step resolved to depth 6 everywhere takes 127). Beyond it the step fails with the
+    #: ratio ``dt / tau_b`` and a step that would not split (``_budget_exhausted``).
+    max_tries_per_step = 128
+    #: ``dt / tau_b`` below which steps pass the bridge's test unsplit (module docstring).
+    unsplit_ratio = 0.01
 
     def __init__(self, system, positions, rng=None, partner=None, theta=0.5, drift=True,
                  metric=True, hessian=True, square_root="auto", hydrodynamics=None,
@@ -146,6 +155,7 @@ class BrownianIntegrator(Integrator):
         self.lanczos_calls = self.lanczos_iterations = self.lanczos_max = 0
         self.local_error = float("nan")
         self._velocity_cache = None
+        self._tries_left, self._whole_dt = self.max_tries_per_step, 0.0  # (per step: step())
 
     @property
     def generator(self):
@@ -164,6 +174,7 @@ class BrownianIntegrator(Integrator):
     def step(self, dt: float) -> None:
         n3 = 3 * self.system.n_beads
         xi = self._noise(n3)
+        self._tries_left, self._whole_dt = self.max_tries_per_step, dt
         new_positions = self._bridged_step(self.positions, dt, xi, 0)
         self.local_error = float("nan")
         self._accept(new_positions, dt)
@@ -186,10 +197,13 @@ class BrownianIntegrator(Integrator):
         m = self.system
         W = self.generator.standard_normal(xi.shape[0])
         external = np.ascontiguousarray(m.forces_without_bending(r), dtype=float)
+        self._tries_left -= 1
         try:
             return self._try_step(r, external, xi, W, dt)
         except IntegrationFailure as failure:
             first = failure
+        if self._tries_left <= 0:
+            raise self._budget_exhausted(first, depth)
         if depth >= self.max_split_depth:
             ratio = dt * self.kT / (m.gamma0 * m.b**2)
             raise IntegrationFailure(
@@ -201,6 +215,19 @@ class BrownianIntegrator(Integrator):
         half = 0.5 * dt
         middle = self._bridged_step(r, half, (xi + z) / np.sqrt(2.0), depth + 1)
         return self._bridged_step(middle, half, (xi - z) / np.sqrt(2.0), depth + 1)
+
+    def _budget_exhausted(self, first, depth):
+        """The ``IntegrationFailure`` of a step that used up ``max_tries_per_step``: why, and
+        the step that would not need the bridge (``unsplit_ratio`` tau_b)."""
+        m = self.system
+        tau_b = m.gamma0 * m.b**2 / self.kT
+        ratio = self._whole_dt / tau_b
+        return IntegrationFailure(
+            f"{first}; the Brownian step of {m.to_tau_c(self._whole_dt):.3g} tau_c was tried "
+            f"{self.max_tries_per_step} times on its bridge (to depth {depth}) without "
+            f"passing: it is {ratio:.3g} tau_b (tau_b = gamma0 b^2 / kT), a bead moves "
+            f"{np.sqrt(2.0 * ratio):.2g} b rms per step; steps pass unsplit below "
+            f"~{m.to_tau_c(self.unsplit_ratio * tau_b):.2g} tau_c (docs/thermal.md)")
 
     def _try_step(self, r, external, xi, W, dt):
         """The step's projected positions, or ``IntegrationFailure`` if it is not accurate."""
