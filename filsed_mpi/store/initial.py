@@ -106,10 +106,10 @@ def _read_all(handle, limit) -> bytes:
 
 
 #: ``read_initial_file``'s results by file identity (``_identity``): the tasks of a sweep that
-#: start from one file read, check and hash it once per process, not once per task. The
-#: ``_KNOWN_KEPT`` newest are kept.
+#: start from one file read, check and hash it once per process, not once per task. The newest
+#: are kept, at most ``_KNOWN_BYTES`` of positions in all (one file at least).
 _KNOWN = {}
-_KNOWN_KEPT = 4
+_KNOWN_BYTES = 256 * 2 ** 20
 
 
 def _identity(path, info) -> tuple:
@@ -269,8 +269,8 @@ def read_initial_file(path: str) -> tuple:
         beads = _from_npy(data)
     positions = np.array(beads, dtype=np.float64)
     _KNOWN[key] = (positions.copy(), digest)
-    while len(_KNOWN) > _KNOWN_KEPT:
-        del _KNOWN[next(iter(_KNOWN))]
+    while len(_KNOWN) > 1 and sum(p.nbytes for p, _ in _KNOWN.values()) > _KNOWN_BYTES:
+        del _KNOWN[next(iter(_KNOWN))]  # (the oldest first)
     return positions, digest
 
 
