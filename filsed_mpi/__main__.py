@@ -436,6 +436,16 @@ def simulate(args) -> int:
                   f"{config.time_step / bond_diffusion_time(config.N, config.kT):.2g} tau_b "
                   f"(tau_b = gamma0 b^2 / kT) for a {100 * THERMAL_ACCURACY:g} % weak error in "
                   f"the bond correlation (docs/thermal.md); --dt overrides")
+        elif config.thermal and thermal:
+            from .simulation.config import bond_diffusion_time
+
+            ratio = config.time_step / bond_diffusion_time(config.N, config.kT)
+            if ratio > 0.01:  # (issue 22, item 7: the steps split on their Brownian bridge)
+                print(f"dt = {config.time_step:.4g} tau_c is {ratio:.2g} tau_b (tau_b = gamma0 "
+                      f"b^2 / kT): above ~0.01 tau_b steps split on their Brownian bridge "
+                      f"({thermal.get('subdivided_steps', 0)} of {report.steps} here) and the "
+                      f"statistics are biased (docs/thermal.md); leave out --dt for the step "
+                      f"the noise sets")
         if thermal and args.contact is None and config.contact == "repel" and config.thermal:
             print("contact: repel (the default with noise: steric repulsion between "
                   "non-neighbouring beads, so a thermal bend does not end the run; --contact "

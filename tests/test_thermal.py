@@ -489,3 +489,17 @@ def test_the_work_of_one_step_on_its_bridge_is_bounded(monkeypatch):
     assert max(per_step) == BrownianIntegrator.max_tries_per_step == 128
     assert "tau_b" in report.reason and "pass unsplit below" in report.reason
     assert "\n" not in report.reason
+
+
+def test_simulate_says_when_a_given_step_is_too_large_for_the_noise(capsys):
+    """Issue 22, item 7: a ``--dt`` above ~0.01 tau_b is named after the run, in tau_b, with
+    the count of steps split on the bridge; a step below it is not."""
+    from filsed_mpi.__main__ import main
+
+    common = ["simulate", "--scene", "single", "--N", "10", "--B", "100", "--mobility", "rpy"]
+    assert main(common + ["--kT", "0.1", "--dt", "0.01", "--t-end", "0.05"]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "tau_b (tau_b" in line]
+    assert len(lines) == 1 and lines[0].startswith("dt = 0.01 tau_c is 0.44 tau_b")
+    assert "split on their Brownian bridge (" in lines[0]
+    assert main(common + ["--kT", "0.01", "--dt", "1e-4", "--t-end", "1e-3"]) == 0
+    assert "tau_b (tau_b" not in capsys.readouterr().out
