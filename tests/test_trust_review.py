@@ -320,3 +320,25 @@ def test_a_tool_table_that_fails_half_way_leaves_the_old_file_whole(tmp_path, mo
     stability.run_suite(cases=[("a", {}), ("b", {})], out_path=str(out), echo=lambda *_: None)
     assert out.read_text().splitlines()[0].startswith("case,outcome,t_final")
     assert len(out.read_text().splitlines()) == 3
+
+
+def test_a_link_swapped_in_for_the_temporary_file_is_not_written_through(tmp_path,
+                                                                        monkeypatch):
+    """The temporary name is created afresh (``O_EXCL | O_NOFOLLOW``) and then written: a link
+    put in its place between the two (a race) is refused, not followed."""
+    victim = tmp_path / "victim.txt"
+    victim.write_bytes(VICTIM)
+    created = atomic._create_afresh
+
+    def swapped(temporary):
+        created(temporary)
+        os.remove(temporary)
+        os.symlink(victim, temporary)
+
+    monkeypatch.setattr(atomic, "_create_afresh", swapped)
+    for write in (lambda: atomic.write_text(str(tmp_path / "table.csv"), "new\n"),
+                  lambda: atomic.write_bytes(str(tmp_path / "run.h5"), b"new")):
+        with pytest.raises(LinkRefused):
+            write()
+        assert victim.read_bytes() == VICTIM
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["victim.txt"]

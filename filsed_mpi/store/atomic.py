@@ -8,7 +8,8 @@ file or the new one under ``path``, never a part; the temporary file is removed 
 checkpoint rotation: at every instant one complete file exists under one of the two names).
 
 Temporary names are ``.NAME.tmpPID``, created afresh (``O_EXCL | O_NOFOLLOW``: a link planted
-under that name is never written through): ``SweepDirectory.clean`` removes those a killed run
+under that name is never written through) and written (text, bytes) and fsynced through
+``O_NOFOLLOW`` descriptors (a link swapped in meanwhile is refused): ``SweepDirectory.clean`` removes those a killed run
 left. A symbolic link is written through (the file it points to is replaced, the link stays);
 an existing directory, device, FIFO or socket is never replaced (``OutputPathError``).
 ``check_output_file`` says so before any work, with the reason in one line.
@@ -219,8 +220,11 @@ def atomic_write(path: str, write, keep_previous: str | None = None) -> None:
             write(temporary)
         except OSError as error:  # name the file the user knows, not the temporary one
             raise OSError(error.errno, error.strerror, path) from None
-        with open(temporary, "rb+") as handle:
-            os.fsync(handle.fileno())
+        descriptor = open_no_follow(temporary, os.O_RDWR)  # (the file written, not a link)
+        try:
+            os.fsync(descriptor)
+        finally:
+            os.close(descriptor)
         if keep_previous is not None and os.path.exists(path):
             os.replace(path, keep_previous)
         os.replace(temporary, path)
@@ -267,7 +271,8 @@ def _create_afresh(temporary):
 def write_text(path: str, text: str) -> None:
     """``text`` to ``path`` atomically (UTF-8, newlines as given)."""
     def write(temporary):
-        with open(temporary, "w", newline="", encoding="utf-8") as handle:
+        with os.fdopen(open_no_follow(temporary, os.O_WRONLY | os.O_TRUNC), "w", newline="",
+                       encoding="utf-8") as handle:
             handle.write(text)
 
     atomic_write(path, write)
@@ -276,7 +281,7 @@ def write_text(path: str, text: str) -> None:
 def write_bytes(path: str, data: bytes, keep_previous: str | None = None) -> None:
     """``data`` to ``path`` atomically."""
     def write(temporary):
-        with open(temporary, "wb") as handle:
+        with os.fdopen(open_no_follow(temporary, os.O_WRONLY | os.O_TRUNC), "wb") as handle:
             handle.write(data)
 
     atomic_write(path, write, keep_previous=keep_previous)
