@@ -439,6 +439,16 @@ def simulate(args) -> int:
                   f"{config.time_step / bond_diffusion_time(config.N, config.kT):.2g} tau_b "
                   f"(tau_b = gamma0 b^2 / kT) for a {100 * THERMAL_ACCURACY:g} % weak error in "
                   f"the bond correlation (docs/thermal.md); --dt overrides")
+        elif config.thermal and thermal:
+            from .simulation.config import bond_diffusion_time
+
+            ratio = config.time_step / bond_diffusion_time(config.N, config.kT)
+            if ratio > 0.01:  # (issue 22, item 7: the steps split on their Brownian bridge)
+                print(f"dt = {config.time_step:.4g} tau_c is {ratio:.2g} tau_b (tau_b = gamma0 "
+                      f"b^2 / kT): above ~0.01 tau_b steps split on their Brownian bridge "
+                      f"({thermal.get('subdivided_steps', 0)} of {report.steps} here) and the "
+                      f"statistics are biased (docs/thermal.md); leave out --dt for the step "
+                      f"the noise sets")
         if thermal and args.contact is None and config.contact == "repel" and config.thermal:
             print("contact: repel (the default with noise: steric repulsion between "
                   "non-neighbouring beads, so a thermal bend does not end the run; --contact "
@@ -517,6 +527,8 @@ def stability(args) -> int:
 
 
 def bench(args) -> int:
+    from .store.atomic import write_text  # (every result file whole or not at all)
+
     mode = "products" if args.products else args.mode
     if mode == "products":
         from .tools.bench import run_products
@@ -540,9 +552,7 @@ def bench(args) -> int:
             return _error("bench", FINUFFT_MISSING)
         result = periodic_products(args.sizes or DEFAULT_SIZES)
         out = args.out or "bench/periodic.json"
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as handle:
-            json.dump(result, handle, indent=1)
+        write_text(out, json.dumps(result, indent=1))  # (atomically)
         print(f"wrote {out}")
         return 0
     if mode == "runner":
@@ -555,9 +565,7 @@ def bench(args) -> int:
                                    f"jobs/bench.toml in the source tree)")
         result = runner_benchmark(args.sweep, repeats=args.repeats)
         out = args.out or "bench/runner.json"
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as handle:
-            json.dump(result, handle, indent=1)
+        write_text(out, json.dumps(result, indent=1))  # (atomically)
         print(json.dumps(result, indent=1))
         print(f"wrote {out}")
         return 0
@@ -571,9 +579,7 @@ def bench(args) -> int:
             return _error("bench", f"--rtol: must be in [1e-10, 0.1] (got {args.rtol:g})")
         results = krylov_scaling(sizes, rtol=args.rtol, solvers=tuple(args.solvers))
         out = args.out or "bench/krylov.json"
-        os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-        with open(out, "w") as handle:
-            json.dump(results, handle, indent=1)
+        write_text(out, json.dumps(results, indent=1))  # (atomically)
         print(f"wrote {out}")
         return 0
     out = args.out or "bench/bench.json"
@@ -761,7 +767,8 @@ def movie(args) -> int:
     import io
 
     from .analysis.frames import load_trajectory
-    from .analysis.movie import MissingPackage, default_output, make_movie, mp4_or_gif
+    from .analysis.movie import MissingPackage, check_output, default_output, make_movie, \
+        mp4_or_gif
     from .store.integrity import RunFileError, read_sealed
 
     fmt = args.format or ("gif" if (args.out or "").lower().endswith(".gif") else "mp4")
@@ -778,9 +785,9 @@ def movie(args) -> int:
         return _error("movie", error)
     fmt, out, notice = mp4_or_gif(fmt, out)
     try:
-        check_output_file(out)
+        check_output(out)  # (inside a sweep directory: never through a link)
     except OutputPathError as error:
-        return _error("movie", f"--out: {error}")
+        return _error("movie", f"--out: {error}" if args.out else error)
     try:
         trajectory = load_trajectory(io.BytesIO(data))
     except Exception as error:  # noqa: BLE001 (any unreadable content of the user's file)
@@ -795,7 +802,7 @@ def movie(args) -> int:
         frames, trajectory = make_movie(args.run_file, out, trajectory=trajectory, fmt=fmt,
                                         window=args.window, fps=args.fps, stride=args.stride,
                                         dpi=args.dpi)
-    except MissingPackage as error:
+    except (MissingPackage, OutputPathError) as error:
         return _error("movie", error)
     except OSError as error:
         return _error("movie", describe_os_error(error))

@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from filsed_mpi.simulation.config import SimulationConfig
@@ -213,3 +214,23 @@ def test_a_density_that_makes_the_box_too_small_is_the_densitys_error():
     with pytest.raises(ConfigError) as given:
         SimulationConfig(scene="suspension", filaments=3, N=6, box=(0.3, 1.0, 1.0)).validate()
     assert given.value.field == "box"
+
+
+def test_the_default_sweep_ends_clean_where_oseen_has_no_solution():
+    """Issue 22, item 12: scene II at B = 100, d = 0.5 ended `inaccurate` with Oseen (its pair
+    approaches into the tension singularity, docs/model.md §2: error estimate of A 0.53 of its
+    value); the default sweep runs scene II with RPY, where the pair meets (`collide`) with
+    small error estimates. The other scenes keep the paper's Oseen."""
+    from filsed_mpi.simulation.solver import Simulation
+
+    sweep = default_sweep()
+    assert {t.config.mobility for t in sweep.tasks if t.config.scene == "II"} == {"rpy"}
+    assert {t.config.mobility for t in sweep.tasks if t.config.scene != "II"} == {"oseen"}
+    (task,) = [t for t in sweep.tasks if t.config.scene == "II" and t.config.B == 100
+               and t.config.d == 0.5]
+    simulation = Simulation(task.config)
+    report = simulation.run()
+    assert report.outcome == "collide", report.reason
+    errors = simulation.errors()
+    assert np.max(np.abs(errors["A_error"])) < 1e-3  # L (A itself is about 0.15 L)
+    assert np.max(errors["position_error"]) < 1e-2  # L (Oseen: 3.9 L at B = 100, d = 0.2)
