@@ -88,20 +88,13 @@ def test_product_against_the_dense_sum(box, tol):
 
 
 def test_product_at_high_precision():
-    # eps = tol/10 = 1e-10: below LOW_UPSAMPLING_EPS, finufft's classic grid (the small one
-    # would be refused); the rule still holds the tolerance
+    # eps = tol/10 = 1e-10, where finufft needs its classic fine grid; the rule still holds
+    # the tolerance
     box, a, tol = (1.0, 1.5, 2.0), 0.03, 1e-9
     x = beads(200, box, a, seed=7)
     F = np.random.default_rng(8).standard_normal(x.shape)
     reference = (ewald.periodic_matrix(x, box, GAMMA0, a) @ F.ravel()).reshape(-1, 3)
     assert relative(ewald.periodic_product(x, F, box, GAMMA0, a, tol), reference) < tol
-
-
-def test_upsampling_rule():
-    # the small fine grid where finufft can meet the precision, its classic grid below
-    assert ewald.upsampling(1e-7) == ewald.LOW_UPSAMPLING < 2.0
-    assert ewald.upsampling(ewald.LOW_UPSAMPLING_EPS) == ewald.LOW_UPSAMPLING
-    assert ewald.upsampling(1e-10) == 2.0
 
 
 @pytest.mark.parametrize("rc", [0.25, 0.42, 0.45])  # cell list (twice), all pairs

@@ -438,21 +438,13 @@ def ewald_parameters(n, box, tol, neighbours=NEIGHBOURS) -> dict:
 #: and ranks do not oversubscribe the cores. Measured on the loaded 2-core machine, 256 beads
 #: at 30^3 modes: 43 ms a type-1 transform on one thread, 105 ms on two.
 NUFFT_THREADS = 1
-#: finufft's upsampling factor (its fine grid per mode and axis) where its precision allows,
-#: ``eps >= LOW_UPSAMPLING_EPS`` (below it finufft 2.6 refuses 1.25); else 2, finufft's
-#: classic grid. Measured side by side (loaded 2-core machine, the far field at tol 1e-6,
-#: results equal to 4e-8 of the product): 256 beads at 30^3 modes 69 -> 20 ms, 8 192 beads at
-#: 84^3 4.2 -> 1.2 s, 30 000 at 128^3 10.6 -> 6.3 s (the fine FFT 8/1.95 x smaller).
-LOW_UPSAMPLING = 1.25
-LOW_UPSAMPLING_EPS = 1e-9
+#: finufft's upsampling factor is left to finufft (its default chooses it per precision and
+#: grid). Measured side by side, a type-1 transform of 3 vectors at eps 1e-7 on one thread:
+#: 256 points on 30^3 modes 8.0 ms by default, 7.1 ms at 1.25, 23.5 ms at 2; 8 192 points on
+#: 84^3 0.31, 0.33, 1.58 s: the default is already the small fine grid.
 #: Wave-space plans kept (``_WaveSpace``): one per (box, modes, eps, xi, a, gamma0) in use.
 PLAN_CACHE_SIZE = 4
 _PLANS = {}
-
-
-def upsampling(eps: float) -> float:
-    """finufft's upsampling factor for precision ``eps`` (``LOW_UPSAMPLING``)."""
-    return LOW_UPSAMPLING if eps >= LOW_UPSAMPLING_EPS else 2.0
 
 
 class _WaveSpace:
@@ -477,8 +469,7 @@ class _WaveSpace:
             keep = keep & (k2 <= k_max ** 2)
         self.safe = np.where(keep, k2, 1.0)
         self.w = np.where(keep, wave_weights(self.safe, box, gamma0, a, xi), 0.0)
-        options = dict(n_trans=3, eps=eps, modeord=1, nthreads=NUFFT_THREADS,
-                       upsampfac=upsampling(eps))
+        options = dict(n_trans=3, eps=eps, modeord=1, nthreads=NUFFT_THREADS)
         self.spread = finufft.Plan(1, tuple(modes), isign=-1, **options)
         self.interpolate = finufft.Plan(2, tuple(modes), isign=1, **options)
         self.points = None
