@@ -43,6 +43,7 @@ $(STAMP): pyproject.toml
 	@echo "make: compiling the numba kernels once (cached for every later run)"
 	$(PY) -m filsed_mpi simulate --scene III --d 0.5 --t-end 0.02 > /dev/null
 	$(PY) -m filsed_mpi simulate --scene III --d 0.5 --t-end 2e-5 --integrator inertial > /dev/null
+	$(PY) -m filsed_mpi simulate --scene single --N 5 --B 10 --kT 0.5 --mobility rpy --t-end 1e-4 > /dev/null
 	@touch $(STAMP)
 
 run: install

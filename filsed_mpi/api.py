@@ -314,8 +314,9 @@ def kernels_cached(model=None, kernels=None) -> bool:
 CLOUD_KERNELS = ("krylov.filament_parts", "krylov._factorise", "contacts.steric_force_cells",
                  "summation.direct_product", "contacts.closest_pair_cells",
                  "mobility.self_mobility_blocks")
-#: What a cold cache costs, seconds (the range measured on the 2 shared cores, above).
-COMPILE_SECONDS = {"cloud": "80-150", "other": "30-60"}
+#: What a cold cache costs, seconds (the range measured on the 2 shared cores, above; the
+#: Brownian kernels 176 s under load 6, docs/thermal.md; ``make install`` compiles those too).
+COMPILE_SECONDS = {"cloud": "80-150", "thermal": "60-180", "other": "30-60"}
 #: ``simulate`` prints the compile notice only when, besides ``kernels_cached`` guessing a
 #: cold cache (file times, which a checkout or a merge also moves), no step has come after
 #: this many seconds.
@@ -332,8 +333,10 @@ def compile_notice(config) -> str:
               and choose_solver(config.solver, n_beads, int(config.filaments or 1)) == "krylov")
     if kernels_cached(kernels=CLOUD_KERNELS if krylov else None):
         return ""
-    seconds = COMPILE_SECONDS["cloud" if krylov else "other"]
-    what = "the cloud kernels (Krylov step, cell lists)" if krylov else "the numba kernels"
+    kind = "cloud" if krylov else "thermal" if config.kT else "other"
+    seconds = COMPILE_SECONDS[kind]
+    what = {"cloud": "the cloud kernels (Krylov step, cell lists)",
+            "thermal": "the Brownian kernels", "other": "the numba kernels"}[kind]
     return (f"compiling {what} once, about {seconds} s on 2 cores (numba caches them for "
             f"later runs)")
 

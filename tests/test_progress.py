@@ -56,6 +56,9 @@ def test_a_cold_cache_is_announced_for_a_cloud(tmp_path, monkeypatch):
     notice = compile_notice(SimulationConfig(**CLOUD).validate())
     assert notice.startswith("compiling the cloud kernels") and " s on 2 cores" in notice
     assert "numba kernels" in compile_notice(SimulationConfig(scene="III", d=0.5).validate())
+    noisy = SimulationConfig(scene="single", N=5, kT=0.5, mobility="rpy", dt=1e-4).validate()
+    assert compile_notice(noisy).startswith("compiling the Brownian kernels")
+    assert "60-180 s" in compile_notice(noisy)
     assert CLOUD_KERNELS[0] == "krylov.filament_parts"
 
 
