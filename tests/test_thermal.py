@@ -324,14 +324,16 @@ def test_free_chain_bond_correlations_and_end_to_end_distance():
     assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)
 
 
-def _montesi_chain(K, dt_over_tau_b, steps, mobility="none", **options):
+def _montesi_chain(K, dt_over_tau_b, steps, mobility="none", angles=None, **options):
     """Montesi, Morse & Pasquali (J. Chem. Phys. 122, 084903, 2005): a 9-bead chain at
     ``K = kappa / (b kT)``; ``(mean, error)`` (blocking) of ``<t_i . t_{i+k}>`` for
     ``k = 1, 2, 3`` and ``<R^2>``, and the exact ``(coth K - 1/K)^k`` and discrete-chain
-    ``<R^2>``."""
+    ``<R^2>``. ``angles``, a list if given, receives each step's 7 bond-angle cosines."""
     from filsed_mpi.tools.thermal import bond_correlation, end_to_end_squared
 
     def measure(t):
+        if angles is not None:
+            angles.append(np.sum(t[:-1] * t[1:], axis=1))
         return [np.mean(np.sum(t[:-k] * t[k:], axis=1)) for k in (1, 2, 3)] + \
             [np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2]
 
@@ -341,17 +343,42 @@ def _montesi_chain(K, dt_over_tau_b, steps, mobility="none", **options):
     return mean, error, np.array([c, c**2, c**3, end_to_end_squared(K, 9)])
 
 
+def _bond_angle_cdf(K):
+    """The CDF of ``cos theta`` of one bond angle, ``P(x) ~ exp(K x)`` on [-1, 1] (each angle of
+    the discrete worm-like chain independent)."""
+    return lambda x: np.expm1(K * (np.asarray(x) + 1.0)) / np.expm1(2.0 * K)
+
+
 def test_montesi_morse_pasquali_stiff_chain_k10():
     """``N = 9``, ``K = 10``, free draining, ``dt = 0.0066 tau_b`` (``lambda dt = 1.06``),
     1.5e4 steps: ``<cos theta> = coth K - 1/K = 0.90000``, the tangent correlations
     ``0.9^k`` (k = 2, 3) and ``<R^2>`` within 3 standard errors, ``<cos theta>`` to 0.3 %
     (3 % of ``1 - <cos theta>``). Measured (this run): -0.20 +- 0.24 %, -0.31 +- 0.95 %,
     -0.33 +- 2.2 %, +0.20 +- 1.7 % (4e4 steps: -0.06 +- 0.13 %). Without the stochastic
-    drift (``drift=False``) the same run fails: ``<cos theta>`` +2.35 +- 0.25 %, 9 sigma."""
-    mean, error, exact = _montesi_chain(10.0, 0.0066, 15_000)
+    drift (``drift=False``) the same run fails: ``<cos theta>`` +2.35 +- 0.25 %, 9 sigma.
+    The bond-angle histogram against ``P(cos theta) ~ exp(K cos theta)``, Kolmogorov-Smirnov
+    on the snapshots thinned by the statistical inefficiency (g = 46, 2 058 cosines):
+    p = 0.55 at K = 10, 0.0099 at 9.5, 6e-6 at 9, 6e-18 at 8, 6e-4 at 11; unthinned, the
+    correlated snapshots give p = 1e-14 even at K = 10."""
+    from scipy.stats import kstest
+
+    angles = []
+    mean, error, exact = _montesi_chain(10.0, 0.0066, 15_000, angles=angles)
     assert exact[0] == pytest.approx(0.90000, abs=5e-6)
     assert error[0] < 0.003 * exact[0]
     assert np.all(np.abs(mean - exact) < 3 * error), (mean, error, exact)
+    # the bond-angle histogram against exp(K cos theta) (Kolmogorov-Smirnov): the snapshots
+    # thinned by the series' statistical inefficiency g (blocked over naive variance of the
+    # mean cosine), so that they count as independent (the 7 angles of one snapshot are)
+    angles = np.array(angles)  # (steps after the first tenth, 7)
+    series = angles.mean(axis=1)
+    _, blocked = blocked_mean(series[:, None])
+    g = max(1.0, (blocked[0] / (series.std() / np.sqrt(len(series)))) ** 2)
+    sample = angles[::int(np.ceil(g))].ravel()
+    assert len(sample) > 500
+    assert kstest(sample, _bond_angle_cdf(10.0)).pvalue > 1e-3
+    # and it has the power to see a chain a fifth softer (K = 8: <cos theta> 0.875)
+    assert kstest(sample, _bond_angle_cdf(8.0)).pvalue < 1e-6
 
 
 def test_montesi_morse_pasquali_floppy_chain_k1():
