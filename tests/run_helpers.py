@@ -18,3 +18,22 @@ def assert_continuation_is_bitwise(config, stop_iteration: int = 3):
     for name, values in whole.series.arrays().items():
         np.testing.assert_array_equal(second.series.arrays()[name], values)
     return whole
+
+
+class OneRank:
+    """The communicator calls of ``sweep.campaign`` on one rank, without MPI."""
+
+    def Get_rank(self):
+        return 0
+
+    def Get_size(self):
+        return 1
+
+    def bcast(self, value):
+        return value
+
+    def Ibarrier(self):
+        class Done:
+            def Test(self):
+                return True
+        return Done()

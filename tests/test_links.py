@@ -18,6 +18,7 @@ from filsed_mpi.store.atomic import confine, write_text
 from filsed_mpi.store.sweepdir import LINK_FREE, SweepDirectory, SweepDirectoryError
 from filsed_mpi.sweep.campaign import EXIT_OK, EXIT_USAGE, run_sweep, stored_sweep
 from filsed_mpi.sweep.spec import parse_sweep
+from run_helpers import OneRank
 
 SWEEP = """
 [sweep]
@@ -31,25 +32,6 @@ dt = 0.02
 every_steps = 3
 """
 VICTIM = b"precious bytes that no sweep may touch\n"
-
-
-class OneRank:
-    """The communicator calls of ``sweep.campaign`` on one rank, without MPI."""
-
-    def Get_rank(self):
-        return 0
-
-    def Get_size(self):
-        return 1
-
-    def bcast(self, value):
-        return value
-
-    def Ibarrier(self):
-        class Done:
-            def Test(self):
-                return True
-        return Done()
 
 
 def _victim(tmp_path):

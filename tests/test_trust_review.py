@@ -25,6 +25,7 @@ from filsed_mpi.store.runfile import read_final_positions, read_series
 from filsed_mpi.store.sweepdir import SweepDirectory
 from filsed_mpi.sweep.campaign import EXIT_OK, run_sweep
 from filsed_mpi.sweep.spec import parse_sweep
+from run_helpers import OneRank
 
 SWEEP = """
 [sweep]
@@ -35,25 +36,6 @@ t_end = 0.2
 N = 10
 dt = 0.02
 """
-
-
-class OneRank:
-    """The communicator calls of ``sweep.campaign`` on one rank, without MPI."""
-
-    def Get_rank(self):
-        return 0
-
-    def Get_size(self):
-        return 1
-
-    def bcast(self, value):
-        return value
-
-    def Ibarrier(self):
-        class Done:
-            def Test(self):
-                return True
-        return Done()
 
 
 @pytest.fixture(scope="module")
