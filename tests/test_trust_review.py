@@ -129,10 +129,11 @@ def test_a_fifo_planted_as_a_task_summary_is_damage_not_a_hang(finished, tmp_pat
 def test_a_linked_spec_is_not_read_by_the_report(finished, tmp_path):
     directory = _copy(finished, tmp_path)
     victim = tmp_path / "victim.toml"
-    victim.write_text("# The default sweep of `mpirun -n 2 python -m filsed_mpi default`\n")
+    from filsed_mpi.analysis.report import DEFAULT_SWEEP_MARKER, _is_default_sweep
+
+    victim.write_text(DEFAULT_SWEEP_MARKER + "\n")  # read through the link, it would count
     os.remove(directory / "sweep.toml")
     os.symlink(victim, directory / "sweep.toml")
-    from filsed_mpi.analysis.report import _is_default_sweep
 
     assert _is_default_sweep(SweepDirectory(directory)) is False
 
