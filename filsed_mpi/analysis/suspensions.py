@@ -241,7 +241,7 @@ def _label(key, keys):
     return f"B = {B:g}" + (f", N = {N}, M = {M}" if several else "")
 
 
-def speed_figure(summary, path=None):
+def speed_figure(summary):
     """``v_mean / v_single`` against ``n L^3`` per ``B`` with the 95% intervals over seeds;
     the isolated horizontal filament (1) and the isolated vertical one
     (``v_vertical / v_single``, dashed, per ``B``)."""
@@ -256,15 +256,12 @@ def speed_figure(summary, path=None):
     ax.set_xlabel(r"$n L^3$")
     ax.set_ylabel(r"$\langle v \rangle / v_{\mathrm{single}}$")
     _legend(ax, summary)
-    if path:
-        plots.save_figure(fig, path)
     return fig
 
 
-def fluctuation_figure(summary, path=None):
+def fluctuation_figure(summary):
     """``v_rms_z / v_single`` (filled, solid) and ``v_rms_h / v_single`` (open, dotted) against
-    ``n L^3``
-    per ``B``."""
+    ``n L^3`` per ``B``."""
     fig, ax = plots.new_figure()
     groups = _by_B(summary)
     for k, (key, sel) in enumerate(groups.items()):
@@ -278,8 +275,6 @@ def fluctuation_figure(summary, path=None):
     ax.set_xlabel(r"$n L^3$")
     ax.set_ylabel(r"$v_{rms} / v_{\mathrm{single}}$")
     _legend(ax, summary)
-    if path:
-        plots.save_figure(fig, path)
     return fig
 
 
@@ -296,7 +291,7 @@ def seed_mean_series(srows, quantity):
     return out
 
 
-def _time_figure(srows, quantity, reference, reference_label, ylabel, path=None):
+def _time_figure(srows, quantity, reference, reference_label, ylabel):
     fig, ax = plots.new_figure()
     curves = seed_mean_series(srows, quantity)
     several = len({k[1:3] for k in curves}) > 1
@@ -308,21 +303,19 @@ def _time_figure(srows, quantity, reference, reference_label, ylabel, path=None)
     ax.set_xlabel(r"$t$ [$\tau_c$]")
     ax.set_ylabel(ylabel)
     ax.legend(fontsize="xx-small", frameon=False)
-    if path:
-        plots.save_figure(fig, path)
     return fig
 
 
-def orientation_figure(srows, path=None):
+def orientation_figure(srows):
     """``<cos^2 theta>`` with gravity against time per ``(B, n L^3)``, the mean over seeds;
     the isotropic 1/3."""
     return _time_figure(srows, "cos2", ISOTROPIC_COS2, "isotropic 1/3",
-                        r"$\langle\cos^2\theta\rangle$", path)
+                        r"$\langle\cos^2\theta\rangle$")
 
 
-def streamer_figure(srows, path=None):
+def streamer_figure(srows):
     """``S_h`` against time per ``(B, n L^3)``, the mean over seeds; Poisson 1."""
-    return _time_figure(srows, "S_h", POISSON_S, "Poisson 1", r"$S_h$", path)
+    return _time_figure(srows, "S_h", POISSON_S, "Poisson 1", r"$S_h$")
 
 
 #: ``(stem, drawing function, takes the summary (else the task rows), caption)``.

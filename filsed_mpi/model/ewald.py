@@ -284,7 +284,9 @@ def periodic_self_blocks(positions, n_fil, N, box, gamma0, a, tol=BLOCK_TOL) -> 
     rc = box.min()
     xi = s / rc
     out = np.zeros((n_fil, 3 * N, 3 * N))
-    images = np.ceil(rc / box).astype(np.int64) + 1
+    # wrapped separations lie within one edge, and rc <= every edge: only the images -1, 0, 1
+    # can be closer than rc (the others were skipped by the cut-off anyway)
+    images = np.ones(3, dtype=np.int64)
     for f in range(n_fil):
         _dense_real(wrapped[f * N:(f + 1) * N], box, float(gamma0), float(a), xi, rc, images,
                     out[f])
