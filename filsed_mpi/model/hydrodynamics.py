@@ -8,6 +8,9 @@ precision ``eps`` of ``model.summation``). It has the face of libMobility's solv
 
 - ``product(positions, forces)``: ``M F`` ``(n, 3)`` by the summation method (the Krylov step);
 - ``apply(positions)``: ``forces -> M(positions) F``, the product bound to one state;
+- ``at_accuracy(eps)`` / ``product_accuracy(n)``: the same fluid with products no finer than
+  relative accuracy ``eps``, and the accuracy its products of ``n`` beads have (0: exact, the
+  direct sum): the inexact Krylov solve (``model.krylov``) relaxes its late products by them;
 - ``matrix(positions)``: the dense ``(3n, 3n)`` ``M`` (dense step, noise, observables);
 - ``self_blocks(positions, n_fil, N)``: the per-filament diagonal blocks ``M_ff``
   ``(n_fil, 3N, 3N)`` (the Krylov preconditioner);
@@ -34,7 +37,7 @@ import numpy as np
 
 from .ewald import minimum_image, periodic_matrix, periodic_product, periodic_self_blocks
 from .mobility import FREE_DRAINING, MOBILITY_KINDS, RPY, mobility, self_mobility_blocks
-from .summation import DEFAULT_EPS, METHODS, mobility_product
+from .summation import DEFAULT_EPS, METHODS, choose_method, mobility_product
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,21 @@ class FreeSpace:
     def summed(self, summation: str, eps: float):
         """The same fluid with the products summed by ``summation`` at precision ``eps``."""
         return replace(self, summation=summation, eps=float(eps))
+
+    def at_accuracy(self, eps: float):
+        """The same fluid with the FMM's precision no finer than ``eps`` (``auto`` then
+        chooses the FMM from that precision's crossover); the direct sum stays exact."""
+        return self if self.summation == "direct" else replace(self, eps=max(self.eps,
+                                                                             float(eps)))
+
+    def product_accuracy(self, n: int) -> float:
+        """The relative accuracy of a product of ``n`` beads: the FMM's ``eps`` where it sums
+        them, 0 for the direct sum (exact to round-off)."""
+        if self.summation == "direct" or self.free_draining:
+            return 0.0
+        if self.summation == "auto" and choose_method(n, self.kind, self.eps) == "direct":
+            return 0.0
+        return float(self.eps)
 
     @property
     def free_draining(self) -> bool:
@@ -138,6 +156,14 @@ class PeriodicBox:
         if summation not in METHODS:
             raise ValueError(f"summation must be one of {', '.join(METHODS)}")
         return replace(self, tol=float(eps))
+
+    def at_accuracy(self, eps: float):
+        """The same box with its products' tolerance no finer than ``eps``."""
+        return replace(self, tol=max(self.tol, float(eps)))
+
+    def product_accuracy(self, n: int) -> float:
+        """The relative tolerance of every product (spectral Ewald's rule, any ``n``)."""
+        return float(self.tol)
 
     @property
     def free_draining(self) -> bool:

@@ -20,6 +20,18 @@ which couple two filaments, get the identity. Only the hydrodynamic coupling
 between different filaments is left to the Krylov iteration, so the iteration count depends on
 how strongly the filaments interact, not on their number or on the bending stiffness.
 
+Inexact products (Bouras & Fraysse, SIAM J. Matrix Anal. Appl. 26, 660, 2005; Simoncini &
+Szyld, SIAM J. Sci. Comput. 25, 454, 2003): once GMRES has reduced the residual to ``rho |b|``,
+the next Krylov vector's share of the solution is ``O(rho)``, so its product needs only the
+relative accuracy ``RELAXATION_SAFETY tol / rho`` (at most ``RELAXED_ACCURACY``) for the solve
+to keep its tolerance. Where the hydrodynamics has a cheaper product at a looser accuracy (the
+periodic box's spectral Ewald, the FMM; ``at_accuracy``) those products are taken so; the
+residual the solve reports adds the bound ``sum_j |y_j| eps_j |M F_j|`` of what the looser
+products can have moved it (``gmres``), and a solve whose bound would pass its tolerance
+restarts from a true residual at full accuracy. The guess's residual and the right-hand side
+are always at full accuracy; the direct sum (exact) is never relaxed, and its solves are bit for
+bit as before.
+
 ``h = 0`` gives the exact instantaneous velocity of a state (``instantaneous_velocity``'s
 problem). Arrays and callables in, arrays out; numpy and numba only.
 """
@@ -33,6 +45,13 @@ from .constraints import (constraint_count, constraint_jacobian, jacobian_times_
                           times_constraint_transpose, unit_bond_vectors)
 from .contacts import contact_filament_blocks, contact_stiffness_times
 from .mobility import mobility_times
+
+#: A relaxed product's relative accuracy is this fraction of ``tol |b| / |r|`` (``|r|`` the
+#: residual before it): each relaxed product then moves the residual by about this fraction of
+#: the tolerance (module docstring; the bound each solve reports is measured, not assumed).
+RELAXATION_SAFETY = 0.1
+#: The loosest relative accuracy a relaxed product is asked for.
+RELAXED_ACCURACY = 1e-3
 
 #: The chain record the Krylov solve takes: filament count, beads per filament, the bending
 #: scale ``kappa / b^3`` and whether the centre-of-mass separation is pinned.
@@ -194,7 +213,7 @@ class FilamentPreconditioner:
 
 
 def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iterations=2000,
-          x0=None, residual_of=None, reference=None):
+          x0=None, residual_of=None, reference=None, relaxed=None):
     """Solve ``A x = b`` by restarted, right-preconditioned GMRES(``restart``).
 
     Stops when the residual ``|b - A x|`` (2-norm) is at most ``tol |b|`` (``tol reference``
@@ -203,7 +222,13 @@ def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iteratio
     application; a cycle that does not recomputes the true residual before it restarts.
     ``residual_of(x) -> b - A x``, if given, computes residuals instead of ``b - apply_operator(x)``
     (then ``b`` may be ``None``): a caller that can form the residual in one operator-like
-    application saves one. Returns ``(x, iterations, relative_residual)``; ``iterations``
+    application saves one. ``relaxed(x, rho) -> (A x, bound)``, if given, applies the operator
+    inside a cycle with products relaxed for the current relative residual ``rho`` (module
+    docstring), ``bound`` the 2-norm its error can have; the Givens residual then holds for the
+    inexact Arnoldi relation only, so a cycle converges when it plus ``sum_j |y_j| bound_j``
+    is within the tolerance, and the relative residual returned includes that sum (the true one
+    is at most it). A cycle whose sum alone passes half the tolerance ends in a restart (its
+    true residual at full accuracy). Returns ``(x, iterations, relative_residual)``; ``iterations``
     counts the Krylov vectors, the operator applications besides the one per restart. Raises
     ``np.linalg.LinAlgError`` when ``max_iterations`` pass without convergence or the iteration
     breaks down.
@@ -239,9 +264,14 @@ def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iteratio
         g = np.zeros(m + 1)
         g[0] = beta
         V[0] = residual / beta
+        bounds = np.zeros(m)
+        gap = 0.0
         k = 0
         for j in range(m):
-            w = apply_operator(apply_preconditioner(V[j]))
+            if relaxed is None:
+                w = apply_operator(apply_preconditioner(V[j]))
+            else:
+                w, bounds[j] = relaxed(apply_preconditioner(V[j]), abs(g[j]) / b_norm)
             iterations += 1
             for i in range(j + 1):  # modified Gram-Schmidt
                 H[i, j] = np.dot(w, V[i])
@@ -265,20 +295,32 @@ def gmres(apply_operator, b, apply_preconditioner, tol, restart=40, max_iteratio
             g[j + 1] = -sn[j] * g[j]
             g[j] = cs[j] * g[j]
             k = j + 1
-            if abs(g[k]) <= target:  # (a lucky breakdown, H[j+1, j] = 0, lands here too)
+            if relaxed is not None and abs(g[k]) <= target:
+                gap = float(np.abs(_back_substitution(H, g, k)) @ bounds[:k])
+                if abs(g[k]) + gap <= target or gap > 0.5 * target:
+                    break  # converged, or only a true residual can tell
+            elif abs(g[k]) <= target:  # (a lucky breakdown, H[j+1, j] = 0, lands here too)
                 break
             if iterations >= max_iterations:
                 break
-        y = np.zeros(k)
-        for i in range(k - 1, -1, -1):  # back substitution on the rotated Hessenberg matrix
-            y[i] = (g[i] - np.dot(H[i, i + 1:k], y[i + 1:])) / H[i, i]
+        y = _back_substitution(H, g, k)
         x = x + apply_preconditioner(y @ V[:k])
-        if abs(g[k]) <= target:
-            return x, iterations, abs(g[k]) / b_norm
+        if relaxed is not None:
+            gap = float(np.abs(y) @ bounds[:k])
+        if abs(g[k]) + gap <= target:
+            return x, iterations, (abs(g[k]) + gap) / b_norm
         residual = residual_of(x)
         beta = float(np.linalg.norm(residual))
         if not np.isfinite(beta):
             raise np.linalg.LinAlgError("GMRES breakdown: non-finite residual")
+
+
+def _back_substitution(H, g, k):
+    """``y`` of the rotated (upper triangular) ``k x k`` Hessenberg system ``H y = g``."""
+    y = np.zeros(k)
+    for i in range(k - 1, -1, -1):
+        y[i] = (g[i] - np.dot(H[i, i + 1:k], y[i + 1:])) / H[i, i]
+    return y
 
 
 class SaddlePointOperator:
@@ -299,10 +341,11 @@ class SaddlePointOperator:
         #: wall time inside the mobility products, s (the run's ``product_seconds``)
         self.product_seconds = 0.0
 
-    def mobility(self, force):
+    def mobility(self, force, apply_mobility=None):
         self.products += 1
         start = wallclock.perf_counter()
-        out = np.asarray(self.apply_mobility(force.reshape(-1, 3)), dtype=float).reshape(-1)
+        out = np.asarray((apply_mobility or self.apply_mobility)(force.reshape(-1, 3)),
+                         dtype=float).reshape(-1)
         self.product_seconds += wallclock.perf_counter() - start
         return out
 
@@ -317,11 +360,13 @@ class SaddlePointOperator:
             force += contact_stiffness_times(first, second, normals, self.h * stiffness, u)
         return force
 
-    def __call__(self, x):
+    def __call__(self, x, apply_mobility=None):
         n3 = self.n3
         out = np.empty_like(x)
-        out[:n3] = x[:n3] + self.mobility(self.force(x))
+        product = self.mobility(self.force(x), apply_mobility)
+        out[:n3] = x[:n3] + product
         out[n3:] = constraint_times(self.t, x[:n3], self.n_fil, self.N, self.pin)
+        self.last_product_norm = float(np.linalg.norm(product))
         return out
 
     def residual(self, x, force):
@@ -346,7 +391,9 @@ def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynami
     residual ``(M (f - h K u0 - h C u0 + G^T lambda0) - u0, -G u0)`` costs one product, and a
     guess already within ``tol`` costs nothing more. ``preconditioner``: a
     ``FilamentPreconditioner`` to use instead of building one at ``(r_star, h)`` (one built at
-    a nearby state and step still converges to ``tol``, in more iterations). ``contacts``
+    a nearby state and step still converges to ``tol``, in more iterations). ``relax`` (default
+    True): relax the late products where the hydrodynamics has cheaper loose ones (module
+    docstring; ``info["relaxed_products"]`` counts them). ``contacts``
     (``(first, second, normals, stiffness)``, ``model.contacts.steric_contacts``): the steric
     stiffness ``C`` taken implicitly, as ``constrained_velocity``'s ``contact_matrix``. Returns
     ``(u (n, 3), tensions, info)``, ``info`` a dict with ``iterations``, ``products`` (mobility
@@ -359,6 +406,7 @@ def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynami
     restart = gmres_options.pop("restart", 40)
     max_iterations = gmres_options.pop("max_iterations", 2000)
     preconditioner = gmres_options.pop("preconditioner", None)
+    relax = gmres_options.pop("relax", True)
     if gmres_options:
         raise TypeError(f"unknown options {sorted(gmres_options)}")
     n = n_fil * N
@@ -376,17 +424,19 @@ def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynami
             contacts)
     timed = _TimedPreconditioner(preconditioner, wallclock.perf_counter() - start)
     reference = 0.0 if x0 is None else float(np.linalg.norm(x0[:n3]))
+    relaxed = (RelaxedProducts.of(hydrodynamics, r_star, operator, tol) if relax else None)
     try:
         if reference == 0.0:  # cold: the right-hand side M f, and the tolerance relative to it
             b = np.zeros(size)
             b[:n3] = operator.mobility(force)
             reference = float(np.linalg.norm(b))
             x, iterations, residual = gmres(operator, b, timed.apply, tol, restart,
-                                            max_iterations)
+                                            max_iterations, relaxed=relaxed)
         else:
             x, iterations, residual = gmres(operator, None, timed.apply, tol, restart,
                                             max_iterations, x0=x0, reference=reference,
-                                            residual_of=lambda x: operator.residual(x, force))
+                                            residual_of=lambda x: operator.residual(x, force),
+                                            relaxed=relaxed)
     except np.linalg.LinAlgError as error:
         # what the failed solve cost, for the run's counters (``error.info``; its iterations
         # at most: the restarts' residuals are products too)
@@ -397,8 +447,59 @@ def krylov_constrained_velocity(r_star, psi, h, external, filaments, hydrodynami
         raise
     info = {"iterations": iterations, "products": operator.products, "residual": residual,
             "reference": reference, "product_seconds": operator.product_seconds,
-            "preconditioner_seconds": timed.seconds}
+            "preconditioner_seconds": timed.seconds,
+            "relaxed_products": 0 if relaxed is None else relaxed.relaxed}
     return x[:n3].reshape((n, 3)), x[n3:], info
+
+
+class RelaxedProducts:
+    """The operator applied with products relaxed for the residual reached (``gmres``'s
+    ``relaxed``; module docstring): at relative residual ``rho`` a product is asked for
+    ``RELAXATION_SAFETY tol / rho`` (never finer than the fluid's own accuracy, at most
+    ``RELAXED_ACCURACY``), rounded down to a decade above the fluid's own so that only a few
+    product set-ups (spectral Ewald plans) recur. ``bound`` is that accuracy times the
+    product's norm (0 where the product is as accurate as the unrelaxed one).
+
+    ``of(hydrodynamics, positions, operator, tol)`` is ``None`` where no looser product is
+    cheaper (the direct sum, or an FMM already at ``RELAXED_ACCURACY``)."""
+
+    def __init__(self, hydrodynamics, positions, operator, tol, own):
+        self.hydrodynamics = hydrodynamics
+        self.positions = positions
+        self.operator = operator
+        self.tol = float(tol)
+        self.own = float(own)
+        self._applies = {}
+        #: products taken at a looser accuracy than the fluid's own
+        self.relaxed = 0
+
+    @classmethod
+    def of(cls, hydrodynamics, positions, operator, tol):
+        if not hasattr(hydrodynamics, "at_accuracy"):
+            return None
+        n = positions.shape[0]
+        own = hydrodynamics.product_accuracy(n)
+        loosest = hydrodynamics.at_accuracy(RELAXED_ACCURACY).product_accuracy(n)
+        if own <= 0.0 or loosest <= own:
+            return None
+        return cls(hydrodynamics, positions, operator, tol, own)
+
+    def accuracy(self, rho: float) -> float:
+        """The relative accuracy a product may have at relative residual ``rho``."""
+        wanted = min(RELAXED_ACCURACY, RELAXATION_SAFETY * self.tol / max(rho, 1e-300))
+        if wanted < 10.0 * self.own:
+            return self.own
+        return min(RELAXED_ACCURACY, self.own * 10.0 ** np.floor(np.log10(wanted / self.own)))
+
+    def __call__(self, x, rho):
+        eps = self.accuracy(rho)
+        if eps <= self.own:
+            return self.operator(x), 0.0
+        if eps not in self._applies:
+            self._applies[eps] = self.hydrodynamics.at_accuracy(eps).apply(self.positions)
+        self.relaxed += 1
+        out = self.operator(x, self._applies[eps])
+        return out, eps * self.operator.last_product_norm
 
 
 class _TimedPreconditioner:
