@@ -444,8 +444,10 @@ NUFFT_THREADS = 1
 #: grid). Measured side by side, a type-1 transform of 3 vectors at eps 1e-7 on one thread:
 #: 256 points on 30^3 modes 8.0 ms by default, 7.1 ms at 1.25, 23.5 ms at 2; 8 192 points on
 #: 84^3 0.31, 0.33, 1.58 s: the default is already the small fine grid.
-#: Wave-space plans kept (``_WaveSpace``): one per (box, modes, eps, xi, a, gamma0) in use.
-PLAN_CACHE_SIZE = 4
+#: Wave-space plans kept (``_WaveSpace``): one per (box, modes, eps, xi, a, gamma0) in use; a
+#: Krylov solve uses up to four (its own tolerance and the three decades of its relaxed
+#: products, ``model.krylov.RelaxedProducts``), a noisy step one or two more.
+PLAN_CACHE_SIZE = 6
 _PLANS = {}
 
 
