@@ -18,8 +18,11 @@ from filsed_mpi.store.atomic import atomic_savefig
 def _half_then(error):
     """A ``Figure.savefig`` that writes a few bytes of PNG to its target, then fails."""
     def savefig(self, target, **options):
-        with open(target, "wb") as handle:
-            handle.write(b"\x89PNG\r\n\x1a\n" + b"\0" * 100)
+        if hasattr(target, "write"):  # (atomic_savefig draws into an open file)
+            target.write(b"\x89PNG\r\n\x1a\n" + b"\0" * 100)
+        else:
+            with open(target, "wb") as handle:
+                handle.write(b"\x89PNG\r\n\x1a\n" + b"\0" * 100)
         raise error
     return savefig
 
@@ -55,9 +58,8 @@ def test_a_kill_while_drawing_leaves_nothing_under_the_final_name(tmp_path):
         from filsed_mpi.analysis.plots import new_figure, save_figure
 
         def savefig(self, target, **options):
-            with open(target, "wb") as handle:
-                handle.write(b"\\x89PNG\\r\\n\\x1a\\n" + b"\\0" * 100)
-                handle.flush()
+            target.write(b"\\x89PNG\\r\\n\\x1a\\n" + b"\\0" * 100)  # (an open file)
+            target.flush()
             os.kill(os.getpid(), signal.SIGKILL)
 
         Figure.savefig = savefig

@@ -308,7 +308,8 @@ def test_a_tool_table_that_fails_half_way_leaves_the_old_file_whole(tmp_path, mo
 def test_a_link_swapped_in_for_the_temporary_file_is_not_written_through(tmp_path,
                                                                         monkeypatch):
     """The temporary name is created afresh (``O_EXCL | O_NOFOLLOW``) and then written: a link
-    put in its place between the two (a race) is refused, not followed."""
+    put in its place between the two (a race) is refused, not followed: tables, files and
+    figures (``atomic_savefig`` draws into a no-follow descriptor, not onto the name)."""
     victim = tmp_path / "victim.txt"
     victim.write_bytes(VICTIM)
     created = atomic._create_afresh
@@ -319,8 +320,12 @@ def test_a_link_swapped_in_for_the_temporary_file_is_not_written_through(tmp_pat
         os.symlink(victim, temporary)
 
     monkeypatch.setattr(atomic, "_create_afresh", swapped)
+    from matplotlib.figure import Figure
+    figure = Figure()
+    figure.add_subplot().plot([0, 1], [1, 0])
     for write in (lambda: atomic.write_text(str(tmp_path / "table.csv"), "new\n"),
-                  lambda: atomic.write_bytes(str(tmp_path / "run.h5"), b"new")):
+                  lambda: atomic.write_bytes(str(tmp_path / "run.h5"), b"new"),
+                  lambda: atomic.atomic_savefig(figure, str(tmp_path / "shape.png"))):
         with pytest.raises(LinkRefused):
             write()
         assert victim.read_bytes() == VICTIM

@@ -294,7 +294,13 @@ def atomic_savefig(fig, path: str, **options) -> None:
     temporary name's suffix does not say it)."""
     if "format" not in options:
         options["format"] = os.path.splitext(str(path))[1].lstrip(".") or "png"
-    atomic_write(str(path), lambda temporary: fig.savefig(temporary, **options))
+
+    def write(temporary):
+        # into a no-follow descriptor: a link swapped in for the temporary name is refused
+        with os.fdopen(open_no_follow(temporary, os.O_WRONLY | os.O_TRUNC), "wb") as handle:
+            fig.savefig(handle, **options)
+
+    atomic_write(str(path), write)
 
 
 def hdf5_image(fill, libver=None) -> bytes:
