@@ -330,3 +330,30 @@ def test_a_link_swapped_in_for_the_temporary_file_is_not_written_through(tmp_pat
             write()
         assert victim.read_bytes() == VICTIM
     assert sorted(p.name for p in tmp_path.iterdir()) == ["victim.txt"]
+
+
+def test_the_baseline_tool_reads_a_sweep_through_its_directory_never_a_link(tmp_path):
+    """``tools.baseline.sweep_digest`` (``baseline save``) lists and reads a sweep's task
+    files by ``SweepDirectory`` and ``open_regular``: a task summary, run file or table planted
+    as a link is refused (``LinkRefused``), never read through; a plain one is digested."""
+    from filsed_mpi.tools.baseline import sweep_digest
+    sweep = tmp_path / "sweep"
+    (sweep / "tasks").mkdir(parents=True)
+    (sweep / "sweep.json").write_text("{}")
+    (sweep / "tasks" / "a.json").write_text('{"outcome": "completed", "wall_time": 3}')
+    (sweep / "results.csv").write_text("name,v,wall_time_s\na,1.5,3\n")
+    assert sweep_digest(str(sweep)) == {"sweep": {"a.json": {"outcome": "completed"}},
+                                        "results.csv": {"a": {"name": "a", "v": "1.5"}}}
+    victim = tmp_path / "victim.json"
+    victim.write_text('{"secret": 1}')
+    for planted in (sweep / "tasks" / "b.json", sweep / "tasks" / "a.h5",
+                    sweep / "results.csv"):
+        if planted.exists():
+            planted.rename(planted.with_suffix(".kept"))
+        planted.symlink_to(victim)
+        with pytest.raises(LinkRefused):
+            sweep_digest(str(sweep))
+        planted.unlink()
+        if planted.with_suffix(".kept").exists():
+            planted.with_suffix(".kept").rename(planted)
+    assert victim.read_text() == '{"secret": 1}'

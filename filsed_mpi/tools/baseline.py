@@ -9,7 +9,9 @@ by task name (costs, versions and seals left out); ``compare`` lists the differe
 the first compiles (and, before the fix of ``summation.direct_product``, a compile gave other
 bits than the cache). About 5 minutes on 2 cores.
 """
+import csv
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -17,6 +19,9 @@ import subprocess
 import sys
 
 import numpy as np
+
+from ..store.atomic import open_regular, write_text
+from ..store.sweepdir import SweepDirectory
 
 PY = sys.executable
 COMMON = ["-m", "filsed_mpi", "simulate"]
@@ -77,9 +82,29 @@ def h5_digest(path):
                 out[name] = hashlib.sha256(np.ascontiguousarray(data).tobytes()).hexdigest()
             else:
                 out[name] = repr(data)[:200]
-    with h5py.File(path, "r") as f:
+    with open_regular(path) as handle, h5py.File(handle, "r") as f:  # (never through a link)
         f.visititems(visit)
     return out
+
+
+def sweep_digest(sweep) -> dict:
+    """``{"sweep": task files' digests, "results.csv": its rows by task}`` of a gathered sweep,
+    read by the directory's own names and readers (store/sweepdir.py, store/atomic.py: never
+    through a link, never a FIFO)."""
+    directory = SweepDirectory(sweep)
+    tasks = {}
+    for name in directory.summary_names() if directory.is_sweep() else []:
+        if os.path.exists(directory.result_path(name)):
+            tasks[name + ".h5"] = h5_digest(directory.result_path(name))
+        tasks[name + ".json"] = strip(directory.read_summary(name))
+    result = {"sweep": tasks}
+    if os.path.exists(directory.table_csv):
+        with open_regular(directory.table_csv) as handle:
+            rows = list(csv.DictReader(io.TextIOWrapper(handle, encoding="utf-8")))
+        result["results.csv"] = {r["name"]: {k: v for k, v in r.items()
+                                             if k not in COSTS and k != "wall_time_s"}
+                                 for r in rows}
+    return result
 
 
 def save(d):
@@ -101,31 +126,14 @@ def save(d):
         print(name, "ok", flush=True)
     sweep = os.path.join(d, "sweep")
     shutil.rmtree(sweep, ignore_errors=True)
-    with open(os.path.join(d, "sweep.toml"), "w") as f:
-        f.write(SWEEP)
+    write_text(os.path.join(d, "sweep.toml"), SWEEP)
     p = subprocess.run([PY, "-m", "filsed_mpi", "run", os.path.join(d, "sweep.toml"), "--out", sweep],
                        capture_output=True, text=True)
     print("sweep rc", p.returncode, p.stderr[-300:])
-    tasks = {}
-    tdir = os.path.join(sweep, "tasks")
-    for fn in sorted(os.listdir(tdir)) if os.path.isdir(tdir) else []:
-        full = os.path.join(tdir, fn)
-        if fn.endswith(".h5"):
-            tasks[fn] = h5_digest(full)
-        elif fn.endswith(".json"):
-            tasks[fn] = strip(json.load(open(full)))
-    result["sweep"] = tasks
     p = subprocess.run([PY, "-m", "filsed_mpi", "gather", sweep, "--table-only"], capture_output=True, text=True)
     print("gather rc", p.returncode, p.stderr[-300:])
-    csv = os.path.join(sweep, "results.csv")
-    if os.path.exists(csv):
-        import csv as _csv
-        rows = list(_csv.DictReader(open(csv)))
-        result["results.csv"] = {r["name"]: {k: v for k, v in r.items()
-                                             if k not in COSTS and k != "wall_time_s"}
-                                 for r in rows}
-    with open(os.path.join(d, "baseline.json"), "w") as f:
-        json.dump(result, f, indent=1, sort_keys=True)
+    result.update(sweep_digest(sweep))
+    write_text(os.path.join(d, "baseline.json"), json.dumps(result, indent=1, sort_keys=True))
 
 
 def flat(obj, prefix=""):
@@ -139,10 +147,15 @@ def flat(obj, prefix=""):
         yield prefix, obj
 
 
+def _read_json(path):
+    with open_regular(path) as handle:
+        return json.load(handle)
+
+
 def compare(ref, new) -> int:
     """Print the differences of two saved baselines; 0 when there are none, else 1."""
-    a = dict(flat(json.load(open(os.path.join(ref, "baseline.json")))))
-    b = dict(flat(json.load(open(os.path.join(new, "baseline.json")))))
+    a = dict(flat(_read_json(os.path.join(ref, "baseline.json"))))
+    b = dict(flat(_read_json(os.path.join(new, "baseline.json"))))
     keys = [k for k in sorted(set(a) | set(b)) if "/integrity" not in k]
     diffs = [k for k in keys if a.get(k, "<missing>") != b.get(k, "<missing>")]
     for k in diffs[:60]:
