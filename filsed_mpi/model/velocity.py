@@ -50,20 +50,11 @@ def _force_on_manifold(positions, bending_scale, external, n_fil, N):
 
 
 @njit(cache=True)
-def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, pin_separation,
-                         contact_matrix=None):
-    """Solve the saddle-point system of the module docstring.
-
-    ``bending_scale`` is ``kappa / b^3``; ``M`` the dense mobility ``(3n, 3n)`` at ``r_star``
-    (``Hydrodynamics.matrix``). ``contact_matrix`` (optional, ``(3n, 3n)``) is a
-    stiffness taken implicitly beside ``K`` (the steric repulsion's ``C`` of
-    ``model.contacts.contact_stiffness_times``): ``I + h M* (K + C)``; the caller puts its
-    linearisation ``-C (psi - r*)`` into ``external``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
-    (simulation units) and the constraint multipliers (bond tensions in force units, then the
-    pinning force if any).
-    """
-    n = n_fil * N
-    n3 = 3 * n
+def saddle_matrix(r_star, h, bending_scale, n_fil, N, M, pin_separation, contact_matrix=None):
+    """The saddle-point matrix ``[I + h M* (K + C), -M* G*^T; G*, 0]`` of the module docstring,
+    ``(3n + n_c)^2``, at ``r_star`` (``M`` the dense mobility there; ``contact_matrix`` as in
+    ``constrained_velocity``)."""
+    n3 = 3 * n_fil * N
     nc = constraint_count(n_fil, N, pin_separation)
     W = times_constraint_transpose(M, r_star, n_fil, N, pin_separation)
     G = constraint_jacobian(r_star, n_fil, N, pin_separation)
@@ -87,11 +78,37 @@ def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, p
             S[:n3, :n3] += h * (M @ contact_matrix)
     S[:n3, n3:] = -W
     S[n3:, :n3] = G
+    return S
 
-    # right-hand side: M (F_e - K psi)
+
+@njit(cache=True)
+def saddle_rhs(psi, bending_scale, external, n_fil, N, M, size):
+    """The right-hand side ``(M* (F_e - K psi), 0)`` of the module docstring, length ``size``
+    (``3n + n_c``)."""
+    n3 = 3 * n_fil * N
     force = _force_on_manifold(psi, bending_scale, external, n_fil, N)
     rhs = np.zeros(size)
     rhs[:n3] = M @ force
+    return rhs
+
+
+@njit(cache=True)
+def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, pin_separation,
+                         contact_matrix=None):
+    """Solve the saddle-point system of the module docstring.
+
+    ``bending_scale`` is ``kappa / b^3``; ``M`` the dense mobility ``(3n, 3n)`` at ``r_star``
+    (``Hydrodynamics.matrix``). ``contact_matrix`` (optional, ``(3n, 3n)``) is a
+    stiffness taken implicitly beside ``K`` (the steric repulsion's ``C`` of
+    ``model.contacts.contact_stiffness_times``): ``I + h M* (K + C)``; the caller puts its
+    linearisation ``-C (psi - r*)`` into ``external``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
+    (simulation units) and the constraint multipliers (bond tensions in force units, then the
+    pinning force if any).
+    """
+    n = n_fil * N
+    n3 = 3 * n
+    S = saddle_matrix(r_star, h, bending_scale, n_fil, N, M, pin_separation, contact_matrix)
+    rhs = saddle_rhs(psi, bending_scale, external, n_fil, N, M, S.shape[0])
     solution = np.linalg.solve(S, rhs)
     return solution[:n3].reshape((n, 3)), solution[n3:]
 
@@ -115,3 +132,79 @@ def instantaneous_velocity(positions, bending_scale, external, n_fil, N, M, pin_
     tensions = np.linalg.solve(GW, -G_drift)
     u = drift + W @ tensions
     return u.reshape((n, 3)), tensions
+
+
+@njit(cache=True)
+def saddle_times(x, h, bending_scale, n_fil, N, M, G, contact_matrix=None):
+    """``S x`` for the saddle-point matrix ``S`` of ``saddle_matrix`` without forming it:
+    ``(u + M (h (K + C) u - G^T lambda), G u)``, one product with the dense ``M`` (``G``
+    the dense constraint Jacobian at the same ``r*``)."""
+    n3 = 3 * n_fil * N
+    u = x[:n3]
+    force = np.zeros(n3)
+    coordinate = np.empty(N)
+    second_difference = np.empty(N - 2)
+    for f in range(n_fil):
+        for c in range(3):
+            for k in range(N):
+                coordinate[k] = u[3 * (f * N + k) + c]
+            _apply_stiffness(coordinate, second_difference, h * bending_scale, force,
+                             3 * f * N + c)
+    if contact_matrix is not None:
+        force += h * (contact_matrix @ u)
+    force -= G.T @ x[n3:]
+    out = np.empty_like(x)
+    out[:n3] = u + M @ force
+    out[n3:] = G @ u
+    return out
+
+
+@njit(cache=True)
+def refined_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M,
+                                 pin_separation, inverse, tol, max_sweeps, max_rate,
+                                 contact_matrix=None):
+    """``constrained_velocity`` by iterative refinement on ``inverse``, the inverse of a nearby
+    saddle-point matrix ``S0`` (an earlier step's, ``saddle_matrix``):
+    ``x_0 = S0^-1 b``, ``x_{k+1} = x_k + S0^-1 (b - S x_k)``, ``S x`` by ``saddle_times``.
+    Each sweep contracts the error by about ``|I - S0^-1 S|``, so the iteration converges to
+    ``S^-1 b`` while ``S0`` is near ``S``; a sweep costs two dense matrix-vector products
+    (``M`` and ``S0^-1``, ``O(n^2)``) against the ``O(n^3)`` of a factorisation. (An explicit
+    inverse: its product is one BLAS call, several times faster than the two triangular
+    solves of the LU at these sizes; the residual, computed afresh each sweep, makes the
+    solution as accurate as a direct solve's.)
+
+    Converged when the last correction of the velocities (largest component) is at most
+    ``tol`` times the largest velocity. Returns ``(u, tensions, sweeps, status, correction)``:
+    status 0 converged, 1 a correction shrank by less than ``max_rate`` (``S0`` is too far
+    from ``S``), 2 ``max_sweeps`` sweeps without converging; ``correction`` is the largest
+    component of the last velocity correction (velocity units; the error left is about that
+    times ``rate / (1 - rate)``).
+    """
+    n = n_fil * N
+    n3 = 3 * n
+    G = constraint_jacobian(r_star, n_fil, N, pin_separation)
+    rhs = saddle_rhs(psi, bending_scale, external, n_fil, N, M, n3 + G.shape[0])
+    x = inverse @ rhs
+    previous = 0.0
+    for i in range(n3):
+        previous = max(previous, abs(x[i]))
+    scale = previous
+    sweeps = 0
+    status = 2
+    correction = previous
+    while sweeps < max_sweeps:
+        residual = rhs - saddle_times(x, h, bending_scale, n_fil, N, M, G, contact_matrix)
+        dx = inverse @ residual
+        sweeps += 1
+        correction = 0.0
+        for i in range(n3):
+            correction = max(correction, abs(dx[i]))
+        x += dx
+        if correction <= tol * scale:
+            status = 0
+            break
+        if correction > max_rate * previous:
+            status = 1
+            break
+        previous = correction
+    return x[:n3].reshape((n, 3)), x[n3:], sweeps, status, correction

@@ -250,14 +250,18 @@ class SimulationConfig(config_fields()):
                 choice(f.name, getattr(self, f.name), f.allowed())
         if self.summation == "fmm":
             from ..model.summation import FMM_MISSING, fmm_available
-            if self.solver == "dense":
+            if self.solver in ("dense", "dense-reuse"):
                 raise ConfigError("summation", "fmm sums the products of the Krylov solver: "
-                                               "not with --solver dense")
+                                               f"not with --solver {self.solver}")
             if not fmm_available():
                 raise ConfigError("summation", FMM_MISSING)
         if self.solver == "krylov" and self.integrator != "implicit":
             raise ConfigError("solver", f"krylov is for the implicit scheme only (got "
                                         f"integrator {self.integrator!r})")
+        if self.solver == "dense-reuse" and (self.integrator != "implicit" or self.kT):
+            raise ConfigError("solver", "dense-reuse is for the deterministic implicit scheme "
+                                        f"only (got integrator {self.integrator!r}, kT "
+                                        f"{self.kT:g})")
         if not isinstance(self.N, int) or isinstance(self.N, bool):
             raise ConfigError("N", f"must be an integer in [3, {MAX_BEADS_PER_FILAMENT}] "
                                    f"(got {self.N!r})")

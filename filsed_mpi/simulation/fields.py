@@ -112,7 +112,7 @@ kT : float
 no_field : bool
     No external force (equilibrium runs); ``F_e`` still sets the units (``tau_c``,
     ``kappa = F_e L^2 / B``, ``kT``).
-solver : {"dense", "krylov", "auto"}
+solver : {"dense", "krylov", "auto", "dense-reuse"}
     How the implicit scheme solves each step's saddle point: ``dense`` LU, ``krylov``
     (matrix-free GMRES, ``model.krylov``, to a tolerance tied to ``rtol``), or ``auto``
     (default): Krylov from ``integrators.implicit.KRYLOV_CROSSOVER_BEADS`` beads and
@@ -122,6 +122,9 @@ solver : {"dense", "krylov", "auto"}
     (``model.lanczos``) with the matrix-free step (``model.brownian_products``), ``dense``
     the Cholesky factor, ``auto`` Lanczos from ``integrators.brownian.LANCZOS_CROSSOVER``
     beads, and always in a periodic box (docs/thermal.md, "Noise in a box").
+    ``dense-reuse``: the dense saddle point with its LU kept over steps, each step solved by
+    iterative refinement on it to the Krylov tolerance (``integrators.saddle.
+    ReusedSaddlePoint``, docs/numerics.md "Small systems"); deterministic implicit runs only.
 summation : {"direct", "fmm", "auto"}
     How the Krylov step sums its mobility products (``model.summation``): ``direct``
     (numba-parallel over beads), ``fmm`` (FMM3D, the optional ``fmm3dpy``; precision a
@@ -171,7 +174,7 @@ CONTACT_MODES = ("stop", "repel", "ignore")
 #: Which samples' bead positions a run keeps (``SimulationConfig.trajectory``).
 TRAJECTORY_MODES = ("every", "final", "none")
 #: How the implicit step solves its saddle point (``SimulationConfig.solver``).
-SOLVERS = ("dense", "krylov", "auto")
+SOLVERS = ("dense", "krylov", "auto", "dense-reuse")
 #: How the Krylov step sums its mobility products (``SimulationConfig.summation``).
 SUMMATIONS = ("direct", "fmm", "auto")
 #: How the steric repulsion enters the implicit step (``SimulationConfig.repulsion``).
@@ -334,7 +337,9 @@ FIELDS = (
           "saddle-point solve of the implicit step: dense LU, krylov (matrix-free GMRES, "
           "tolerance rtol/100 of |M f|), or auto (default: Krylov from 240 beads and 3 "
           "filaments, dense otherwise; docs/numerics.md); with --kT the noise's square root: "
-          "krylov Lanczos, dense Cholesky, auto Lanczos from 200 beads (docs/thermal.md)",
+          "krylov Lanczos, dense Cholesky, auto Lanczos from 200 beads (docs/thermal.md); "
+          "dense-reuse: the dense LU kept over steps, each step refined on it (deterministic "
+          "implicit runs; docs/numerics.md)",
           group="numerics", numerics=True,
           choices=SOLVERS, identity="auto"),
     Field("summation", str, "auto", "1",

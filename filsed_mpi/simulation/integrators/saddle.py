@@ -24,11 +24,12 @@ integrator needs of a linear solver:
 import time as wallclock
 
 import numpy as np
+from scipy.linalg.lapack import dgetrf, dgetri
 
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
 from ...model.contacts import contact_stiffness_matrix
 from ...model.krylov import krylov_constrained_velocity, krylov_instantaneous_velocity
-from ...model.velocity import constrained_velocity
+from ...model.velocity import constrained_velocity, refined_constrained_velocity, saddle_matrix
 from ..counters import SolveCounters
 from .base import IntegrationFailure, largest_bead_norm, overdamped_velocity
 
@@ -59,6 +60,15 @@ WARM_VELOCITY_TOLERANCE = 0.1
 #: share of the position error is estimated as this times the residual times the fastest
 #: bead's displacement, summed over the steps (successive solves err alike).
 KRYLOV_ERROR_GAIN = 5.0
+#: ``solver = "dense-reuse"`` (``ReusedSaddlePoint``): a step refines on the kept LU while
+#: each sweep shrinks the velocity correction by at least this factor and it converges
+#: within ``REFINEMENT_MAX_SWEEPS`` sweeps; otherwise its own matrix is factorised.
+#: Measured on scene III at ``B = 200`` (docs/numerics.md "Small systems").
+REFINEMENT_MAX_RATE = 0.3
+REFINEMENT_MAX_SWEEPS = 10
+#: The refinement's tolerance is the Krylov one (``krylov_tolerance(rtol)``), but no tighter
+#: than this: the sweeps cannot go below the round-off of the residual.
+REFINEMENT_TOLERANCE_FLOOR = 1e-12
 
 
 def choose_solver(solver: str, n_beads: int, n_fil: int) -> str:
@@ -126,6 +136,90 @@ class DenseSaddlePoint:
 
     def load_state(self, state: dict) -> None:
         """A direct solve keeps nothing between steps."""
+
+
+class ReusedSaddlePoint(DenseSaddlePoint):
+    """The dense saddle point with its factorisation kept over steps (``solver =
+    "dense-reuse"``): each step is solved by iterative refinement on the inverse of an
+    earlier step's matrix (``model.velocity.refined_constrained_velocity``: one dense ``M``
+    and a few ``O(n^2)`` sweeps), and the step's own matrix is inverted only where those
+    sweeps stop contracting fast (``REFINEMENT_MAX_RATE``) or take too many
+    (``REFINEMENT_MAX_SWEEPS``). The solution is the dense one's to ``tol`` (the largest
+    velocity correction left, relative to the largest velocity; the Krylov tolerance of the
+    run's ``rtol``, floored at ``REFINEMENT_TOLERANCE_FLOOR``), so the scheme and its order
+    are BDF's: only the cost of a step changes (docs/numerics.md, "Small systems: the
+    factorisation kept over steps").
+
+    ``factorisations`` and ``sweeps`` count the work (benchmarks); the inverse is part of
+    ``state()``, so a restart continues bit for bit.
+    """
+
+    name = "dense-reuse"
+
+    def __init__(self, system, hydrodynamics=None, tol: float = 1e-8):
+        super().__init__(system, hydrodynamics)
+        self.tol = max(float(tol), REFINEMENT_TOLERANCE_FLOOR)
+        #: the inverse of the last factorised saddle-point matrix (``None``: none yet);
+        #: replaced, never modified in place, so ``state()`` hands it out uncopied
+        self.inverse = None
+        self.factorisations = 0
+        self.sweeps = 0
+        #: the largest velocity correction of the last solve's last sweep (velocity units)
+        self.last_correction = 0.0
+
+    def _refine(self, r_star, psi, h, external, M, contact_matrix):
+        m = self.system
+        u, tensions, sweeps, status, correction = refined_constrained_velocity(
+            r_star, psi, h, m.kappa / m.b**3, external, m.n_fil, m.N, M, m.pin_separation,
+            self.inverse, self.tol, REFINEMENT_MAX_SWEEPS, REFINEMENT_MAX_RATE, contact_matrix)
+        self.sweeps += sweeps
+        self.last_correction = correction
+        return u, tensions, status == 0 and np.isfinite(correction)
+
+    def _invert(self, S):
+        """``S^-1`` by LAPACK (``getrf``, ``getri``), or ``IntegrationFailure`` if singular."""
+        lu, pivots, info = dgetrf(S)
+        if info == 0:
+            inverse, info = dgetri(lu, pivots)
+        if info != 0 or not np.all(np.isfinite(lu)):
+            raise IntegrationFailure("saddle-point solve failed: singular matrix")
+        self.factorisations += 1
+        return np.ascontiguousarray(inverse)
+
+    def solve(self, r_star, psi, h, time, external, contacts):
+        m = self.system
+        contact_matrix = None if contacts is None else contact_stiffness_matrix(
+            *contacts[:3], contacts[3], m.n_beads)
+        self.counters.mobility_matrices += 1
+        M = self.hydrodynamics.matrix(r_star)
+        if self.inverse is not None:
+            u, tensions, converged = self._refine(r_star, psi, h, external, M, contact_matrix)
+            if converged:
+                return u, tensions
+        # no inverse yet, or too stale: invert this step's matrix and refine on it
+        self.inverse = self._invert(saddle_matrix(r_star, h, m.kappa / m.b**3, m.n_fil, m.N,
+                                                  M, m.pin_separation, contact_matrix))
+        u, tensions, converged = self._refine(r_star, psi, h, external, M, contact_matrix)
+        if not converged:
+            raise IntegrationFailure("saddle-point solve failed: refinement on the step's own "
+                                     "inverse did not converge (correction "
+                                     f"{self.last_correction:.3g})")
+        return u, tensions
+
+    def step_error(self, h, u) -> float:
+        """The last velocity correction, over the step: a bound of what the refinement left
+        (the sweeps contract by ``REFINEMENT_MAX_RATE`` or faster)."""
+        return h * self.last_correction
+
+    def state(self) -> dict:
+        state = super().state()
+        state["saddle_inverse"] = (self.inverse if self.inverse is not None
+                                   else np.zeros((0, 0)))
+        return state
+
+    def load_state(self, state: dict) -> None:
+        inverse = np.asarray(state.get("saddle_inverse", np.zeros((0, 0))), dtype=float)
+        self.inverse = None if inverse.size == 0 else np.ascontiguousarray(inverse)
 
 
 class KrylovSaddlePoint:
@@ -228,7 +322,8 @@ class KrylovSaddlePoint:
 
 
 #: The saddle-point solvers by name (``SimulationConfig.solver`` after ``choose_solver``).
-SADDLE_POINTS = {"dense": DenseSaddlePoint, "krylov": KrylovSaddlePoint}
+SADDLE_POINTS = {"dense": DenseSaddlePoint, "krylov": KrylovSaddlePoint,
+                 "dense-reuse": ReusedSaddlePoint}
 
 
 def build_saddle_point(name: str, system, hydrodynamics=None, tol: float = 1e-8):
