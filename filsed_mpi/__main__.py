@@ -193,6 +193,9 @@ def _convergence_options(p):
     p.add_argument("--budget", type=float, default=30.0,
                    help="seconds a baseline run may take before its cost is extrapolated")
     p.add_argument("--out", default="convergence", help="output directory")
+    p.add_argument("--solvers", nargs="+", default=["auto"], choices=FIELD["solver"].choices,
+                   help="saddle-point solvers of the adaptive implicit curve, one curve each "
+                        "(default: auto; e.g. auto dense-reuse)")
 
 
 def _stability_options(p):
@@ -501,18 +504,20 @@ def convergence(args) -> int:
         SimulationConfig(**options).validate()
     except ConfigError as error:
         return _config_error("convergence", error)
-    rows = wp.work_precision(options, budget=args.budget)
+    rows = wp.work_precision(options, budget=args.budget, solvers=tuple(args.solvers))
     stem = os.path.join(args.out, f"work_precision_{args.scene}_B{args.B:g}"
                         + (f"_d{args.d:g}" if args.d is not None else ""))
     wp.write_table(rows, stem + ".csv")
     title = f"scene {args.scene}, B = {args.B:g}" + (f", d = {args.d:g}" if args.d else "")
     wp.work_precision_figure(rows, title, stem)
-    for baseline in ("inertial", "explicit"):
-        for row in wp.speedup_at_equal_error(rows, baseline):
-            print(f"{baseline} dt={row['dt']:.3g}: {row['baseline_wall_s']:.4g} s"
-                  f"{' (extrapolated)' if row['extrapolated'] else ''} vs implicit "
-                  f"{row['implicit_wall_s']:.3g} s at position error "
-                  f"{row['error_position_L']:.2e} L: ratio {row['ratio']:.3g}")
+    for solver in args.solvers:
+        named = "" if solver == "auto" else f" [{solver}]"
+        for baseline in ("inertial", "explicit"):
+            for row in wp.speedup_at_equal_error(rows, baseline, solver):
+                print(f"{baseline} dt={row['dt']:.3g}: {row['baseline_wall_s']:.4g} s"
+                      f"{' (extrapolated)' if row['extrapolated'] else ''} vs implicit"
+                      f"{named} {row['implicit_wall_s']:.3g} s at position error "
+                      f"{row['error_position_L']:.2e} L: ratio {row['ratio']:.3g}")
     print(f"wrote {stem}.csv, {stem}.png, {stem}.pdf")
     return 0
 

@@ -28,7 +28,10 @@ logger = logging.getLogger(__name__)
 
 REFERENCE_RTOL = 1e-8
 FIELDS = ("integrator", "control", "value", "steps", "wall_s", "error_A", "error_v",
-          "error_position_L", "estimated_error_A", "extrapolated", "horizon_tau_c")
+          "error_position_L", "estimated_error_A", "extrapolated", "horizon_tau_c", "solver")
+#: The ``solver`` of the implicit scheme's rows at the config's default (the baselines'
+#: rows have none: "").
+DEFAULT_SOLVER = "auto"
 
 
 def _run(options: dict, **overrides):
@@ -59,8 +62,13 @@ def comparison_time(options: dict) -> float:
 
 def work_precision(options: dict, rtols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),
                    implicit_dts=(0.2, 0.1, 0.05, 0.02, 0.01),
-                   inertial_dts=(2e-6, 1e-6), explicit_dts=None, budget=30.0, echo=print):
-    """Rows of ``FIELDS`` for the scene ``options`` (SimulationConfig keywords, with t_end)."""
+                   inertial_dts=(2e-6, 1e-6), explicit_dts=None, budget=30.0, echo=print,
+                   solvers=(DEFAULT_SOLVER,)):
+    """Rows of ``FIELDS`` for the scene ``options`` (SimulationConfig keywords, with t_end).
+
+    The adaptive implicit scheme runs its ``rtols`` with each of ``solvers`` (the config's
+    ``solver``: ``"auto"``, ``"dense-reuse"``, ...), alternately at each ``rtol`` so that
+    the curves see the same load of the machine; the fixed-step rows take the first."""
     t_cmp = comparison_time(options)
     options = dict(options, t_end=t_cmp, output_interval=t_cmp / 50)
     echo(f"comparison time {t_cmp:.4g} tau_c; reference: implicit, rtol {REFERENCE_RTOL:g}")
@@ -68,23 +76,27 @@ def work_precision(options: dict, rtols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),
     rows = []
 
     def add(integrator, control, value, simulation, steps, wall, errors_against,
-            extrapolated, horizon):
+            extrapolated, horizon, solver=""):
         row = {"integrator": integrator, "control": control, "value": value, "steps": steps,
                "wall_s": wall, **_errors(simulation, errors_against),
-               "extrapolated": extrapolated, "horizon_tau_c": horizon}
+               "extrapolated": extrapolated, "horizon_tau_c": horizon, "solver": solver}
         rows.append(row)
+        named = "" if solver in ("", DEFAULT_SOLVER) else f" [{solver}]"
         echo(f"{integrator:<9} {control}={value:<8g} steps={steps:<10d} wall={wall:<10.4g} s"
              f"{' (extrapolated)' if extrapolated else ''}  error A {row['error_A']:.2e}"
              f"  v {row['error_v']:.2e}  positions {row['error_position_L']:.2e} L"
-             f"  (estimated A {row['estimated_error_A']:.2e})")
+             f"  (estimated A {row['estimated_error_A']:.2e}){named}")
 
     for rtol in rtols:
-        simulation, report, wall = _run(options, rtol=rtol)
-        add("implicit", "rtol", rtol, simulation, report.steps, wall, reference, False, t_cmp)
+        for solver in solvers:
+            simulation, report, wall = _run(options, rtol=rtol, solver=solver)
+            add("implicit", "rtol", rtol, simulation, report.steps, wall, reference, False,
+                t_cmp, solver)
     for dt in implicit_dts:
         if dt * 2 <= t_cmp / 50 * (1 + 1e-9):
-            simulation, report, wall = _run(options, dt=dt)
-            add("implicit", "dt", dt, simulation, report.steps, wall, reference, False, t_cmp)
+            simulation, report, wall = _run(options, dt=dt, solver=solvers[0])
+            add("implicit", "dt", dt, simulation, report.steps, wall, reference, False, t_cmp,
+                solvers[0])
     explicit_dts = explicit_dts or _explicit_ladder(reference)
     for integrator, dts in (("inertial", inertial_dts), ("explicit", explicit_dts)):
         for dt in dts:
@@ -159,8 +171,15 @@ def work_precision_figure(rows, title="", path=None):
               ("implicit", "dt"): ("s--", "implicit, fixed dt"),
               ("inertial", "dt"): ("^-", "inertial (paper's scheme)"),
               ("explicit", "dt"): ("v-", "explicit overdamped")}
-    for (integrator, control), (style, label) in styles.items():
-        chosen = [r for r in rows if r["integrator"] == integrator and r["control"] == control]
+    curves = [(integrator, control, DEFAULT_SOLVER, style, label)
+              for (integrator, control), (style, label) in styles.items()]
+    # the implicit scheme's other solvers (``work_precision(solvers=...)``), one curve each
+    curves[1:1] = [("implicit", "rtol", solver, "D-", f"implicit, adaptive, solver {solver}")
+                   for solver in dict.fromkeys(_solver(r) for r in rows)
+                   if solver != DEFAULT_SOLVER]
+    for integrator, control, solver, style, label in curves:
+        chosen = [r for r in rows if r["integrator"] == integrator and r["control"] == control
+                  and (control == "dt" or _solver(r) == solver)]
         if not chosen:
             continue
         wall = np.array([r["wall_s"] for r in chosen])
@@ -182,11 +201,17 @@ def work_precision_figure(rows, title="", path=None):
     return fig
 
 
-def speedup_at_equal_error(rows, baseline: str) -> list:
-    """For each ``baseline`` row: its wall time over the adaptive implicit scheme's, at the same
-    position error (the implicit curve interpolated in log-log; ``nan`` outside its range)."""
+def _solver(row) -> str:
+    return row.get("solver", DEFAULT_SOLVER)
+
+
+def speedup_at_equal_error(rows, baseline: str, solver: str = DEFAULT_SOLVER) -> list:
+    """For each ``baseline`` row: its wall time over the adaptive implicit scheme's (with
+    ``solver``), at the same position error (the implicit curve interpolated in log-log;
+    ``nan`` outside its range, or without that curve)."""
     ours = sorted((r["error_position_L"], r["wall_s"]) for r in rows
-                  if r["integrator"] == "implicit" and r["control"] == "rtol")
+                  if r["integrator"] == "implicit" and r["control"] == "rtol"
+                  and _solver(r) == solver)
     errors = np.log([e for e, _ in ours])
     walls = np.log([w for _, w in ours])
     out = []
@@ -194,7 +219,7 @@ def speedup_at_equal_error(rows, baseline: str) -> list:
         if row["integrator"] != baseline:
             continue
         target = np.log(row["error_position_L"])
-        if errors.min() <= target <= errors.max():
+        if ours and errors.min() <= target <= errors.max():
             wall = float(np.exp(np.interp(target, errors, walls)))
             out.append({"dt": row["value"], "error_position_L": row["error_position_L"],
                         "baseline_wall_s": row["wall_s"], "implicit_wall_s": wall,
