@@ -14,7 +14,7 @@ them to round-off. ``velocities()`` reports the exact instantaneous velocity of 
 import time as wallclock
 
 import numpy as np
-from scipy.linalg import solveh_banded
+from scipy.linalg.lapack import dpbsv
 from scipy.sparse import coo_matrix, identity
 from scipy.sparse.linalg import spsolve
 
@@ -189,7 +189,11 @@ class ImplicitIntegrator(Integrator):
         banded = self._bands * scale
         banded[2] += 1.0
         columns = error.reshape(m.n_fil, m.N, 3).transpose(1, 0, 2).reshape(m.N, -1)
-        solved = solveh_banded(banded, columns, check_finite=False)
+        # LAPACK's pbsv with the arguments scipy.linalg.solveh_banded gives it (the same
+        # digits), without the wrapper's checks, which cost more than the solve at these sizes
+        _, solved, info = dpbsv(banded, columns, lower=0, overwrite_ab=0, overwrite_b=0)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"{info}th leading minor not positive definite")
         return solved.reshape(m.N, m.n_fil, 3).transpose(1, 0, 2).reshape(-1, 3)
 
     def _filter_stiff_with_contacts(self, error, h, scale):
