@@ -10,7 +10,7 @@ import pytest
 from filsed_mpi.simulation.config import ConfigError, SimulationConfig
 from filsed_mpi.simulation.integrators import DenseSaddlePoint
 from filsed_mpi.simulation.integrators.saddle import (REFINEMENT_MAX_RATE,
-                                                      ReusedSaddlePoint)
+                                                      ReusedSaddlePoint, polynomial_guess)
 from filsed_mpi.simulation.solver import Simulation
 
 PAIR = dict(scene="III", B=200.0, d=1.0)
@@ -116,3 +116,16 @@ def test_dense_reuse_is_for_the_deterministic_implicit_scheme_only(options):
         SimulationConfig(**PAIR, solver="dense-reuse", t_end=1.0, **options).validate()
     assert error.value.field == "solver"
     assert "deterministic implicit scheme only" in error.value.message
+
+
+def test_the_starting_guess_extrapolates_the_last_solutions():
+    times = (0.1, 0.25, 0.3)
+    guesses = [(t, np.array([1.0 + 2.0 * t - 3.0 * t**2, -t])) for t in times]
+    np.testing.assert_allclose(polynomial_guess(guesses, 0.4),
+                               [1.0 + 0.8 - 3.0 * 0.16, -0.4], rtol=1e-12)
+    assert polynomial_guess([], 0.4) is None
+    system, r, _, external = _state_and_forces()
+    reuse = ReusedSaddlePoint(system, tol=1e-8)
+    for time in (0.0, 0.0, 0.01):  # a repeated time replaces the solution held for it
+        reuse.solve(r, r, 0.01, time, external, None)
+    assert [t for t, _ in reuse.guesses] == [0.0, 0.01]

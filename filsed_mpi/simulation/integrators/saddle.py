@@ -29,7 +29,8 @@ from scipy.linalg.lapack import dgetrf, dgetri
 from ...model.constraints import constraint_jacobian_times, times_constraint_transpose
 from ...model.contacts import contact_stiffness_matrix
 from ...model.krylov import krylov_constrained_velocity, krylov_instantaneous_velocity
-from ...model.velocity import constrained_velocity, refined_constrained_velocity, saddle_matrix
+from ...model.refinement import refined_constrained_velocity
+from ...model.velocity import constrained_velocity, saddle_matrix
 from ..counters import SolveCounters
 from .base import IntegrationFailure, largest_bead_norm, overdamped_velocity
 
@@ -66,6 +67,9 @@ KRYLOV_ERROR_GAIN = 5.0
 #: Measured on scene III at ``B = 200`` (docs/numerics.md "Small systems").
 REFINEMENT_MAX_RATE = 0.3
 REFINEMENT_MAX_SWEEPS = 10
+#: Its starting guess extrapolates the solutions of this many earlier steps (quadratic):
+#: 2.9 sweeps a solve where the inverse's own ``S0^-1 b`` took 6.4 (scene III, B = 200).
+REFINEMENT_GUESS_HISTORY = 3
 #: The refinement's tolerance is the Krylov one (``krylov_tolerance(rtol)``), but no tighter
 #: than this: the sweeps cannot go below the round-off of the residual.
 REFINEMENT_TOLERANCE_FLOOR = 1e-12
@@ -138,20 +142,36 @@ class DenseSaddlePoint:
         """A direct solve keeps nothing between steps."""
 
 
+def polynomial_guess(guesses, time):
+    """The value at ``time`` of the polynomial through the ``(time, solution)`` pairs of
+    ``guesses`` (degree ``len(guesses) - 1``), or ``None`` without any."""
+    if not guesses:
+        return None
+    guess = np.zeros_like(guesses[0][1])
+    for k, (t_k, x_k) in enumerate(guesses):
+        weight = 1.0
+        for j, (t_j, _) in enumerate(guesses):
+            if j != k:
+                weight *= (time - t_j) / (t_k - t_j)
+        guess += weight * x_k
+    return guess
+
+
 class ReusedSaddlePoint(DenseSaddlePoint):
     """The dense saddle point with its factorisation kept over steps (``solver =
     "dense-reuse"``): each step is solved by iterative refinement on the inverse of an
     earlier step's matrix (``model.velocity.refined_constrained_velocity``: one dense ``M``
-    and a few ``O(n^2)`` sweeps), and the step's own matrix is inverted only where those
-    sweeps stop contracting fast (``REFINEMENT_MAX_RATE``) or take too many
-    (``REFINEMENT_MAX_SWEEPS``). The solution is the dense one's to ``tol`` (the largest
-    velocity correction left, relative to the largest velocity; the Krylov tolerance of the
-    run's ``rtol``, floored at ``REFINEMENT_TOLERANCE_FLOOR``), so the scheme and its order
-    are BDF's: only the cost of a step changes (docs/numerics.md, "Small systems: the
+    and a few ``O(n^2)`` sweeps), started from the last ``REFINEMENT_GUESS_HISTORY`` steps'
+    solutions extrapolated to the new time (``polynomial_guess``), and the step's own matrix
+    is inverted only where the sweeps stop contracting fast (``REFINEMENT_MAX_RATE``) or
+    take too many (``REFINEMENT_MAX_SWEEPS``). The solution is the dense one's to ``tol``
+    (the last velocity correction, relative to the largest velocity: the Krylov tolerance of
+    the run's ``rtol``, floored at ``REFINEMENT_TOLERANCE_FLOOR``), so the scheme and its
+    order are BDF's: only the cost of a step changes (docs/numerics.md, "Small systems: the
     factorisation kept over steps").
 
-    ``factorisations`` and ``sweeps`` count the work (benchmarks); the inverse is part of
-    ``state()``, so a restart continues bit for bit.
+    ``factorisations`` and ``sweeps`` count the work (benchmarks); the inverse and the
+    guesses are part of ``state()``, so a restart continues bit for bit.
     """
 
     name = "dense-reuse"
@@ -162,16 +182,19 @@ class ReusedSaddlePoint(DenseSaddlePoint):
         #: the inverse of the last factorised saddle-point matrix (``None``: none yet);
         #: replaced, never modified in place, so ``state()`` hands it out uncopied
         self.inverse = None
+        #: ``(time, solution)`` of the last steps, oldest first (the starting guess)
+        self.guesses = []
         self.factorisations = 0
         self.sweeps = 0
         #: the largest velocity correction of the last solve's last sweep (velocity units)
         self.last_correction = 0.0
 
-    def _refine(self, r_star, psi, h, external, M, contact_matrix):
+    def _refine(self, r_star, psi, h, external, M, contact_matrix, guess):
         m = self.system
         u, tensions, sweeps, status, correction = refined_constrained_velocity(
             r_star, psi, h, m.kappa / m.b**3, external, m.n_fil, m.N, M, m.pin_separation,
-            self.inverse, self.tol, REFINEMENT_MAX_SWEEPS, REFINEMENT_MAX_RATE, contact_matrix)
+            self.inverse, self.tol, REFINEMENT_MAX_SWEEPS, REFINEMENT_MAX_RATE, contact_matrix,
+            guess)
         self.sweeps += sweeps
         self.last_correction = correction
         return u, tensions, status == 0 and np.isfinite(correction)
@@ -192,18 +215,27 @@ class ReusedSaddlePoint(DenseSaddlePoint):
             *contacts[:3], contacts[3], m.n_beads)
         self.counters.mobility_matrices += 1
         M = self.hydrodynamics.matrix(r_star)
+        guess = polynomial_guess(self.guesses, time)
+        converged = False
         if self.inverse is not None:
-            u, tensions, converged = self._refine(r_star, psi, h, external, M, contact_matrix)
-            if converged:
-                return u, tensions
-        # no inverse yet, or too stale: invert this step's matrix and refine on it
-        self.inverse = self._invert(saddle_matrix(r_star, h, m.kappa / m.b**3, m.n_fil, m.N,
-                                                  M, m.pin_separation, contact_matrix))
-        u, tensions, converged = self._refine(r_star, psi, h, external, M, contact_matrix)
+            u, tensions, converged = self._refine(r_star, psi, h, external, M, contact_matrix,
+                                                  guess)
         if not converged:
-            raise IntegrationFailure("saddle-point solve failed: refinement on the step's own "
-                                     "inverse did not converge (correction "
-                                     f"{self.last_correction:.3g})")
+            # no inverse yet, or too stale: invert this step's matrix and refine on it
+            self.inverse = self._invert(saddle_matrix(r_star, h, m.kappa / m.b**3, m.n_fil,
+                                                      m.N, M, m.pin_separation,
+                                                      contact_matrix))
+            u, tensions, converged = self._refine(r_star, psi, h, external, M,
+                                                  contact_matrix, guess)
+            if not converged:
+                raise IntegrationFailure(
+                    "saddle-point solve failed: refinement on the step's own inverse did not "
+                    f"converge (correction {self.last_correction:.3g})")
+        # a solve at a time already held replaces that one: the guess interpolates distinct
+        # times
+        solution = np.concatenate([u.reshape(-1), tensions])
+        self.guesses = ([(t, x) for t, x in self.guesses if t != time]
+                        + [(time, solution)])[-REFINEMENT_GUESS_HISTORY:]
         return u, tensions
 
     def step_error(self, h, u) -> float:
@@ -212,12 +244,17 @@ class ReusedSaddlePoint(DenseSaddlePoint):
         return h * self.last_correction
 
     def state(self) -> dict:
-        state = super().state()
-        state["saddle_inverse"] = (self.inverse if self.inverse is not None
-                                   else np.zeros((0, 0)))
-        return state
+        size = self.guesses[0][1].shape[0] if self.guesses else 0
+        return {"guess_times": np.array([t for t, _ in self.guesses], dtype=float),
+                "guess_solutions": (np.array([x for _, x in self.guesses]) if self.guesses
+                                    else np.zeros((0, size))),
+                "saddle_inverse": (self.inverse if self.inverse is not None
+                                   else np.zeros((0, 0)))}
 
     def load_state(self, state: dict) -> None:
+        times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
+        solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
+        self.guesses = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
         inverse = np.asarray(state.get("saddle_inverse", np.zeros((0, 0))), dtype=float)
         self.inverse = None if inverse.size == 0 else np.ascontiguousarray(inverse)
 
