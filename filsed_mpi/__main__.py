@@ -513,11 +513,12 @@ def convergence(args) -> int:
     for solver in args.solvers:
         named = "" if solver == "auto" else f" [{solver}]"
         for baseline in ("inertial", "explicit"):
-            for row in wp.speedup_at_equal_error(rows, baseline, solver):
-                print(f"{baseline} dt={row['dt']:.3g}: {row['baseline_wall_s']:.4g} s"
-                      f"{' (extrapolated)' if row['extrapolated'] else ''} vs implicit"
-                      f"{named} {row['implicit_wall_s']:.3g} s at position error "
-                      f"{row['error_position_L']:.2e} L: ratio {row['ratio']:.3g}")
+            for clock in ("wall_s", "cpu_s"):
+                for row in wp.speedup_at_equal_error(rows, baseline, solver, clock):
+                    print(f"{baseline} dt={row['dt']:.3g}: {row['baseline_' + clock]:.4g} s"
+                          f" {clock[:-2]}{' (extrapolated)' if row['extrapolated'] else ''}"
+                          f" vs implicit{named} {row['implicit_' + clock]:.3g} s at position "
+                          f"error {row['error_position_L']:.2e} L: ratio {row['ratio']:.3g}")
     print(f"wrote {stem}.csv, {stem}.png, {stem}.pdf")
     return 0
 

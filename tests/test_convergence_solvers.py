@@ -21,6 +21,9 @@ def test_each_solver_gets_its_own_curve_and_ratios(tmp_path):
         assert auto["steps"] == reuse["steps"]
         assert reuse["error_position_L"] == pytest.approx(auto["error_position_L"], rel=0.05)
     assert all(r["solver"] == "" for r in rows if r["integrator"] == "explicit")
+    # the CPU time of each run beside its wall time (a shared machine's load shows in the
+    # wall time only)
+    assert all(0 < r["cpu_s"] for r in rows)
     write_table(rows, tmp_path / "wp.csv")
     assert (tmp_path / "wp.csv").read_text().splitlines()[0].split(",") == list(FIELDS)
     figure = work_precision_figure(rows)
@@ -29,17 +32,20 @@ def test_each_solver_gets_its_own_curve_and_ratios(tmp_path):
     assert "implicit, adaptive, solver dense-reuse" in labels
     # ratios against each solver's own curve
     curve = [dict(integrator="implicit", control="rtol", value=1e-3, error_position_L=1e-2,
-                  wall_s=1.0, solver="auto"),
+                  wall_s=1.0, cpu_s=1.0, solver="auto"),
              dict(integrator="implicit", control="rtol", value=1e-5, error_position_L=1e-4,
-                  wall_s=100.0, solver="auto"),
+                  wall_s=100.0, cpu_s=100.0, solver="auto"),
              dict(integrator="implicit", control="rtol", value=1e-3, error_position_L=1e-2,
-                  wall_s=0.1, solver="dense-reuse"),
+                  wall_s=0.1, cpu_s=0.1, solver="dense-reuse"),
              dict(integrator="implicit", control="rtol", value=1e-5, error_position_L=1e-4,
-                  wall_s=10.0, solver="dense-reuse")]
+                  wall_s=10.0, cpu_s=10.0, solver="dense-reuse")]
     baseline = [dict(integrator="explicit", control="dt", value=1e-4, error_position_L=1e-3,
-                     wall_s=100.0, extrapolated=False, solver="")]
+                     wall_s=100.0, cpu_s=50.0, extrapolated=False, solver="")]
     default, = speedup_at_equal_error(curve + baseline, "explicit")
     reuse, = speedup_at_equal_error(curve + baseline, "explicit", "dense-reuse")
     assert default["ratio"] == pytest.approx(10.0)
     assert reuse["ratio"] == pytest.approx(100.0)
+    cpu, = speedup_at_equal_error(curve + baseline, "explicit", "dense-reuse", "cpu_s")
+    assert cpu["baseline_cpu_s"] == 50.0 and cpu["implicit_cpu_s"] == pytest.approx(1.0)
+    assert cpu["ratio"] == pytest.approx(50.0)
     assert np.isnan(speedup_at_equal_error(curve + baseline, "explicit", "krylov")[0]["ratio"])

@@ -28,17 +28,21 @@ logger = logging.getLogger(__name__)
 
 REFERENCE_RTOL = 1e-8
 FIELDS = ("integrator", "control", "value", "steps", "wall_s", "error_A", "error_v",
-          "error_position_L", "estimated_error_A", "extrapolated", "horizon_tau_c", "solver")
+          "error_position_L", "estimated_error_A", "extrapolated", "horizon_tau_c", "solver",
+          "cpu_s")
 #: The ``solver`` of the implicit scheme's rows at the config's default (the baselines'
 #: rows have none: "").
 DEFAULT_SOLVER = "auto"
 
 
 def _run(options: dict, **overrides):
+    """``(simulation, report, cost)``: ``cost`` the ``(wall, cpu)`` seconds of its ``run()``
+    (CPU time of this process: on a shared machine less disturbed by the others' load)."""
     simulation = Simulation(SimulationConfig(**{**options, **overrides}))
-    start = wallclock.perf_counter()
+    start, start_cpu = wallclock.perf_counter(), wallclock.process_time()
     report = simulation.run()
-    return simulation, report, wallclock.perf_counter() - start
+    return simulation, report, (wallclock.perf_counter() - start,
+                                wallclock.process_time() - start_cpu)
 
 
 def _errors(simulation, reference) -> dict:
@@ -75,27 +79,30 @@ def work_precision(options: dict, rtols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),
     reference, _, _ = _run(options, rtol=REFERENCE_RTOL)
     rows = []
 
-    def add(integrator, control, value, simulation, steps, wall, errors_against,
+    def add(integrator, control, value, simulation, steps, cost, errors_against,
             extrapolated, horizon, solver=""):
+        wall, cpu = cost
         row = {"integrator": integrator, "control": control, "value": value, "steps": steps,
                "wall_s": wall, **_errors(simulation, errors_against),
-               "extrapolated": extrapolated, "horizon_tau_c": horizon, "solver": solver}
+               "extrapolated": extrapolated, "horizon_tau_c": horizon, "solver": solver,
+               "cpu_s": cpu}
         rows.append(row)
         named = "" if solver in ("", DEFAULT_SOLVER) else f" [{solver}]"
         echo(f"{integrator:<9} {control}={value:<8g} steps={steps:<10d} wall={wall:<10.4g} s"
+             f" cpu={cpu:<10.4g} s"
              f"{' (extrapolated)' if extrapolated else ''}  error A {row['error_A']:.2e}"
              f"  v {row['error_v']:.2e}  positions {row['error_position_L']:.2e} L"
              f"  (estimated A {row['estimated_error_A']:.2e}){named}")
 
     for rtol in rtols:
         for solver in solvers:
-            simulation, report, wall = _run(options, rtol=rtol, solver=solver)
-            add("implicit", "rtol", rtol, simulation, report.steps, wall, reference, False,
+            simulation, report, cost = _run(options, rtol=rtol, solver=solver)
+            add("implicit", "rtol", rtol, simulation, report.steps, cost, reference, False,
                 t_cmp, solver)
     for dt in implicit_dts:
         if dt * 2 <= t_cmp / 50 * (1 + 1e-9):
-            simulation, report, wall = _run(options, dt=dt, solver=solvers[0])
-            add("implicit", "dt", dt, simulation, report.steps, wall, reference, False, t_cmp,
+            simulation, report, cost = _run(options, dt=dt, solver=solvers[0])
+            add("implicit", "dt", dt, simulation, report.steps, cost, reference, False, t_cmp,
                 solvers[0])
     explicit_dts = explicit_dts or _explicit_ladder(reference)
     for integrator, dts in (("inertial", inertial_dts), ("explicit", explicit_dts)):
@@ -135,23 +142,23 @@ def add_fixed_step(add, options, integrator, dt, t_cmp, budget, reference):
     probe_time = probe_steps * dt
     # the baselines run without the shadow: only their raw cost per step is compared
     options = dict(options, error_estimate=False)
-    probe, report, wall = _run(options, integrator=integrator, dt=dt, t_end=probe_time,
-                               output_interval=probe_time)
+    probe, report, (wall, _) = _run(options, integrator=integrator, dt=dt, t_end=probe_time,
+                                    output_interval=probe_time)
     per_step = wall / max(report.steps, 1)
     full_steps = int(round(t_cmp / dt))
     if per_step * full_steps <= budget:
-        simulation, report, wall = _run(options, integrator=integrator, dt=dt)
-        add(integrator, "dt", dt, simulation, report.steps, wall, reference, False, t_cmp)
+        simulation, report, cost = _run(options, integrator=integrator, dt=dt)
+        add(integrator, "dt", dt, simulation, report.steps, cost, reference, False, t_cmp)
         return
     affordable = max(probe_steps, int(budget / per_step))
     horizon = min(t_cmp, affordable * dt)
-    simulation, report, wall = _run(options, integrator=integrator, dt=dt, t_end=horizon,
+    simulation, report, cost = _run(options, integrator=integrator, dt=dt, t_end=horizon,
                                     output_interval=horizon)
     short_reference, _, _ = _run(options, rtol=REFERENCE_RTOL, t_end=horizon,
                                  output_interval=horizon, error_estimate=True)
-    per_step = wall / max(report.steps, 1)
-    add(integrator, "dt", dt, simulation, full_steps, per_step * full_steps, short_reference,
-        True, horizon)
+    scale = full_steps / max(report.steps, 1)
+    add(integrator, "dt", dt, simulation, full_steps, (cost[0] * scale, cost[1] * scale),
+        short_reference, True, horizon)
 
 
 def write_table(rows, path):
@@ -205,27 +212,25 @@ def _solver(row) -> str:
     return row.get("solver", DEFAULT_SOLVER)
 
 
-def speedup_at_equal_error(rows, baseline: str, solver: str = DEFAULT_SOLVER) -> list:
-    """For each ``baseline`` row: its wall time over the adaptive implicit scheme's (with
-    ``solver``), at the same position error (the implicit curve interpolated in log-log;
-    ``nan`` outside its range, or without that curve)."""
-    ours = sorted((r["error_position_L"], r["wall_s"]) for r in rows
+def speedup_at_equal_error(rows, baseline: str, solver: str = DEFAULT_SOLVER,
+                           clock: str = "wall_s") -> list:
+    """For each ``baseline`` row: its time (``clock``: ``wall_s``, or ``cpu_s``) over the
+    adaptive implicit scheme's (with ``solver``), at the same position error (the implicit
+    curve interpolated in log-log; ``nan`` outside its range, or without that curve). The
+    rows' keys: ``baseline_<clock>``, ``implicit_<clock>``, ``ratio``."""
+    ours = sorted((r["error_position_L"], r[clock]) for r in rows
                   if r["integrator"] == "implicit" and r["control"] == "rtol"
                   and _solver(r) == solver)
     errors = np.log([e for e, _ in ours])
-    walls = np.log([w for _, w in ours])
+    times = np.log([w for _, w in ours])
     out = []
     for row in rows:
         if row["integrator"] != baseline:
             continue
         target = np.log(row["error_position_L"])
-        if ours and errors.min() <= target <= errors.max():
-            wall = float(np.exp(np.interp(target, errors, walls)))
-            out.append({"dt": row["value"], "error_position_L": row["error_position_L"],
-                        "baseline_wall_s": row["wall_s"], "implicit_wall_s": wall,
-                        "ratio": row["wall_s"] / wall, "extrapolated": row["extrapolated"]})
-        else:
-            out.append({"dt": row["value"], "error_position_L": row["error_position_L"],
-                        "baseline_wall_s": row["wall_s"], "implicit_wall_s": float("nan"),
-                        "ratio": float("nan"), "extrapolated": row["extrapolated"]})
+        ours_time = (float(np.exp(np.interp(target, errors, times)))
+                     if ours and errors.min() <= target <= errors.max() else float("nan"))
+        out.append({"dt": row["value"], "error_position_L": row["error_position_L"],
+                    f"baseline_{clock}": row[clock], f"implicit_{clock}": ours_time,
+                    "ratio": row[clock] / ours_time, "extrapolated": row["extrapolated"]})
     return out
