@@ -55,9 +55,9 @@ def refined_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil,
     residual, computed afresh each sweep, makes the solution as accurate as a direct solve's.)
 
     The rate is measured as the ratio of successive velocity corrections (largest
-    component), the first from a guess only setting the scale. Converged when a correction
-    is at most ``tol`` times the largest velocity at a rate of at most ``max_rate``, or
-    below ``REFINEMENT_ROUND_OFF`` times it. Returns ``(u, tensions, sweeps, status,
+    component; a guess's first sweep has none). Converged when a correction is at most
+    ``tol`` times the iterate's largest velocity at a rate of at most ``max_rate``, or below
+    ``REFINEMENT_ROUND_OFF`` times it. Returns ``(u, tensions, sweeps, status,
     correction)``: status 0 converged, 1 a rate above ``max_rate`` (``S0`` too far from
     ``S``), 2 ``max_sweeps`` sweeps without converging; ``correction`` is the last velocity
     correction (velocity units; the error left is about ``rate / (1 - rate)`` times it).
@@ -83,6 +83,10 @@ def refined_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil,
         for i in range(n3):
             correction = max(correction, abs(dx[i]))
         x += dx
+        # the largest velocity of the iterate, not of the guess (which may be far off)
+        scale = 0.0
+        for i in range(n3):
+            scale = max(scale, abs(x[i]))
         if correction <= REFINEMENT_ROUND_OFF * scale:
             status = 0
             break

@@ -17,7 +17,8 @@ integrator needs of a linear solver:
   report and its checkpoint carry them).
 
 ``DenseSaddlePoint`` factorises the whole matrix (``model.velocity``, the mobility from
-``hydrodynamics.matrix``); ``KrylovSaddlePoint`` solves matrix-free by GMRES
+``hydrodynamics.matrix``); ``ReusedSaddlePoint`` refines each step on the inverse of an
+earlier step's matrix (``model.refinement``); ``KrylovSaddlePoint`` solves matrix-free by GMRES
 (``model.krylov``, products by ``hydrodynamics.product``, the preconditioner's blocks by
 ``hydrodynamics.self_blocks``). ``SADDLE_POINTS`` names them (``SimulationConfig.solver``).
 """
@@ -61,14 +62,14 @@ WARM_VELOCITY_TOLERANCE = 0.1
 #: share of the position error is estimated as this times the residual times the fastest
 #: bead's displacement, summed over the steps (successive solves err alike).
 KRYLOV_ERROR_GAIN = 5.0
-#: ``solver = "dense-reuse"`` (``ReusedSaddlePoint``): a step refines on the kept LU while
-#: each sweep shrinks the velocity correction by at least this factor and it converges
-#: within ``REFINEMENT_MAX_SWEEPS`` sweeps; otherwise its own matrix is factorised.
+#: ``solver = "dense-reuse"`` (``ReusedSaddlePoint``): a step refines on the kept inverse
+#: while each sweep shrinks the velocity correction by at least this factor and it converges
+#: within ``REFINEMENT_MAX_SWEEPS`` sweeps; otherwise its own matrix is inverted.
 #: Measured on scene III at ``B = 200`` (docs/numerics.md "Small systems").
 REFINEMENT_MAX_RATE = 0.3
 REFINEMENT_MAX_SWEEPS = 10
 #: Its starting guess extrapolates the solutions of this many earlier steps (quadratic):
-#: 2.9 sweeps a solve where the inverse's own ``S0^-1 b`` took 6.4 (scene III, B = 200).
+#: 2.8 sweeps a solve where the inverse's own ``S0^-1 b`` took 6.4 (scene III, B = 200).
 REFINEMENT_GUESS_HISTORY = 3
 #: The refinement's tolerance is the Krylov one (``krylov_tolerance(rtol)``), but no tighter
 #: than this: the sweeps cannot go below the round-off of the residual.
@@ -160,7 +161,7 @@ def polynomial_guess(guesses, time):
 class ReusedSaddlePoint(DenseSaddlePoint):
     """The dense saddle point with its factorisation kept over steps (``solver =
     "dense-reuse"``): each step is solved by iterative refinement on the inverse of an
-    earlier step's matrix (``model.velocity.refined_constrained_velocity``: one dense ``M``
+    earlier step's matrix (``model.refinement.refined_constrained_velocity``: one dense ``M``
     and a few ``O(n^2)`` sweeps), started from the last ``REFINEMENT_GUESS_HISTORY`` steps'
     solutions extrapolated to the new time (``polynomial_guess``), and the step's own matrix
     is inverted only where the sweeps stop contracting fast (``REFINEMENT_MAX_RATE``) or
