@@ -122,7 +122,7 @@ solver : {"dense", "krylov", "auto", "dense-reuse"}
     (``model.lanczos``) with the matrix-free step (``model.brownian_products``), ``dense``
     the Cholesky factor, ``auto`` Lanczos from ``integrators.brownian.LANCZOS_CROSSOVER``
     beads, and always in a periodic box (docs/thermal.md, "Noise in a box").
-    ``dense-reuse``: the dense saddle point with its LU kept over steps, each step solved by
+    ``dense-reuse``: the dense saddle point's inverse kept over steps, each step solved by
     iterative refinement on it to the Krylov tolerance (``integrators.saddle.
     ReusedSaddlePoint``, docs/numerics.md "Small systems"); deterministic implicit runs only.
 summation : {"direct", "fmm", "auto"}
@@ -338,7 +338,7 @@ FIELDS = (
           "tolerance rtol/100 of |M f|), or auto (default: Krylov from 240 beads and 3 "
           "filaments, dense otherwise; docs/numerics.md); with --kT the noise's square root: "
           "krylov Lanczos, dense Cholesky, auto Lanczos from 200 beads (docs/thermal.md); "
-          "dense-reuse: the dense LU kept over steps, each step refined on it (deterministic "
+          "dense-reuse: a dense inverse kept over steps, each step refined on it (deterministic "
           "implicit runs; docs/numerics.md)",
           group="numerics", numerics=True,
           choices=SOLVERS, identity="auto"),
