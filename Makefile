@@ -80,7 +80,7 @@ bench: install
 # the work-precision figures of docs/numerics.md (scene III, d = L, B = 1 and 200)
 convergence: install
 	$(PY) -m filsed_mpi convergence --scene III --B 1 --d 1 --t-end 5 --out convergence
-	$(PY) -m filsed_mpi convergence --scene III --B 200 --d 1 --t-end 5 --out convergence
+	$(PY) -m filsed_mpi convergence --scene III --B 200 --d 1 --t-end 5 --out convergence --solvers auto dense-reuse
 
 # Parallel efficiency 1 vs 2 ranks and checkpoint overhead (jobs/BENCHMARKS.md), a few minutes.
 bench-runner: install
