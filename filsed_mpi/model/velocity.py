@@ -50,20 +50,11 @@ def _force_on_manifold(positions, bending_scale, external, n_fil, N):
 
 
 @njit(cache=True)
-def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, pin_separation,
-                         contact_matrix=None):
-    """Solve the saddle-point system of the module docstring.
-
-    ``bending_scale`` is ``kappa / b^3``; ``M`` the dense mobility ``(3n, 3n)`` at ``r_star``
-    (``Hydrodynamics.matrix``). ``contact_matrix`` (optional, ``(3n, 3n)``) is a
-    stiffness taken implicitly beside ``K`` (the steric repulsion's ``C`` of
-    ``model.contacts.contact_stiffness_times``): ``I + h M* (K + C)``; the caller puts its
-    linearisation ``-C (psi - r*)`` into ``external``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
-    (simulation units) and the constraint multipliers (bond tensions in force units, then the
-    pinning force if any).
-    """
-    n = n_fil * N
-    n3 = 3 * n
+def saddle_matrix(r_star, h, bending_scale, n_fil, N, M, pin_separation, contact_matrix=None):
+    """The saddle-point matrix ``[I + h M* (K + C), -M* G*^T; G*, 0]`` of the module docstring,
+    ``(3n + n_c)^2``, at ``r_star`` (``M`` the dense mobility there; ``contact_matrix`` as in
+    ``constrained_velocity``)."""
+    n3 = 3 * n_fil * N
     nc = constraint_count(n_fil, N, pin_separation)
     W = times_constraint_transpose(M, r_star, n_fil, N, pin_separation)
     G = constraint_jacobian(r_star, n_fil, N, pin_separation)
@@ -87,11 +78,37 @@ def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, p
             S[:n3, :n3] += h * (M @ contact_matrix)
     S[:n3, n3:] = -W
     S[n3:, :n3] = G
+    return S
 
-    # right-hand side: M (F_e - K psi)
+
+@njit(cache=True)
+def saddle_rhs(psi, bending_scale, external, n_fil, N, M, size):
+    """The right-hand side ``(M* (F_e - K psi), 0)`` of the module docstring, length ``size``
+    (``3n + n_c``)."""
+    n3 = 3 * n_fil * N
     force = _force_on_manifold(psi, bending_scale, external, n_fil, N)
     rhs = np.zeros(size)
     rhs[:n3] = M @ force
+    return rhs
+
+
+@njit(cache=True)
+def constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M, pin_separation,
+                         contact_matrix=None):
+    """Solve the saddle-point system of the module docstring.
+
+    ``bending_scale`` is ``kappa / b^3``; ``M`` the dense mobility ``(3n, 3n)`` at ``r_star``
+    (``Hydrodynamics.matrix``). ``contact_matrix`` (optional, ``(3n, 3n)``) is a
+    stiffness taken implicitly beside ``K`` (the steric repulsion's ``C`` of
+    ``model.contacts.contact_stiffness_times``): ``I + h M* (K + C)``; the caller puts its
+    linearisation ``-C (psi - r*)`` into ``external``. Returns ``(u, tensions)``: ``u`` of shape ``(n, 3)``
+    (simulation units) and the constraint multipliers (bond tensions in force units, then the
+    pinning force if any).
+    """
+    n = n_fil * N
+    n3 = 3 * n
+    S = saddle_matrix(r_star, h, bending_scale, n_fil, N, M, pin_separation, contact_matrix)
+    rhs = saddle_rhs(psi, bending_scale, external, n_fil, N, M, S.shape[0])
     solution = np.linalg.solve(S, rhs)
     return solution[:n3].reshape((n, 3)), solution[n3:]
 
