@@ -333,10 +333,10 @@ def test_a_link_swapped_in_for_the_temporary_file_is_not_written_through(tmp_pat
 
 
 def test_the_baseline_tool_reads_a_sweep_through_its_directory_never_a_link(tmp_path):
-    """``tools.baseline.sweep_digest`` (``baseline save``) lists and reads a sweep's task
+    """``analysis.digest.sweep_digest`` (``baseline save``) lists and reads a sweep's task
     files by ``SweepDirectory`` and ``open_regular``: a task summary, run file or table planted
     as a link is refused (``LinkRefused``), never read through; a plain one is digested."""
-    from filsed_mpi.tools.baseline import sweep_digest
+    from filsed_mpi.analysis.digest import sweep_digest
     sweep = tmp_path / "sweep"
     (sweep / "tasks").mkdir(parents=True)
     (sweep / "sweep.json").write_text("{}")

@@ -9,19 +9,14 @@ by task name (costs, versions and seals left out); ``compare`` lists the differe
 the first compiles (and, before the fix of ``summation.direct_product``, a compile gave other
 bits than the cache). About 5 minutes on 2 cores.
 """
-import csv
-import hashlib
-import io
 import json
 import os
 import shutil
 import subprocess
 import sys
 
-import numpy as np
-
-from ..store.atomic import open_regular, write_text
-from ..store.sweepdir import SweepDirectory
+from ..analysis.digest import h5_digest, read_json, strip, sweep_digest
+from ..analysis.plots import save_json
 
 PY = sys.executable
 COMMON = ["-m", "filsed_mpi", "simulate"]
@@ -41,8 +36,6 @@ RUNS = {
     "noisy": "--scene single --N 10 --B 10 --kT 0.5 --no-field --mobility rpy --contact ignore --dt 1e-4 --t-end 0.05 --seed 7",
     "noisy_free": "--scene single --N 10 --B 10 --kT 0.2 --mobility none --contact ignore --dt 1e-4 --t-end 0.05 --seed 5",
 }
-COSTS = {"wall_time", "cpu_time", "wall_seconds", "elapsed", "peak_memory", "seconds",
-         "product_seconds", "preconditioner_seconds", "contact_seconds", "steps_per_second", "code_version", "integrity"}
 SWEEP = """[sweep]
 scenes = ["single", "III"]
 B = [30, 300]
@@ -59,52 +52,6 @@ contact = "ignore"
 perturbation = 0.01
 output_interval = 0.02
 """
-
-
-def strip(obj):
-    if isinstance(obj, dict):
-        return {k: strip(v) for k, v in obj.items() if k not in COSTS and "time" not in k.lower() or k in ("t_final", "t_end")}
-    if isinstance(obj, list):
-        return [strip(v) for v in obj]
-    return obj
-
-
-def h5_digest(path):
-    import h5py
-    out = {}
-    def visit(name, node):
-        if isinstance(node, h5py.Dataset):
-            low = name.lower()
-            if any(c in low for c in ("wall", "cpu", "seconds", "created", "seal", "host", "version")):
-                return
-            data = node[()]
-            if isinstance(data, np.ndarray) and data.dtype.kind in "fiucb":
-                out[name] = hashlib.sha256(np.ascontiguousarray(data).tobytes()).hexdigest()
-            else:
-                out[name] = repr(data)[:200]
-    with open_regular(path) as handle, h5py.File(handle, "r") as f:  # (never through a link)
-        f.visititems(visit)
-    return out
-
-
-def sweep_digest(sweep) -> dict:
-    """``{"sweep": task files' digests, "results.csv": its rows by task}`` of a gathered sweep,
-    read by the directory's own names and readers (store/sweepdir.py, store/atomic.py: never
-    through a link, never a FIFO)."""
-    directory = SweepDirectory(sweep)
-    tasks = {}
-    for name in directory.summary_names() if directory.is_sweep() else []:
-        if os.path.exists(directory.result_path(name)):
-            tasks[name + ".h5"] = h5_digest(directory.result_path(name))
-        tasks[name + ".json"] = strip(directory.read_summary(name))
-    result = {"sweep": tasks}
-    if os.path.exists(directory.table_csv):
-        with open_regular(directory.table_csv) as handle:
-            rows = list(csv.DictReader(io.TextIOWrapper(handle, encoding="utf-8")))
-        result["results.csv"] = {r["name"]: {k: v for k, v in r.items()
-                                             if k not in COSTS and k != "wall_time_s"}
-                                 for r in rows}
-    return result
 
 
 def save(d):
@@ -126,14 +73,15 @@ def save(d):
         print(name, "ok", flush=True)
     sweep = os.path.join(d, "sweep")
     shutil.rmtree(sweep, ignore_errors=True)
-    write_text(os.path.join(d, "sweep.toml"), SWEEP)
+    with open(os.path.join(d, "sweep.toml"), "w") as handle:  # (the tool's own input file)
+        handle.write(SWEEP)
     p = subprocess.run([PY, "-m", "filsed_mpi", "run", os.path.join(d, "sweep.toml"), "--out", sweep],
                        capture_output=True, text=True)
     print("sweep rc", p.returncode, p.stderr[-300:])
     p = subprocess.run([PY, "-m", "filsed_mpi", "gather", sweep, "--table-only"], capture_output=True, text=True)
     print("gather rc", p.returncode, p.stderr[-300:])
     result.update(sweep_digest(sweep))
-    write_text(os.path.join(d, "baseline.json"), json.dumps(result, indent=1, sort_keys=True))
+    save_json(result, os.path.join(d, "baseline.json"))  # (atomically, through analysis.plots)
 
 
 def flat(obj, prefix=""):
@@ -147,15 +95,10 @@ def flat(obj, prefix=""):
         yield prefix, obj
 
 
-def _read_json(path):
-    with open_regular(path) as handle:
-        return json.load(handle)
-
-
 def compare(ref, new) -> int:
     """Print the differences of two saved baselines; 0 when there are none, else 1."""
-    a = dict(flat(_read_json(os.path.join(ref, "baseline.json"))))
-    b = dict(flat(_read_json(os.path.join(new, "baseline.json"))))
+    a = dict(flat(read_json(os.path.join(ref, "baseline.json"))))
+    b = dict(flat(read_json(os.path.join(new, "baseline.json"))))
     keys = [k for k in sorted(set(a) | set(b)) if "/integrity" not in k]
     diffs = [k for k in keys if a.get(k, "<missing>") != b.get(k, "<missing>")]
     for k in diffs[:60]:

@@ -279,17 +279,7 @@ class KrylovSaddlePoint:
     def guess(self, time):
         """The starting guess at ``time``: the earlier solutions' interpolating polynomial
         (degree up to ``GUESS_HISTORY - 1``) there, or ``None``."""
-        if not self.guesses:
-            return None
-        times = [t for t, _ in self.guesses]
-        guess = np.zeros_like(self.guesses[0][1])
-        for k, (t_k, x_k) in enumerate(self.guesses):
-            weight = 1.0
-            for j, t_j in enumerate(times):
-                if j != k:
-                    weight *= (time - t_j) / (t_k - t_j)
-            guess += weight * x_k
-        return guess
+        return polynomial_guess(self.guesses, time)
 
     def solve(self, r_star, psi, h, time, external, contacts):
         m = self.system
