@@ -307,6 +307,44 @@ def blocked_mean(x) -> tuple:
     return mean, error.reshape(mean.shape) if np.ndim(mean) else float(error[0])
 
 
+#: A time average differing from its shadow's by more than this many of their combined
+#: statistical errors (``sqrt(2)`` x the main run's blocking error) says the step moved it
+#: (``statistics_against_shadow``).
+STATISTICS_SIGMAS = 4.0
+
+
+def statistics_against_shadow(main: dict, shadow: dict, names) -> dict | None:
+    """The time averages of ``names`` over the second half of a run (``t >= t_final / 2``,
+    as the suspension tables take them) against the Richardson shadow's over the same window.
+
+    A many-filament suspension is chaotic: main and shadow (steps of ``2 dt``) diverge
+    exponentially, so their trajectories part after a few ``tau_c`` whatever the tolerance,
+    and a per-filament final value's error estimate says nothing about the numbers a
+    suspension reports, its time averages. Those are right when the shadow's averages agree
+    with the main run's within statistics: ``|shadow - main| <= STATISTICS_SIGMAS sqrt(2)
+    error`` (``error`` the blocking error of the main average; the shadow's is alike). Returns
+    ``{"name", "difference", "error", "ratio"}`` of the observable with the largest
+    ``difference / (sqrt(2) error)`` (``ratio``), or ``None`` when the window holds fewer than
+    ``MIN_AVERAGE_SAMPLES`` samples or no observable is in both (judge as a trajectory then).
+    """
+    t = np.asarray(main["t"])
+    keep = t >= 0.5 * t[-1]
+    if keep.sum() < MIN_AVERAGE_SAMPLES:
+        return None
+    worst = None
+    for name in names:
+        if name not in main or name not in shadow or len(shadow[name]) != len(main[name]):
+            continue
+        mean, error = blocked_mean(np.asarray(main[name], dtype=float)[keep])
+        difference = abs(float(np.asarray(shadow[name], dtype=float)[keep].mean() - mean))
+        combined = np.sqrt(2.0) * float(error)
+        ratio = difference / combined if combined > 0 else (0.0 if difference == 0 else np.inf)
+        if worst is None or ratio > worst["ratio"]:
+            worst = {"name": name, "difference": difference, "error": float(error),
+                     "ratio": float(ratio)}
+    return worst
+
+
 def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -> dict:
     """Equilibrium results of a thermal run from its series (``ObservableSeries.arrays()`` of
     the main run and of the Richardson shadow, or ``None``).

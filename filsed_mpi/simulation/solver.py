@@ -299,8 +299,12 @@ class Simulation:
     def _judge_accuracy(self) -> None:
         """An adaptive run whose final A or v is off by more than ``INACCURATE_FACTOR`` times
         its tolerance (relative, by its own error estimate) is ``inaccurate``: for B below
-        about 1e-6 the bending modes are so stiff that the steps reach round-off first."""
+        about 1e-6 the bending modes are so stiff that the steps reach round-off first. A
+        suspension long enough for time averages is judged by them instead
+        (``_judge_statistics``)."""
         if not self.control.adaptive or not self.shadow.enabled:
+            return
+        if self.config.scene == "suspension" and self._judge_statistics():
             return
         values, errors = self.final_observables(), self.final_errors()
         limit = INACCURATE_FACTOR * self.config.tolerance
@@ -316,6 +320,28 @@ class Simulation:
                                       f"{self.config.tolerance:g}: the result is not what was "
                                       f"asked for (docs/clusters.md, 'Trust nothing on disk': Numerics)")
                 return
+
+    def _judge_statistics(self) -> bool:
+        """A suspension's result is its time averages (docs/suspensions.md, "Chaos and what
+        is judged"): ``inaccurate`` when one of them (the scalar series) differs from the
+        shadow's by more than ``STATISTICS_SIGMAS`` combined statistical errors
+        (``observables.statistics_against_shadow``). False when the run is too short for time
+        averages (then its final values are judged as a trajectory's)."""
+        from .observables import STATISTICS_SIGMAS, statistics_against_shadow
+        main, shadow = self.series.arrays(), self.shadow.series.arrays()
+        names = [name for name, values in main.items()
+                 if name != "t" and np.ndim(values) == 1]
+        worst = statistics_against_shadow(main, shadow, names)
+        if worst is None:
+            return False
+        if worst["ratio"] > STATISTICS_SIGMAS:
+            self.report.outcome = "inaccurate"
+            self.report.reason = (
+                f"the time average of {worst['name']} over the second half differs from the "
+                f"shadow's (steps of 2 dt) by {worst['difference']:.3g}, {worst['ratio']:.3g} "
+                f"x sqrt(2) its statistical error {worst['error']:.3g} (limit "
+                f"{STATISTICS_SIGMAS:g}): the step moves the statistics; lower --rtol")
+        return True
 
     # ------------------------------------------------------------------ results
     def record(self):
