@@ -33,8 +33,21 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .ewald import minimum_image, periodic_matrix, periodic_product, periodic_self_blocks
-from .mobility import FREE_DRAINING, MOBILITY_KINDS, RPY, mobility, self_mobility_blocks
-from .summation import DEFAULT_EPS, METHODS, mobility_product
+from .mobility import (FREE_DRAINING, MOBILITY_KINDS, RPY, mobility, self_mobility_blocks,
+                       self_mobility_blocks_serial)
+from .summation import DEFAULT_EPS, METHODS, PARALLEL_MIN_BEADS, mobility_product
+
+
+class MatrixProduct:
+    """``forces -> M forces`` ``(n, 3)`` of one state's dense ``matrix`` ``(3n, 3n)``: a bound
+    product (``FreeSpace.apply(positions, dense=True)``) whose matrix its users may take
+    whole (``model.lanczos`` runs its loop compiled on it)."""
+
+    def __init__(self, matrix):
+        self.matrix = matrix
+
+    def __call__(self, forces):
+        return (self.matrix @ np.ravel(forces)).reshape(-1, 3)
 
 
 @dataclass(frozen=True)
@@ -76,16 +89,26 @@ class FreeSpace:
         return mobility_product(positions, forces, self.gamma0, self.a, self.kind,
                                 self.summation, self.eps)
 
-    def apply(self, positions):
+    def apply(self, positions, dense=False):
+        """``forces -> M(positions) forces`` ``(n, 3)``. ``dense``: ``M`` is built once here
+        (``matrix``) and every product of this state is a BLAS mat-vec, the same velocities
+        to rounding: for small systems, where a direct sum's call costs more than its work
+        (``DENSE_PRODUCTS_BEADS``, measured in docs/thermal.md)."""
         positions = np.ascontiguousarray(positions, dtype=float)
+        if dense:
+            return MatrixProduct(self.matrix(positions))
         return lambda forces: self.product(positions, forces)
 
     def matrix(self, positions) -> np.ndarray:
         return mobility(positions, self.gamma0, self.a, self.kind)
 
     def self_blocks(self, positions, n_fil: int, N: int) -> np.ndarray:
-        return self_mobility_blocks(np.ascontiguousarray(positions, dtype=float), n_fil, N,
-                                    float(self.gamma0), float(self.a), self.kind)
+        """Parallel over filaments from ``summation.PARALLEL_MIN_BEADS`` beads, serial below
+        (the same blocks; waking the worker threads cost more than the work there)."""
+        blocks = (self_mobility_blocks if n_fil * N >= PARALLEL_MIN_BEADS
+                  else self_mobility_blocks_serial)
+        return blocks(np.ascontiguousarray(positions, dtype=float), n_fil, N,
+                      float(self.gamma0), float(self.a), self.kind)
 
     def cholesky(self, positions) -> np.ndarray:
         return np.linalg.cholesky(self.matrix(positions))
@@ -151,7 +174,10 @@ class PeriodicBox:
     def product(self, positions, forces) -> np.ndarray:
         return periodic_product(positions, forces, self.box, self.gamma0, self.a, self.tol)
 
-    def apply(self, positions):
+    def apply(self, positions, dense=False):
+        """``forces -> M(positions) forces`` by spectral Ewald. ``dense`` is ignored: the
+        box's dense matrix (the Beenakker sum) is exact where the products are good to
+        ``tol``, another number, not the same one to rounding (``FreeSpace.apply``)."""
         positions = np.ascontiguousarray(positions, dtype=float)
         return lambda forces: self.product(positions, forces)
 

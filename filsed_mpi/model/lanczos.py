@@ -28,6 +28,7 @@ Ewald). Arrays in, arrays out; nothing here knows of configs, files or MPI.
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 #: Relative tolerance of the square root (successive iterates) when none is given.
 DEFAULT_TOL = 1e-3
@@ -52,20 +53,108 @@ class LanczosResult:
     converged: bool
 
 
-def _sqrt_first_column(T):
-    """``(T^(1/2) e_1, smallest eigenvalue)`` of the symmetric tridiagonal ``T`` by its
-    eigendecomposition (round-off negative eigenvalues clipped to zero)."""
-    w, U = np.linalg.eigh(T)
-    return U @ (np.sqrt(np.maximum(w, 0.0)) * U[0]), float(w[0])
+#: ``_lanczos_iteration``'s verdicts: go on, converged (``error <= tol``), exact breakdown
+#: (the Krylov space is invariant: exact), ``M`` not positive definite on the Krylov space.
+_GO_ON, _CONVERGED, _BREAKDOWN, _INDEFINITE = 0, 1, 2, -1
+
+
+@njit(cache=True)
+def _lanczos_iteration(V, T, w, j, norm, previous, change, tol):
+    """Iteration ``j`` once ``w = M v_j`` is known (``w`` changed in place), compiled: numpy's
+    ``eigh`` and the vector updates cost ~50 us an iteration from Python, against ~2 us for the
+    product of a small chain.
+
+    ``T[j, j] = v_j . w``; ``w`` orthogonalised against ``V[:j+1]`` twice (classical
+    Gram-Schmidt; twice is enough, Kahan and Parlett), ``beta = |w|``; the coefficients
+    ``|z| T_k^(1/2) e_1`` (``k = j + 1``) by the eigendecomposition of ``T_k`` (round-off
+    negative eigenvalues clipped to zero); the relative change ``|y_k - y_{k-1}| / |y_k|``
+    from ``previous`` (the ``k - 1`` coefficients of the last iterate; ``change`` the last
+    change, ``inf`` before there is one) and the error estimate ``change / (1 - r)``. Unless
+    it stops, ``v_{k+1} = w / beta`` and ``beta`` enter ``V`` and ``T``. Returns
+    ``(coefficients, change, error, verdict)`` (``_GO_ON``, ``_CONVERGED``, ``_BREAKDOWN``,
+    ``_INDEFINITE``)."""
+    k = j + 1
+    n3 = w.shape[0]
+    s = 0.0
+    for i in range(n3):
+        s += V[j, i] * w[i]
+    T[j, j] = s
+    h = np.empty(k)
+    for _ in range(2):
+        for m in range(k):
+            s = 0.0
+            for i in range(n3):
+                s += V[m, i] * w[i]
+            h[m] = s
+        for m in range(k):
+            for i in range(n3):
+                w[i] -= h[m] * V[m, i]
+    s = 0.0
+    for i in range(n3):
+        s += w[i] * w[i]
+    beta = np.sqrt(s)
+    values, vectors = np.linalg.eigh(np.ascontiguousarray(T[:k, :k]))
+    coefficients = np.empty(k)
+    for m in range(k):
+        s = 0.0
+        for q in range(k):
+            s += vectors[m, q] * np.sqrt(max(values[q], 0.0)) * vectors[0, q]
+        coefficients[m] = norm * s
+    if values[0] < -1e-12 * abs(T[0, 0]):
+        return coefficients, change, np.inf, _INDEFINITE
+    error = np.inf
+    if k > 1:
+        top = 0.0
+        bottom = 0.0
+        for m in range(k):
+            d = coefficients[m] - (previous[m] if m < k - 1 else 0.0)
+            top += d * d
+            bottom += coefficients[m] * coefficients[m]
+        last_change = change
+        change = np.sqrt(top / bottom)
+        rate = change / last_change if np.isfinite(last_change) else np.inf
+        if rate < 1.0:
+            error = change / (1.0 - rate)
+    if beta <= 1e-14 * max(abs(T[0, 0]), 1e-300):
+        return coefficients, 0.0, 0.0, _BREAKDOWN
+    if error <= tol:
+        return coefficients, change, error, _CONVERGED
+    if k < V.shape[0]:
+        for i in range(n3):
+            V[k, i] = w[i] / beta
+        T[j, k] = beta
+        T[k, j] = beta
+    return coefficients, change, error, _GO_ON
+
+
+@njit(cache=True)
+def _lanczos_with_matrix(M, V, T, norm, tol):
+    """The Lanczos loop of ``lanczos_sqrt_times`` compiled whole, its products ``M v`` of a
+    dense ``M`` ``(3n, 3n)``: ``(coefficients, iterations, change, error, verdict)``."""
+    previous = np.empty(0)
+    coefficients = np.empty(0)
+    change, error, verdict, k = np.inf, np.inf, _GO_ON, 0
+    for j in range(V.shape[0]):
+        k = j + 1
+        w = M @ V[j]
+        coefficients, change, error, verdict = _lanczos_iteration(V, T, w, j, norm, previous,
+                                                                  change, tol)
+        if verdict != _GO_ON:
+            break
+        previous = coefficients
+    return coefficients, k, change, error, verdict
 
 
 def lanczos_sqrt_times(mobility, positions, z, tol=DEFAULT_TOL,
-                       max_iterations=MAX_ITERATIONS) -> LanczosResult:
+                       max_iterations=MAX_ITERATIONS, apply=None) -> LanczosResult:
     """``M^(1/2) z`` by Lanczos (module docstring), ``M`` the mobility of ``mobility`` (any
     object with ``product(positions, forces) -> (n, 3)``) at ``positions`` ``(n, 3)``; ``z``
-    of ``3n`` numbers (flat or ``(n, 3)``). Stops at the first ``k >= 3`` (the tail estimate
-    needs two changes) whose estimated error is ``<= tol``, at an exact breakdown, or after
-    ``max_iterations``. A zero ``z`` gives zero, no product.
+    of ``3n`` numbers (flat or ``(n, 3)``). ``apply``: the product at ``positions`` already
+    bound (``forces -> M forces``), used in place of ``mobility.product``; one with a dense
+    ``matrix`` attribute (``FreeSpace.apply(positions, dense=True)``) runs the whole loop
+    compiled on it (the same iterates to rounding). Stops at the first ``k >= 3`` (the tail
+    estimate needs two changes) whose estimated error is ``<= tol``, at an exact breakdown,
+    or after ``max_iterations``. A zero ``z`` gives zero, no product.
 
     Raises ``ValueError`` for a ``tol`` outside ``(0, 1)``, ``max_iterations < 1`` or a ``z``
     of the wrong size, and ``numpy.linalg.LinAlgError`` when ``M`` is not positive definite
@@ -88,35 +177,25 @@ def lanczos_sqrt_times(mobility, positions, z, tol=DEFAULT_TOL,
     V = np.empty((limit, n3))
     T = np.zeros((limit, limit))  # the tridiagonal V^T M V, grown by a row and a column
     V[0] = z.ravel() / norm
-    previous = None
-    change, error, converged, k = np.inf, np.inf, False, 0
-    for j in range(limit):
-        k = j + 1
-        w = np.asarray(mobility.product(positions, V[j].reshape(shape)), dtype=float).ravel()
-        T[j, j] = V[j] @ w
-        for _ in range(2):  # full re-orthogonalisation, twice is enough (Kahan, Parlett)
-            w -= V[:k].T @ (V[:k] @ w)
-        beta = float(np.sqrt(w @ w))
-        root, smallest = _sqrt_first_column(T[:k, :k])
-        coefficients = norm * root
-        if smallest < -1e-12 * abs(T[0, 0]):
-            raise np.linalg.LinAlgError("the mobility is not positive definite (Lanczos)")
-        if previous is not None:
-            difference = coefficients.copy()
-            difference[:k - 1] -= previous
-            last_change, change = change, float(np.sqrt((difference @ difference)
-                                                        / (coefficients @ coefficients)))
-            rate = change / last_change if np.isfinite(last_change) else np.inf
-            error = change / (1.0 - rate) if rate < 1.0 else np.inf
-        breakdown = beta <= 1e-14 * max(abs(T[0, 0]), 1e-300)
-        if breakdown:
-            change, error, converged = 0.0, 0.0, True
-            break
-        if error <= tol:
-            converged = True
-            break
-        previous = coefficients
-        if k < limit:
-            V[k] = w / beta
-            T[j, k] = T[k, j] = beta
-    return LanczosResult((V[:k].T @ coefficients).reshape(shape), k, change, error, converged)
+    matrix = getattr(apply, "matrix", None)
+    if matrix is not None:
+        coefficients, k, change, error, verdict = _lanczos_with_matrix(
+            np.ascontiguousarray(matrix, dtype=float), V, T, norm, float(tol))
+    else:
+        if apply is None:
+            def apply(forces):
+                return mobility.product(positions, forces)
+        previous = np.empty(0)
+        change, error, verdict, k = np.inf, np.inf, _GO_ON, 0
+        for j in range(limit):
+            k = j + 1
+            w = np.array(apply(V[j].reshape(shape)), dtype=float).ravel()
+            coefficients, change, error, verdict = _lanczos_iteration(
+                V, T, w, j, norm, previous, change, float(tol))
+            if verdict != _GO_ON:
+                break
+            previous = coefficients
+    if verdict == _INDEFINITE:
+        raise np.linalg.LinAlgError("the mobility is not positive definite (Lanczos)")
+    return LanczosResult((V[:k].T @ coefficients).reshape(shape), k, float(change),
+                         float(error), verdict in (_CONVERGED, _BREAKDOWN))

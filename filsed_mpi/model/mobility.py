@@ -180,6 +180,19 @@ def self_mobility_blocks(positions, n_fil, N, gamma0, a, kind):
 
 
 @njit(cache=True)
+def self_mobility_blocks_serial(positions, n_fil, N, gamma0, a, kind):
+    """``self_mobility_blocks`` on the calling thread (the same blocks bit for bit: the same
+    ``mobility_matrix`` per filament). For small systems: a ``prange`` wakes numba's worker
+    threads, which on a busy core cost 3-9 ms a call (measured for one 5-bead filament,
+    against ~1 us of work); ``hydrodynamics.FreeSpace.self_blocks`` chooses."""
+    blocks = np.empty((n_fil, 3 * N, 3 * N))
+    for f in range(n_fil):
+        mobility_matrix(np.ascontiguousarray(positions[f * N:(f + 1) * N]), gamma0, a, kind,
+                        blocks[f])
+    return blocks
+
+
+@njit(cache=True)
 def record_matrix(positions, record, out):
     """``mobility_matrix`` with its physics as one record ``(gamma0, a, kind)``
     (``Hydrodynamics.record``): the form numba kernels that need ``M`` at new positions take."""

@@ -54,6 +54,11 @@ _MASK = (1 << 64) - 1
 #: Beads from which ``square_root = "auto"`` takes the Lanczos root instead of the dense
 #: Cholesky factor (measured crossover, docs/thermal.md "Krylov square root").
 LANCZOS_CROSSOVER = 200
+#: Beads below which the matrix-free step (Lanczos root) of a free-space fluid takes its
+#: products as mat-vecs of the dense ``M`` of each state (``FreeSpace.apply(dense=True)``:
+#: built once per state, the same velocities to rounding) instead of direct sums
+#: (measured crossover, docs/thermal.md "Noise in a box").
+DENSE_PRODUCTS_BEADS = 200
 #: Relative residual of the GMRES solves of the matrix-free step (saddle point, drift): far
 #: below the Lanczos root's ``LANCZOS_TOL``, so the root's error is the step's
 #: (docs/thermal.md "Noise in a box").
@@ -169,6 +174,10 @@ class BrownianIntegrator(Integrator):
                              if self.square_root == "lanczos"
                              else DenseSaddlePoint(system, self.hydrodynamics))
         self.lanczos_tol = float(lanczos_tol)
+        # the matrix-free step's products as mat-vecs of each state's dense M (free space,
+        # small systems: the same velocities to rounding, docs/thermal.md)
+        self.dense_products = (getattr(self.products, "dense_kernels", False)
+                               and system.n_beads < DENSE_PRODUCTS_BEADS)
         # Lanczos roots taken, their iterations in all, the most in one (0: Cholesky)
         self.lanczos_calls = self.lanczos_iterations = self.lanczos_max = 0
         self.local_error = float("nan")
@@ -254,9 +263,13 @@ class BrownianIntegrator(Integrator):
             step = BrownianStep(dt, self.theta, self.kT, m.kappa / m.b**3, self.rfd_delta * m.b,
                                 self.metric, self.drift, self.hessian)
             if self.square_root == "lanczos":
+                # one bound product at r serves the root and the step's solves (dense M for
+                # small systems: built once, mat-vecs after)
+                here = (self.products.apply(r, dense=True) if self.dense_products
+                        else self.products.apply(r))
                 displacement, info = products_brownian_displacement(
-                    r, external, self._lanczos_root(r, xi), W, m.n_fil, m.N, step,
-                    self.products, PRODUCTS_TOL)
+                    r, external, self._lanczos_root(r, xi, here), W, m.n_fil, m.N, step,
+                    self.products, PRODUCTS_TOL, dense=self.dense_products, apply_here=here)
                 self.saddle_point.counters.count_krylov(info)
             else:
                 displacement = brownian_displacement(r, external, xi, W, m.n_fil, m.N, step,
@@ -270,10 +283,11 @@ class BrownianIntegrator(Integrator):
         self._project(new_positions)
         return new_positions
 
-    def _lanczos_root(self, r, xi):
-        """``M^(1/2) xi`` (flat) by Lanczos from the products, counted; not converged in
-        ``model.lanczos.MAX_ITERATIONS``: ``IntegrationFailure`` (the step is split)."""
-        result = lanczos_sqrt_times(self.products, r, xi, self.lanczos_tol)
+    def _lanczos_root(self, r, xi, apply=None):
+        """``M^(1/2) xi`` (flat) by Lanczos from the products (``apply``: bound at ``r``),
+        counted; not converged in ``model.lanczos.MAX_ITERATIONS``: ``IntegrationFailure``
+        (the step is split)."""
+        result = lanczos_sqrt_times(self.products, r, xi, self.lanczos_tol, apply=apply)
         self.saddle_point.counters.mobility_products += result.iterations
         self.lanczos_calls += 1
         self.lanczos_iterations += result.iterations
