@@ -28,8 +28,9 @@ import numpy as np
 from numba import njit
 
 from .bending import add_hinge_gradient, hinge
-from .constraints import (constraint_jacobian, constraint_jacobian_times,
-                          times_constraint_transpose, unit_bond_vectors)
+from .constraints import (constraint_jacobian, constraint_jacobian_times, largest_bond_change,
+                          project_bond_lengths, times_constraint_transpose,
+                          unit_bond_vectors)
 from .mobility import record_matrix
 from .velocity import _force_on_manifold
 
@@ -338,6 +339,25 @@ def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility, 
         tangential = tangent_projection(positions, rfd, n_fil, N).reshape((n, 3))
         out += (dt * kT) * (tangential + normal_drift(positions, M, n_fil, N))
     return out
+
+
+@njit(cache=True)
+def brownian_trial(positions, external, xi, W, n_fil, N, step, mobility, b, max_change, rtol,
+                   max_iterations):
+    """One try of the dense step in one compiled call: ``brownian_displacement`` (the Cholesky
+    noise), the largest change of a bond vector in bonds (``constraints.largest_bond_change``
+    over ``b``) and, if it is ``<= max_change``, the closest-point projection onto the bonds
+    (``constraints.project_bond_lengths`` to ``rtol``, ``max_iterations``). The same numbers as
+    the three calls from Python, whose calls and checks cost more than the step's arithmetic
+    for a chain of a few beads. Returns ``(new positions (n, 3), change, iterations)``:
+    ``iterations`` the projection's (``-1``: it did not converge; ``0`` and the positions
+    unprojected when the change was too large, or NaN)."""
+    new = positions + brownian_displacement(positions, external, xi, W, n_fil, N, step,
+                                            mobility, np.empty(0))
+    change = largest_bond_change(positions, new, n_fil, N) / b
+    if not change <= max_change:  # (NaN too)
+        return new, change, 0
+    return new, change, project_bond_lengths(new, n_fil, N, b, rtol, max_iterations)
 
 
 @njit(cache=True)

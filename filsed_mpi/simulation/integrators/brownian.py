@@ -41,7 +41,7 @@ step is and which step would pass unsplit.
 """
 import numpy as np
 
-from ...model.brownian import BrownianStep, brownian_displacement
+from ...model.brownian import BrownianStep, brownian_trial
 from ...model.brownian_products import products_brownian_displacement
 from ...model.constraints import largest_bond_change
 from ...model.lanczos import DEFAULT_TOL as LANCZOS_TOL
@@ -183,6 +183,9 @@ class BrownianIntegrator(Integrator):
         self.local_error = float("nan")
         self._velocity_cache = None
         self._tries_left, self._whole_dt = self.max_tries_per_step, 0.0  # (per step: step())
+        self._step_rtol = self.constraint_rtol
+        self._step_records = {}
+        self._record = self.hydrodynamics.record if self.square_root == "cholesky" else None
 
     @property
     def generator(self):
@@ -202,6 +205,7 @@ class BrownianIntegrator(Integrator):
         n3 = 3 * self.system.n_beads
         xi = self._noise(n3)
         self._tries_left, self._whole_dt = self.max_tries_per_step, dt
+        self._step_rtol = self.constraint_rtol  # (of the step's start, as ``_project``'s)
         new_positions = self._bridged_step(self.positions, dt, xi, 0)
         self.local_error = float("nan")
         self._accept(new_positions, dt)
@@ -256,13 +260,31 @@ class BrownianIntegrator(Integrator):
             f"{np.sqrt(2.0 * ratio):.2g} b rms per step; steps pass unsplit below "
             f"~{m.to_tau_c(self.unsplit_ratio * tau_b):.2g} tau_c (docs/thermal.md)")
 
+    def _step_record(self, dt):
+        """The ``BrownianStep`` of a step of ``dt`` (kept per ``dt``: the run's, its halves on
+        a bridge, the shadow's double step)."""
+        step = self._step_records.get(dt)
+        if step is None:
+            m = self.system
+            step = BrownianStep(dt, self.theta, self.kT, m.kappa / m.b**3, self.rfd_delta * m.b,
+                                self.metric, self.drift, self.hessian)
+            if len(self._step_records) > 64:
+                self._step_records.clear()
+            self._step_records[dt] = step
+        return step
+
     def _try_step(self, r, external, xi, W, dt):
         """The step's projected positions, or ``IntegrationFailure`` if it is not accurate."""
         m = self.system
+        step = self._step_record(dt)
         try:
-            step = BrownianStep(dt, self.theta, self.kT, m.kappa / m.b**3, self.rfd_delta * m.b,
-                                self.metric, self.drift, self.hessian)
-            if self.square_root == "lanczos":
+            if self.square_root == "cholesky":
+                # the dense step, its bond-change test and the projection in one compiled
+                # call: the same numbers as the three one by one (``_project``'s projection)
+                new_positions, change, iterations = brownian_trial(
+                    r, external, xi, W, m.n_fil, m.N, step, self._record, m.b,
+                    self.max_bond_change, self._step_rtol, self.max_constraint_iterations)
+            else:
                 # one bound product at r serves the root and the step's solves (dense M for
                 # small systems: built once, mat-vecs after)
                 here = (self.products.apply(r, dense=True) if self.dense_products
@@ -271,16 +293,18 @@ class BrownianIntegrator(Integrator):
                     r, external, self._lanczos_root(r, xi, here), W, m.n_fil, m.N, step,
                     self.products, PRODUCTS_TOL, dense=self.dense_products, apply_here=here)
                 self.saddle_point.counters.count_krylov(info)
-            else:
-                displacement = brownian_displacement(r, external, xi, W, m.n_fil, m.N, step,
-                                                     self.hydrodynamics.record, np.empty(0))
+                new_positions = r + displacement
+                change = largest_bond_change(r, new_positions, m.n_fil, m.N) / m.b
+                iterations = None
         except np.linalg.LinAlgError as error:
             raise IntegrationFailure(f"Brownian step failed: {error}") from error
-        new_positions = r + displacement
-        change = largest_bond_change(r, new_positions, m.n_fil, m.N) / m.b
         if not change <= self.max_bond_change:  # (NaN too)
             raise IntegrationFailure(f"a bond vector changes by {change:.3g} b in one step")
-        self._project(new_positions)
+        if iterations is None:
+            self._project(new_positions)
+        elif iterations < 0:  # (``_project``'s failure)
+            raise IntegrationFailure(
+                f"bond projection did not converge at step {self.iteration + 1}")
         return new_positions
 
     def _lanczos_root(self, r, xi, apply=None):
