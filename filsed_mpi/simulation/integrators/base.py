@@ -8,6 +8,10 @@ from ...model.velocity import instantaneous_velocity
 from ..system import FilamentSystem
 
 
+#: Machine epsilon of float64 (``constraint_rtol``; ``np.finfo`` costs a call each step).
+_EPS = float(np.finfo(float).eps)
+
+
 class IntegrationFailure(RuntimeError):
     """A step could not be completed (singular solve, non-finite state, projection failed)."""
 
@@ -100,7 +104,7 @@ class Integrator(ABC):
     def constraint_rtol(self) -> float:
         """``bond_rtol``, or the round-off floor of bond lengths at these coordinates."""
         coordinate_scale = float(np.abs(self.positions).max())
-        return max(self.bond_rtol, 16 * np.finfo(float).eps * coordinate_scale / self.system.b)
+        return max(self.bond_rtol, 16 * _EPS * coordinate_scale / self.system.b)
 
     def _project(self, new_positions: np.ndarray) -> None:
         """Move ``new_positions`` (in place) onto exact bond lengths and the pinned separation."""
@@ -116,7 +120,9 @@ class Integrator(ABC):
         """Subclasses holding earlier positions move them with the frame."""
 
     def _recentre(self) -> None:
-        centre = self.positions.mean(axis=0)
+        # ``mean(axis=0)`` to the bit (numpy's mean is this sum over the count), without its
+        # Python wrapper: this and ``_accept`` run every step (noisy steps of a few beads)
+        centre = np.add.reduce(self.positions, axis=0) / len(self.positions)
         if np.abs(centre).max() > self.recentre_distance * self.system.L:
             shift = np.round(centre * 1024.0) / 1024.0  # few mantissa bits: exact-ish shifts
             self.positions = self.positions - shift
@@ -124,7 +130,7 @@ class Integrator(ABC):
             self._shift_history(shift)
 
     def _accept(self, new_positions: np.ndarray, dt: float) -> None:
-        if not np.all(np.isfinite(new_positions)):
+        if not np.isfinite(new_positions).all():
             raise IntegrationFailure(f"non-finite positions after step {self.iteration + 1}")
         system = self.system
         self.max_bond_error = max(self.max_bond_error,
