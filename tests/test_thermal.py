@@ -272,20 +272,22 @@ def test_cli_thermal_run_reports_its_equilibrium_results_with_errors(tmp_path, c
 def _equilibrium_series(N, K, mobility, dt_over_tau_b, steps, measure, B=10.0, **options):
     """Run the Brownian integrator of a free chain without field (K = (N-1)/(B kT)) for
     ``steps`` steps of ``dt_over_tau_b`` bond diffusion times ``gamma0 b^2 / kT``; returns
-    ``measure(unit bond vectors)`` after each step past the first tenth."""
+    ``measure(unit bond vectors)`` of the states after each step past the first tenth,
+    ``measure`` taking them all at once (``(samples, N - 1, 3)``, one row a sample: numpy
+    calls per step cost about a tenth of a 3-bead step)."""
     from filsed_mpi.simulation.randomness import generator
     from filsed_mpi.tools.thermal import equilibrium_config
     config = equilibrium_config(N, K, mobility, 1e-3, 1.0, B=B).validate()
     system, _, start = config.build()
     dt = dt_over_tau_b * system.gamma0 * system.b**2 / system.thermal_energy
     integrator = BrownianIntegrator(system, start, rng=generator(config, "thermal"), **options)
-    values = []
+    first = steps // 10
+    states = np.empty((steps - first, N, 3))
     for i in range(steps):
         integrator.step(dt)
-        if i >= steps // 10:
-            t = np.diff(integrator.positions, axis=0) / system.b
-            values.append(measure(t))
-    return np.array(values)
+        if i >= first:
+            states[i - first] = integrator.positions
+    return np.asarray(measure(np.diff(states, axis=1) / system.b))
 
 
 def test_rigid_trimer_samples_independent_bonds_with_the_metric_force():
@@ -294,7 +296,7 @@ def test_rigid_trimer_samples_independent_bonds_with_the_metric_force():
     independent, ``<cos^2> = 1/3``. 2.5e5 steps, statistical error ~0.5 %; the same run
     without the metric force gives 0.3228 +- 0.0017 (docs/thermal.md)."""
     cos2 = _equilibrium_series(3, 1e-4, "none", 0.015, 250_000,
-                               lambda t: float(t[0] @ t[1]) ** 2, B=1e7)
+                               lambda t: np.sum(t[:, 0] * t[:, 1], axis=1) ** 2, B=1e7)
     mean, error = blocked_mean(cos2)
     rigid = 0.3210210538742287  # int c^2 sqrt(1 - c^2/4) dc / int sqrt(1 - c^2/4) dc
     assert error < 0.006 * mean
@@ -313,8 +315,10 @@ def test_free_chain_bond_correlations_and_end_to_end_distance():
     from filsed_mpi.tools.thermal import bond_correlation, end_to_end_squared
 
     def measure(t):
-        return [np.mean(np.sum(t[:-1] * t[1:], axis=1)), np.mean(np.sum(t[:-2] * t[2:], axis=1)),
-                np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2]
+        bonds = t.shape[1]
+        return np.stack([np.mean(np.sum(t[:, :-1] * t[:, 1:], axis=2), axis=1),
+                         np.mean(np.sum(t[:, :-2] * t[:, 2:], axis=2), axis=1),
+                         np.sum(np.sum(t, axis=1) ** 2, axis=1) / bonds**2], axis=1)
 
     values = _equilibrium_series(5, 2.0, "none", 0.0066, 200_000, measure)
     mean, error = blocked_mean(values)
@@ -333,9 +337,11 @@ def _montesi_chain(K, dt_over_tau_b, steps, mobility="none", angles=None, **opti
 
     def measure(t):
         if angles is not None:
-            angles.append(np.sum(t[:-1] * t[1:], axis=1))
-        return [np.mean(np.sum(t[:-k] * t[k:], axis=1)) for k in (1, 2, 3)] + \
-            [np.sum(np.sum(t, axis=0) ** 2) / len(t) ** 2]
+            angles.extend(np.sum(t[:, :-1] * t[:, 1:], axis=2))
+        bonds = t.shape[1]
+        return np.stack([np.mean(np.sum(t[:, :-k] * t[:, k:], axis=2), axis=1)
+                         for k in (1, 2, 3)]
+                        + [np.sum(np.sum(t, axis=1) ** 2, axis=1) / bonds**2], axis=1)
 
     values = _equilibrium_series(9, K, mobility, dt_over_tau_b, steps, measure, **options)
     mean, error = blocked_mean(values)
