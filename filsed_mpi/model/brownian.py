@@ -342,16 +342,18 @@ def brownian_displacement(positions, external, xi, W, n_fil, N, step, mobility, 
 
 
 @njit(cache=True)
-def brownian_trial(positions, external, xi, W, n_fil, N, step, mobility, b, max_change, rtol,
-                   max_iterations):
+def brownian_trial(positions, external, xi, W, n_fil, N, step, mobility, max_change,
+                   projection):
     """One try of the dense step in one compiled call: ``brownian_displacement`` (the Cholesky
     noise), the largest change of a bond vector in bonds (``constraints.largest_bond_change``
     over ``b``) and, if it is ``<= max_change``, the closest-point projection onto the bonds
-    (``constraints.project_bond_lengths`` to ``rtol``, ``max_iterations``). The same numbers as
+    (``constraints.project_bond_lengths``; ``projection`` the record ``(b, rtol,
+    max_iterations)``). The same numbers as
     the three calls from Python, whose calls and checks cost more than the step's arithmetic
     for a chain of a few beads. Returns ``(new positions (n, 3), change, iterations)``:
     ``iterations`` the projection's (``-1``: it did not converge; ``0`` and the positions
     unprojected when the change was too large, or NaN)."""
+    b, rtol, max_iterations = projection
     new = positions + brownian_displacement(positions, external, xi, W, n_fil, N, step,
                                             mobility, np.empty(0))
     change = largest_bond_change(positions, new, n_fil, N) / b

@@ -118,30 +118,21 @@ def probe_normal_drift(positions, probe, response, n_fil, N):
                                   n_fil, N, n)
 
 
-def _bound(hydrodynamics, positions, dense):
-    """``hydrodynamics.apply(positions)``, asked for dense mat-vecs only when ``dense`` (any
-    object with ``apply(positions)`` serves the sparse default)."""
-    return hydrodynamics.apply(positions, dense=True) if dense else hydrodynamics.apply(positions)
-
-
 def _solve(operator, b, preconditioner, tol, max_iterations):
     x, iterations, _ = gmres(operator, b, preconditioner.apply, tol, 40, max_iterations)
     return x, iterations
 
 
 def products_brownian_displacement(positions, external, root_xi, W, n_fil, N, step,
-                                   hydrodynamics, tol, max_iterations=300, dense=False,
-                                   apply_here=None):
+                                   hydrodynamics, tol, max_iterations=300):
     """One Brownian step's displacement before the bond projection (module docstring), from
     products only. ``positions``, ``external`` ``(n, 3)`` (forces without bending and noise);
     ``root_xi`` flat ``(3n,)``: ``M^(1/2) xi``; ``W`` flat ``(3n,)`` standard normal (the
     RFD direction and the normal drift's probe); ``step`` a ``model.brownian.BrownianStep``;
-    ``hydrodynamics``: any object with ``apply(positions, dense)`` and ``self_blocks``;
-    ``tol``: the relative residual of every GMRES solve; ``dense``: the products of each
-    state as mat-vecs of its dense ``M`` (``FreeSpace.apply``; small systems);
-    ``apply_here``: the product at ``positions`` if the caller has it bound already (the
-    Lanczos root's). Returns ``(displacement (n, 3), info)``, ``info``
-    with ``products``, ``iterations`` (GMRES, all solves), ``product_seconds``,
+    ``hydrodynamics``: any object with ``apply(positions)`` and ``self_blocks`` (a free-space
+    fluid ``with_dense_products`` serves each state's products as mat-vecs of its ``M``);
+    ``tol``: the relative residual of every GMRES solve. Returns ``(displacement (n, 3), info)``,
+    ``info`` with ``products``, ``iterations`` (GMRES, all solves), ``product_seconds``,
     ``preconditioner_seconds``. Raises ``numpy.linalg.LinAlgError`` if a solve fails."""
     dt, theta, kT, bending_scale = step.dt, step.theta, step.kT, step.bending_scale
     positions = np.ascontiguousarray(positions, dtype=float)
@@ -162,8 +153,7 @@ def products_brownian_displacement(positions, external, root_xi, W, n_fil, N, st
     h = theta * dt
     preconditioner = ManifoldPreconditioner(positions, h, blocks, n_fil, N, self_mobility)
     setup = wallclock.perf_counter() - start
-    if apply_here is None:
-        apply_here = _bound(hydrodynamics, positions, dense)
+    apply_here = hydrodynamics.apply(positions)
     operator = ManifoldSaddleOperator(positions, h, blocks, n_fil, N, apply_here)
     operators = [operator]
     size = n3 + n_fil * (N - 1)
@@ -185,8 +175,7 @@ def products_brownian_displacement(positions, external, root_xi, W, n_fil, N, st
         residuals = []
         for sign in (1.0, -1.0):
             moved = positions + sign * shift
-            at = ManifoldSaddleOperator(moved, 0.0, None, n_fil, N,
-                                        _bound(hydrodynamics, moved, dense))
+            at = ManifoldSaddleOperator(moved, 0.0, None, n_fil, N, hydrodynamics.apply(moved))
             residuals.append(at.residual(solution, probe))
             operators.append(at)
         derivative, its = _solve(at_r, (residuals[0] - residuals[1]) / step.delta, plain, tol,

@@ -7,7 +7,8 @@ precision ``eps`` of ``model.summation``). It has the face of libMobility's solv
 (docs/layout.md, "A box or a wall"):
 
 - ``product(positions, forces)``: ``M F`` ``(n, 3)`` by the summation method (the Krylov step);
-- ``apply(positions)``: ``forces -> M(positions) F``, the product bound to one state;
+- ``apply(positions)``: ``forces -> M(positions) F``, the product bound to one state (a
+  ``MatrixProduct`` of the dense ``M`` for a fluid ``with_dense_products``: small systems);
 - ``matrix(positions)``: the dense ``(3n, 3n)`` ``M`` (dense step, noise, observables);
 - ``self_blocks(positions, n_fil, N)``: the per-filament diagonal blocks ``M_ff``
   ``(n_fil, 3N, 3N)`` (the Krylov preconditioner);
@@ -40,7 +41,7 @@ from .summation import DEFAULT_EPS, METHODS, PARALLEL_MIN_BEADS, mobility_produc
 
 class MatrixProduct:
     """``forces -> M forces`` ``(n, 3)`` of one state's dense ``matrix`` ``(3n, 3n)``: a bound
-    product (``FreeSpace.apply(positions, dense=True)``) whose matrix its users may take
+    product (``FreeSpace.apply`` of a fluid ``with_dense_products``) whose matrix its users may take
     whole (``model.lanczos`` runs its loop compiled on it)."""
 
     def __init__(self, matrix):
@@ -59,6 +60,8 @@ class FreeSpace:
     a: float
     summation: str = "direct"
     eps: float = DEFAULT_EPS
+    #: ``apply`` serves a state's products from its dense ``M`` (``with_dense_products``).
+    dense_products: bool = False
     #: The numba kernels that form ``M`` from ``record`` (the dense Brownian step) serve it.
     dense_kernels = True
 
@@ -89,13 +92,18 @@ class FreeSpace:
         return mobility_product(positions, forces, self.gamma0, self.a, self.kind,
                                 self.summation, self.eps)
 
-    def apply(self, positions, dense=False):
-        """``forces -> M(positions) forces`` ``(n, 3)``. ``dense``: ``M`` is built once here
-        (``matrix``) and every product of this state is a BLAS mat-vec, the same velocities
-        to rounding: for small systems, where a direct sum's call costs more than its work
-        (``DENSE_PRODUCTS_BEADS``, measured in docs/thermal.md)."""
+    def with_dense_products(self):
+        """The same fluid whose ``apply`` builds each state's ``M`` once and serves its
+        products as BLAS mat-vecs (a ``MatrixProduct``): the same velocities to rounding, for
+        small systems, where a direct sum's call costs more than its work
+        (``integrators.brownian.DENSE_PRODUCTS_BEADS``, measured in docs/thermal.md)."""
+        return replace(self, dense_products=True)
+
+    def apply(self, positions):
+        """``forces -> M(positions) forces`` ``(n, 3)``, by ``product`` (or ``dense_products``:
+        mat-vecs of ``matrix(positions)``, built here once)."""
         positions = np.ascontiguousarray(positions, dtype=float)
-        if dense:
+        if self.dense_products:
             return MatrixProduct(self.matrix(positions))
         return lambda forces: self.product(positions, forces)
 
@@ -174,10 +182,7 @@ class PeriodicBox:
     def product(self, positions, forces) -> np.ndarray:
         return periodic_product(positions, forces, self.box, self.gamma0, self.a, self.tol)
 
-    def apply(self, positions, dense=False):
-        """``forces -> M(positions) forces`` by spectral Ewald. ``dense`` is ignored: the
-        box's dense matrix (the Beenakker sum) is exact where the products are good to
-        ``tol``, another number, not the same one to rounding (``FreeSpace.apply``)."""
+    def apply(self, positions):
         positions = np.ascontiguousarray(positions, dtype=float)
         return lambda forces: self.product(positions, forces)
 

@@ -151,7 +151,7 @@ def lanczos_sqrt_times(mobility, positions, z, tol=DEFAULT_TOL,
     object with ``product(positions, forces) -> (n, 3)``) at ``positions`` ``(n, 3)``; ``z``
     of ``3n`` numbers (flat or ``(n, 3)``). ``apply``: the product at ``positions`` already
     bound (``forces -> M forces``), used in place of ``mobility.product``; one with a dense
-    ``matrix`` attribute (``FreeSpace.apply(positions, dense=True)``) runs the whole loop
+    ``matrix`` attribute (a ``hydrodynamics.MatrixProduct``) runs the whole loop
     compiled on it (the same iterates to rounding). Stops at the first ``k >= 3`` (the tail
     estimate needs two changes) whose estimated error is ``<= tol``, at an exact breakdown,
     or after ``max_iterations``. A zero ``z`` gives zero, no product.

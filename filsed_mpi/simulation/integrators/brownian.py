@@ -55,7 +55,7 @@ _MASK = (1 << 64) - 1
 #: Cholesky factor (measured crossover, docs/thermal.md "Krylov square root").
 LANCZOS_CROSSOVER = 200
 #: Beads below which the matrix-free step (Lanczos root) of a free-space fluid takes its
-#: products as mat-vecs of the dense ``M`` of each state (``FreeSpace.apply(dense=True)``:
+#: products as mat-vecs of the dense ``M`` of each state (``FreeSpace.with_dense_products``:
 #: built once per state, the same velocities to rounding) instead of direct sums
 #: (measured crossover, docs/thermal.md "Noise in a box").
 DENSE_PRODUCTS_BEADS = 200
@@ -168,16 +168,17 @@ class BrownianIntegrator(Integrator):
         self.square_root = choose_square_root(
             square_root, system.n_beads, getattr(self.hydrodynamics, "dense_kernels", True))
         self.products = hydrodynamics if hydrodynamics is not None else self.hydrodynamics
+        if (self.square_root == "lanczos" and system.n_beads < DENSE_PRODUCTS_BEADS
+                and hasattr(self.products, "with_dense_products")):
+            # the matrix-free step's products as mat-vecs of each state's dense M (free
+            # space, small systems: the same velocities to rounding, docs/thermal.md)
+            self.products = self.products.with_dense_products()
         # the Lanczos root goes with the matrix-free step (products only, any fluid); the
         # Cholesky factor with the dense fused kernel
         self.saddle_point = (KrylovSaddlePoint(system, self.products, PRODUCTS_TOL)
                              if self.square_root == "lanczos"
                              else DenseSaddlePoint(system, self.hydrodynamics))
         self.lanczos_tol = float(lanczos_tol)
-        # the matrix-free step's products as mat-vecs of each state's dense M (free space,
-        # small systems: the same velocities to rounding, docs/thermal.md)
-        self.dense_products = (getattr(self.products, "dense_kernels", False)
-                               and system.n_beads < DENSE_PRODUCTS_BEADS)
         # Lanczos roots taken, their iterations in all, the most in one (0: Cholesky)
         self.lanczos_calls = self.lanczos_iterations = self.lanczos_max = 0
         self.local_error = float("nan")
@@ -282,16 +283,12 @@ class BrownianIntegrator(Integrator):
                 # the dense step, its bond-change test and the projection in one compiled
                 # call: the same numbers as the three one by one (``_project``'s projection)
                 new_positions, change, iterations = brownian_trial(
-                    r, external, xi, W, m.n_fil, m.N, step, self._record, m.b,
-                    self.max_bond_change, self._step_rtol, self.max_constraint_iterations)
+                    r, external, xi, W, m.n_fil, m.N, step, self._record, self.max_bond_change,
+                    (m.b, self._step_rtol, self.max_constraint_iterations))
             else:
-                # one bound product at r serves the root and the step's solves (dense M for
-                # small systems: built once, mat-vecs after)
-                here = (self.products.apply(r, dense=True) if self.dense_products
-                        else self.products.apply(r))
                 displacement, info = products_brownian_displacement(
-                    r, external, self._lanczos_root(r, xi, here), W, m.n_fil, m.N, step,
-                    self.products, PRODUCTS_TOL, dense=self.dense_products, apply_here=here)
+                    r, external, self._lanczos_root(r, xi), W, m.n_fil, m.N, step,
+                    self.products, PRODUCTS_TOL)
                 self.saddle_point.counters.count_krylov(info)
                 new_positions = r + displacement
                 change = largest_bond_change(r, new_positions, m.n_fil, m.N) / m.b
@@ -307,11 +304,12 @@ class BrownianIntegrator(Integrator):
                 f"bond projection did not converge at step {self.iteration + 1}")
         return new_positions
 
-    def _lanczos_root(self, r, xi, apply=None):
-        """``M^(1/2) xi`` (flat) by Lanczos from the products (``apply``: bound at ``r``),
-        counted; not converged in ``model.lanczos.MAX_ITERATIONS``: ``IntegrationFailure``
-        (the step is split)."""
-        result = lanczos_sqrt_times(self.products, r, xi, self.lanczos_tol, apply=apply)
+    def _lanczos_root(self, r, xi):
+        """``M^(1/2) xi`` (flat) by Lanczos from the products (bound at ``r``: a dense
+        ``MatrixProduct`` runs the compiled loop), counted; not converged in
+        ``model.lanczos.MAX_ITERATIONS``: ``IntegrationFailure`` (the step is split)."""
+        result = lanczos_sqrt_times(self.products, r, xi, self.lanczos_tol,
+                                    apply=self.products.apply(r))
         self.saddle_point.counters.mobility_products += result.iterations
         self.lanczos_calls += 1
         self.lanczos_iterations += result.iterations
