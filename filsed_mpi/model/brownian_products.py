@@ -129,9 +129,10 @@ def products_brownian_displacement(positions, external, root_xi, W, n_fil, N, st
     products only. ``positions``, ``external`` ``(n, 3)`` (forces without bending and noise);
     ``root_xi`` flat ``(3n,)``: ``M^(1/2) xi``; ``W`` flat ``(3n,)`` standard normal (the
     RFD direction and the normal drift's probe); ``step`` a ``model.brownian.BrownianStep``;
-    ``hydrodynamics``: any object with ``apply(positions)`` and ``self_blocks``; ``tol``: the
-    relative residual of every GMRES solve. Returns ``(displacement (n, 3), info)``, ``info``
-    with ``products``, ``iterations`` (GMRES, all solves), ``product_seconds``,
+    ``hydrodynamics``: any object with ``apply(positions)`` and ``self_blocks`` (a free-space
+    fluid ``with_dense_products`` serves each state's products as mat-vecs of its ``M``);
+    ``tol``: the relative residual of every GMRES solve. Returns ``(displacement (n, 3), info)``,
+    ``info`` with ``products``, ``iterations`` (GMRES, all solves), ``product_seconds``,
     ``preconditioner_seconds``. Raises ``numpy.linalg.LinAlgError`` if a solve fails."""
     dt, theta, kT, bending_scale = step.dt, step.theta, step.kT, step.bending_scale
     positions = np.ascontiguousarray(positions, dtype=float)
@@ -152,8 +153,8 @@ def products_brownian_displacement(positions, external, root_xi, W, n_fil, N, st
     h = theta * dt
     preconditioner = ManifoldPreconditioner(positions, h, blocks, n_fil, N, self_mobility)
     setup = wallclock.perf_counter() - start
-    operator = ManifoldSaddleOperator(positions, h, blocks, n_fil, N,
-                                      hydrodynamics.apply(positions))
+    apply_here = hydrodynamics.apply(positions)
+    operator = ManifoldSaddleOperator(positions, h, blocks, n_fil, N, apply_here)
     operators = [operator]
     size = n3 + n_fil * (N - 1)
     b = np.zeros(size)
@@ -165,8 +166,7 @@ def products_brownian_displacement(positions, external, root_xi, W, n_fil, N, st
         start = wallclock.perf_counter()
         plain = FilamentPreconditioner(positions, 0.0, 0.0, n_fil, N, self_mobility)
         setup += wallclock.perf_counter() - start
-        at_r = ManifoldSaddleOperator(positions, 0.0, None, n_fil, N,
-                                      hydrodynamics.apply(positions))
+        at_r = ManifoldSaddleOperator(positions, 0.0, None, n_fil, N, apply_here)
         b = np.zeros(size)
         b[:n3] = at_r.mobility(probe)
         solution, its = _solve(at_r, b, plain, tol, max_iterations)

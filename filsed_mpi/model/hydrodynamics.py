@@ -7,7 +7,8 @@ precision ``eps`` of ``model.summation``). It has the face of libMobility's solv
 (docs/layout.md, "A box or a wall"):
 
 - ``product(positions, forces)``: ``M F`` ``(n, 3)`` by the summation method (the Krylov step);
-- ``apply(positions)``: ``forces -> M(positions) F``, the product bound to one state;
+- ``apply(positions)``: ``forces -> M(positions) F``, the product bound to one state (a
+  ``MatrixProduct`` of the dense ``M`` for a fluid ``with_dense_products``: small systems);
 - ``at_accuracy(eps)`` / ``product_accuracy(n)``: the same fluid with products no finer than
   relative accuracy ``eps``, and the accuracy its products of ``n`` beads have (0: exact, the
   direct sum): the inexact Krylov solve (``model.krylov``) relaxes its late products by them;
@@ -36,8 +37,21 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .ewald import minimum_image, periodic_matrix, periodic_product, periodic_self_blocks
-from .mobility import FREE_DRAINING, MOBILITY_KINDS, RPY, mobility, self_mobility_blocks
-from .summation import DEFAULT_EPS, METHODS, choose_method, mobility_product
+from .mobility import (FREE_DRAINING, MOBILITY_KINDS, RPY, mobility, self_mobility_blocks,
+                       self_mobility_blocks_serial)
+from .summation import DEFAULT_EPS, METHODS, PARALLEL_MIN_BEADS, choose_method, mobility_product
+
+
+class MatrixProduct:
+    """``forces -> M forces`` ``(n, 3)`` of one state's dense ``matrix`` ``(3n, 3n)``: a bound
+    product (``FreeSpace.apply`` of a fluid ``with_dense_products``) whose matrix its users may take
+    whole (``model.lanczos`` runs its loop compiled on it)."""
+
+    def __init__(self, matrix):
+        self.matrix = matrix
+
+    def __call__(self, forces):
+        return (self.matrix @ np.ravel(forces)).reshape(-1, 3)
 
 
 @dataclass(frozen=True)
@@ -49,6 +63,8 @@ class FreeSpace:
     a: float
     summation: str = "direct"
     eps: float = DEFAULT_EPS
+    #: ``apply`` serves a state's products from its dense ``M`` (``with_dense_products``).
+    dense_products: bool = False
     #: The numba kernels that form ``M`` from ``record`` (the dense Brownian step) serve it.
     dense_kernels = True
 
@@ -75,8 +91,8 @@ class FreeSpace:
 
     def product_accuracy(self, n: int) -> float:
         """The relative accuracy of a product of ``n`` beads: the FMM's ``eps`` where it sums
-        them, 0 for the direct sum (exact to round-off)."""
-        if self.summation == "direct" or self.free_draining:
+        them, 0 for the direct sum and the dense products (exact to round-off)."""
+        if self.summation == "direct" or self.free_draining or self.dense_products:
             return 0.0
         if self.summation == "auto" and choose_method(n, self.kind, self.eps) == "direct":
             return 0.0
@@ -94,16 +110,31 @@ class FreeSpace:
         return mobility_product(positions, forces, self.gamma0, self.a, self.kind,
                                 self.summation, self.eps)
 
+    def with_dense_products(self):
+        """The same fluid whose ``apply`` builds each state's ``M`` once and serves its
+        products as BLAS mat-vecs (a ``MatrixProduct``): the same velocities to rounding, for
+        small systems, where a direct sum's call costs more than its work
+        (``integrators.brownian.DENSE_PRODUCTS_BEADS``, measured in docs/thermal.md)."""
+        return replace(self, dense_products=True)
+
     def apply(self, positions):
+        """``forces -> M(positions) forces`` ``(n, 3)``, by ``product`` (or ``dense_products``:
+        mat-vecs of ``matrix(positions)``, built here once)."""
         positions = np.ascontiguousarray(positions, dtype=float)
+        if self.dense_products:
+            return MatrixProduct(self.matrix(positions))
         return lambda forces: self.product(positions, forces)
 
     def matrix(self, positions) -> np.ndarray:
         return mobility(positions, self.gamma0, self.a, self.kind)
 
     def self_blocks(self, positions, n_fil: int, N: int) -> np.ndarray:
-        return self_mobility_blocks(np.ascontiguousarray(positions, dtype=float), n_fil, N,
-                                    float(self.gamma0), float(self.a), self.kind)
+        """Parallel over filaments from ``summation.PARALLEL_MIN_BEADS`` beads, serial below
+        (the same blocks; waking the worker threads cost more than the work there)."""
+        blocks = (self_mobility_blocks if n_fil * N >= PARALLEL_MIN_BEADS
+                  else self_mobility_blocks_serial)
+        return blocks(np.ascontiguousarray(positions, dtype=float), n_fil, N,
+                      float(self.gamma0), float(self.a), self.kind)
 
     def cholesky(self, positions) -> np.ndarray:
         return np.linalg.cholesky(self.matrix(positions))
