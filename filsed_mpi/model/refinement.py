@@ -40,8 +40,7 @@ REFINEMENT_ROUND_OFF = 1e-13
 
 
 @njit(cache=True)
-def refined_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil, N, M,
-                                 pin_separation, inverse, tol, max_sweeps, max_rate,
+def refined_constrained_velocity(r_star, psi, h, external, chain, M, inverse, control,
                                  contact_matrix=None, guess=None):
     """``constrained_velocity`` by iterative refinement on ``inverse``, the inverse of a nearby
     saddle-point matrix ``S0`` (an earlier step's, ``saddle_matrix``):
@@ -61,7 +60,11 @@ def refined_constrained_velocity(r_star, psi, h, bending_scale, external, n_fil,
     correction)``: status 0 converged, 1 a rate above ``max_rate`` (``S0`` too far from
     ``S``), 2 ``max_sweeps`` sweeps without converging; ``correction`` is the last velocity
     correction (velocity units; the error left is about ``rate / (1 - rate)`` times it).
+    ``chain = (bending_scale, n_fil, N, pin_separation)`` (``constrained_velocity``'s),
+    ``control = (tol, max_sweeps, max_rate)``.
     """
+    bending_scale, n_fil, N, pin_separation = chain
+    tol, max_sweeps, max_rate = control
     n = n_fil * N
     n3 = 3 * n
     G = constraint_jacobian(r_star, n_fil, N, pin_separation)

@@ -192,10 +192,10 @@ class ReusedSaddlePoint(DenseSaddlePoint):
 
     def _refine(self, r_star, psi, h, external, M, contact_matrix, guess):
         m = self.system
+        chain = (m.kappa / m.b**3, m.n_fil, m.N, m.pin_separation)
+        control = (self.tol, REFINEMENT_MAX_SWEEPS, REFINEMENT_MAX_RATE)
         u, tensions, sweeps, status, correction = refined_constrained_velocity(
-            r_star, psi, h, m.kappa / m.b**3, external, m.n_fil, m.N, M, m.pin_separation,
-            self.inverse, self.tol, REFINEMENT_MAX_SWEEPS, REFINEMENT_MAX_RATE, contact_matrix,
-            guess)
+            r_star, psi, h, external, chain, M, self.inverse, control, contact_matrix, guess)
         self.sweeps += sweeps
         self.last_correction = correction
         return u, tensions, status == 0 and np.isfinite(correction)
