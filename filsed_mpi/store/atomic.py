@@ -111,16 +111,33 @@ def check_no_link_between(root: str, path: str) -> None:
 
 def open_no_follow(path: str, flags: int = os.O_RDONLY, mode: int = 0o644) -> int:
     """``os.open`` that never follows a link at ``path`` (``O_NOFOLLOW``) nor, below a
-    confined root, one between the root and ``path``; a link is ``LinkRefused``."""
+    confined root, one between the root and ``path``; a link is ``LinkRefused``. Opened for
+    writing, a regular file that another name shares (a hard link, ``st_nlink > 1``: writing
+    in place would write the other name's file too) is ``LinkRefused`` before a byte changes
+    (``O_TRUNC`` is applied only after that check)."""
     confined = confinement(path)
     if confined is not None:
         check_no_link_between(confined[0], path)
+    writing = flags & (os.O_WRONLY | os.O_RDWR)
     try:
-        return os.open(path, flags | os.O_NOFOLLOW, mode)
+        descriptor = os.open(path, (flags & ~os.O_TRUNC if writing else flags) | os.O_NOFOLLOW,
+                             mode)
     except OSError as error:
         if error.errno == errno.ELOOP and os.path.islink(path):
             raise LinkRefused(f"{path} is a symbolic link: refusing to follow it") from None
         raise
+    if writing:
+        try:
+            status = os.fstat(descriptor)
+            if stat.S_ISREG(status.st_mode) and status.st_nlink > 1:
+                raise LinkRefused(f"{path} has {status.st_nlink} hard links: refusing to write "
+                                  f"to a file another name shares")
+            if flags & os.O_TRUNC and stat.S_ISREG(status.st_mode):
+                os.ftruncate(descriptor, 0)
+        except BaseException:
+            os.close(descriptor)
+            raise
+    return descriptor
 
 
 def open_regular(path: str, follow_links: bool = False):

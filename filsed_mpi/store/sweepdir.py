@@ -31,6 +31,7 @@ import json
 import logging
 import os
 import re
+import stat
 
 from . import integrity
 from .atomic import (LinkRefused, confine, is_temporary, open_no_follow, open_regular,
@@ -186,6 +187,10 @@ class SweepDirectory:
             if os.path.islink(path):
                 self.quarantine_link(path)
                 moved.append(path)
+            elif path == self.file(LOCK_NAME) or os.path.dirname(path) == self.file("logs"):
+                if _shared(path):  # (written in place: a hard link would be written too)
+                    self.quarantine_link(path)
+                    moved.append(path)
         return moved
 
     def release(self) -> None:
@@ -224,17 +229,21 @@ class SweepDirectory:
         return quarantine
 
     def quarantine_link(self, path: str) -> str:
-        """Move the symbolic link ``path`` (inside the directory) to ``quarantine/`` without
-        following it, say why in ``quarantine/README.txt`` and on the log; returns the new
-        path."""
+        """Move the symbolic link ``path`` (inside the directory), or a name a hard link shares
+        with another file, to ``quarantine/`` without following or writing it, say why in
+        ``quarantine/README.txt`` and on the log; returns the new path."""
         stamp = _stamp()
         relative = os.path.relpath(path, self.path)
         quarantine = self.quarantine_folder(path)
         target = os.path.join(quarantine, f"{relative.replace(os.sep, '_')}.link.{stamp}")
-        points_to = os.readlink(path)  # (the link's text, not resolved)
+        if os.path.islink(path):
+            points_to = os.readlink(path)  # (the link's text, not resolved)
+            what = f"a symbolic link (to {points_to!r})"
+        else:
+            what = f"a name shared by {os.lstat(path).st_nlink} hard links"
         os.replace(path, target)  # a rename moves the link itself
-        reason = (f"{relative} was a symbolic link (to {points_to!r}); moved here unfollowed: "
-                  f"nothing in a sweep directory is read or written through a link")
+        reason = (f"{relative} was {what}; moved here unfollowed: nothing in a sweep directory "
+                  f"is read or written through a link")
         self._note_quarantine(f"{stamp} {reason}")
         logger.warning("%s: %s", self.path, reason)
         return target
@@ -432,6 +441,15 @@ def sweep_directory_of(path: str):
         if parent == here:
             return None
         here = parent
+
+
+def _shared(path) -> bool:
+    """Whether ``path`` is a regular file another name shares (a hard link)."""
+    try:
+        status = os.lstat(path)
+    except FileNotFoundError:
+        return False
+    return stat.S_ISREG(status.st_mode) and status.st_nlink > 1
 
 
 def _stamp() -> str:
