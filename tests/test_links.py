@@ -94,39 +94,30 @@ def _stamp(directory):
 
 
 @pytest.mark.parametrize("planted", [".lock", "logs/rank0.log"])
-def test_a_lock_or_log_link_is_moved_aside_and_its_target_kept(finished, tmp_path, planted):
+@pytest.mark.parametrize("plant", [os.symlink, os.link], ids=["symlink", "hardlink"])
+def test_a_lock_or_log_link_is_moved_aside_and_its_target_kept(finished, tmp_path, planted,
+                                                               plant):
+    """A symbolic link, or a hard link (another name for the victim's data), at a file the
+    runner writes in place: moved to quarantine before the lock truncates or the log appends,
+    the victim byte for byte as it was (a hard-linked one keeps its quarantined second name,
+    unwritten); an in-place open for writing refuses a shared file."""
     directory = _copy(finished, tmp_path)
     victim = _victim(tmp_path)
     os.remove(directory / planted)
-    os.symlink(victim, directory / planted)
+    plant(victim, directory / planted)
     assert _run(directory, resume=True) == EXIT_OK
     _untouched(victim)
     assert not (directory / planted).is_symlink()
-    assert len(_quarantined_links(directory)) == 1
-
-
-@pytest.mark.parametrize("planted", [".lock", "logs/rank0.log"])
-def test_a_hard_linked_lock_or_log_is_moved_aside_and_its_other_name_kept(finished, tmp_path,
-                                                                          planted):
-    """A hard link (another name for the victim's data, not a symbolic link) at a file the
-    runner writes in place: moved to quarantine before the lock truncates or the log appends,
-    the victim byte for byte as it was; an in-place open for writing refuses such a file."""
-    directory = _copy(finished, tmp_path)
-    victim = _victim(tmp_path)
-    os.remove(directory / planted)
-    os.link(victim, directory / planted)
-    assert _run(directory, resume=True) == EXIT_OK
-    _untouched(victim)
-    assert os.stat(victim).st_nlink == 2  # (the quarantined name still shares it, unwritten)
     moved = [p for p in (directory / "quarantine").iterdir() if ".link." in p.name]
-    assert len(moved) == 1 and os.path.samefile(moved[0], victim)
-    assert "hard links" in (directory / "quarantine" / "README.txt").read_text()
-    from filsed_mpi.store.atomic import LinkRefused, open_no_follow
-    shared = tmp_path / "shared"
-    os.link(victim, shared)
-    with pytest.raises(LinkRefused):
-        open_no_follow(str(shared), os.O_WRONLY | os.O_TRUNC)
-    _untouched(victim)
+    assert len(moved) == 1
+    if plant is os.link:
+        assert os.stat(victim).st_nlink == 2 and os.path.samefile(moved[0], victim)
+        assert "hard links" in (directory / "quarantine" / "README.txt").read_text()
+        from filsed_mpi.store.atomic import LinkRefused, open_no_follow
+        with pytest.raises(LinkRefused):
+            open_no_follow(str(directory / "quarantine" / moved[0].name),
+                           os.O_WRONLY | os.O_TRUNC)
+        _untouched(victim)
 
 
 @pytest.mark.parametrize("planted", ["results.csv", "results.h5", "results.units.csv",
