@@ -382,13 +382,15 @@ def test_values_that_crashed_or_hung_are_refused_in_one_line(arguments, option):
 
 
 def test_an_exception_inside_a_step_fails_the_run_not_the_process(monkeypatch):
-    """A LinAlgError from the stiff filter used to abort the sweep forever."""
+    """A LinAlgError from the stiff filter used to abort the sweep forever. (The filter
+    calls LAPACK's ``dpbsv`` itself: a banded matrix that is not positive definite comes back
+    with ``info = 2``, which the filter raises as ``LinAlgError``.)"""
     from filsed_mpi.simulation.integrators import implicit
 
-    def singular(*arguments, **keywords):
-        raise np.linalg.LinAlgError("2-th leading minor not positive definite")
+    def singular(banded, columns, **keywords):
+        return banded, columns, 2
 
-    monkeypatch.setattr(implicit, "solveh_banded", singular)
+    monkeypatch.setattr(implicit, "dpbsv", singular)
     simulation = Simulation(SimulationConfig(scene="single", B=10.0, N=10, t_end=0.5))
     report = simulation.run()
     assert report.outcome == "failed" and "LinAlgError" in report.reason
