@@ -56,10 +56,10 @@ def _strict_number(kind):
     also reads ``1_000`` and full-width or other Unicode digits (``'１'``), which a command
     line should not take silently."""
     def convert(text):
-        if not text.isascii() or "_" in text:
+        if not text.isascii() or "_" in text or text != text.strip():
             raise argparse.ArgumentTypeError(
                 f"{text!r} is not a plain {'integer' if kind is int else 'number'} (ASCII "
-                f"digits, no '_' separators)")
+                f"digits, no '_' separators or spaces)")
         return kind(text)
 
     convert.__name__ = kind.__name__  # argparse names the type in its "invalid ..." message

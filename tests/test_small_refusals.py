@@ -56,6 +56,8 @@ def test_a_manifest_nested_5000_levels_is_one_line(tmp_path, capsys):
     (["--B", "\uff11"], "--B"),          # full-width 1
     (["--N", "\u0665"], "--N"),          # Arabic-Indic 5
     (["--t-end", "1\u00a0"], "--t-end"),  # a no-break space
+    (["--B", " 5"], "--B"),              # an ASCII space (float() would strip it)
+    (["--N", "5\t"], "--N"),
 ])
 def test_repeated_options_and_unplain_numbers_are_refused_in_one_line(arguments, option,
                                                                      capsys):

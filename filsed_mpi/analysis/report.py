@@ -378,7 +378,9 @@ def _write_report(sweep, directory, tol, figures, pdf):
                f"director{'y' if n_sweeps == 1 else 'ies'}")
     name = os.path.basename(os.path.abspath(directory))
     if paper:
-        md = [f"# The paper, reproduced: {name}", "",
+        title = ("The default sweep: the pipeline on every scene" if _is_default_sweep(sweep)
+                 else "The paper, reproduced")
+        md = [f"# {title}: {name}", "",
               f"{counted}. Short-time quantities at t_s = {T_SHORT:g} tau_c; measurements in "
               f"`filsed_mpi/analysis/measure.py`, laws, claims and verdict rules in "
               f"`filsed_mpi/analysis/laws.py`.", ""]
