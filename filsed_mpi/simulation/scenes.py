@@ -220,6 +220,28 @@ class PackingError(RuntimeError):
     """``cloud_positions`` found no place for a filament within its tries."""
 
 
+#: Filaments whose beads ``_touches`` compares at once, nearest centres first.
+TOUCH_CHUNK = 8
+
+
+def _touches(beads, c, near, placed, centres, reach, contact2) -> bool:
+    """Whether a bead of the candidate (``beads``, centre ``c``) lies within ``2a`` of a bead
+    of the placed filaments ``near``: those with centres farther than ``reach = L + 2a`` cannot
+    (left out; the margin 1e-9 covers rounding), the others are compared nearest first,
+    ``TOUCH_CHUNK`` filaments at a time, stopping at the first touch. The same squared
+    distances as one comparison with every near bead, so the same decision: a dense cloud
+    rejects most candidates on their nearest neighbour, without the full comparison."""
+    offsets = centres[near] - c
+    distance2 = (offsets * offsets).sum(axis=1)
+    keep = distance2 <= (reach * (1.0 + 1e-9)) ** 2
+    order = near[keep][np.argsort(distance2[keep], kind="stable")]
+    for start in range(0, len(order), TOUCH_CHUNK):
+        others = placed[order[start:start + TOUCH_CHUNK]].reshape(-1, 3)
+        if ((beads[:, None, :] - others[None, :, :]) ** 2).sum(axis=2).min() <= contact2:
+            return True
+    return False
+
+
 def cloud_positions(M: int, N: int, L: float, R: float, rng) -> np.ndarray:
     """Beads ``(M N, 3)`` of a random cloud: filament ``f`` is straight, centred at ``c_f``,
     along ``(cos phi_f, sin phi_f, 0)``.
@@ -228,7 +250,8 @@ def cloud_positions(M: int, N: int, L: float, R: float, rng) -> np.ndarray:
     three uniforms) until it lies in the sphere, then ``phi`` uniform in
     ``[0, 2 pi)``; keep the candidate if every bead is farther than ``2a`` from every bead of
     the filaments already placed (only those with centres within ``L + 2a`` can come that
-    close: a hash grid of the centres finds them), else draw again. Raises ``PackingError``
+    close: a hash grid of the centres finds them, ``_touches`` compares them nearest first),
+    else draw again. Raises ``PackingError``
     after ``CLOUD_TRIES_PER_FILAMENT`` rejected candidates for one filament. Random numbers:
     ``rng.uniform`` (4 per candidate: 3 for the centre, 1 for the azimuth).
     """
@@ -254,11 +277,8 @@ def cloud_positions(M: int, N: int, L: float, R: float, rng) -> np.ndarray:
             home = cell(c)
             near = [g for ox in (-1, 0, 1) for oy in (-1, 0, 1) for oz in (-1, 0, 1)
                     for g in grid.get((home[0] + ox, home[1] + oy, home[2] + oz), ())]
-            if near:
-                others = placed[near].reshape(-1, 3)
-                d2 = ((beads[:, None, :] - others[None, :, :]) ** 2).sum(axis=2)
-                if d2.min() <= contact2:
-                    continue
+            if near and _touches(beads, c, np.array(near), placed, centres, reach, contact2):
+                continue
             placed[f], centres[f] = beads, c
             grid.setdefault(home, []).append(f)
             break
