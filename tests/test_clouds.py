@@ -366,47 +366,25 @@ def test_a_cloud_continued_from_its_state_is_the_uninterrupted_run():
     assert_continuation_is_bitwise(config)
 
 
-def _placement_by_full_comparison(M, N, L, R, rng):
-    """``cloud_positions`` as it was before ``_touches``: every candidate compared with every
-    bead of the filaments in the neighbouring cells at once (the reference of the test below)."""
-    from filsed_mpi.simulation.scenes import CLOUD_TRIES_PER_FILAMENT, PackingError
-    b = L / (N - 1)
-    reach = L + b
-    s = -0.5 * L + b * np.arange(N)
-    placed = np.empty((M, N, 3))
-    grid = {}
-    for f in range(M):
-        for _ in range(CLOUD_TRIES_PER_FILAMENT):
-            draw = rng.uniform(-1.0, 1.0, size=4)
-            c = draw[:3] * R * L
-            if c @ c > (R * L) ** 2:
-                continue
-            phi = np.pi * (draw[3] + 1.0)
-            beads = c + s[:, None] * np.array([np.cos(phi), np.sin(phi), 0.0])
-            home = tuple(np.floor(c / reach).astype(np.int64))
-            near = [g for ox in (-1, 0, 1) for oy in (-1, 0, 1) for oz in (-1, 0, 1)
-                    for g in grid.get((home[0] + ox, home[1] + oy, home[2] + oz), ())]
-            if near and (((beads[:, None, :] - placed[near].reshape(-1, 3)[None, :, :]) ** 2)
-                         .sum(axis=2).min() <= b * b):
-                continue
-            placed[f] = beads
-            grid.setdefault(home, []).append(f)
-            break
-        else:
-            raise PackingError("jammed")
-    return placed.reshape(M * N, 3)
+
+def _full_comparison(beads, c, near, placed, centres, reach, contact2):
+    """``scenes._touches`` as it was: one comparison with every bead of the near filaments."""
+    others = placed[near].reshape(-1, 3)
+    return ((beads[:, None, :] - others[None, :, :]) ** 2).sum(axis=2).min() <= contact2
 
 
-def test_placement_compares_nearest_filaments_first_with_the_same_result():
-    """A dense cloud (100 filaments of 12 beads in R = 0.9 L) is placed bit for bit as by the
+def test_placement_compares_nearest_filaments_first_with_the_same_result(monkeypatch):
+    """A dense cloud (100 filaments of 12 beads in R = 0.9 L) is placed bit for bit as with the
     full comparison with every near bead (``_touches`` leaves out centres beyond ``L + 2a``
     and stops at the first touch: the same decisions), and a jammed one (60 x 10 in
     R = 0.65 L) is refused by both. (Speed, measured: 300 x 30 at R = 0.981 L 24.1 -> 2.9 s,
     docs/clouds.md.)"""
-    from filsed_mpi.simulation.scenes import PackingError, cloud_positions
-    expected = _placement_by_full_comparison(100, 12, 1.0, 0.9, np.random.default_rng(1))
-    assert np.array_equal(cloud_positions(100, 12, 1.0, 0.9, np.random.default_rng(1)),
-                          expected)
-    for place in (_placement_by_full_comparison, cloud_positions):
-        with pytest.raises(PackingError):
-            place(60, 10, 1.0, 0.65, np.random.default_rng(1))
+    from filsed_mpi.simulation import scenes
+    placed = scenes.cloud_positions(100, 12, 1.0, 0.9, np.random.default_rng(1))
+    with pytest.raises(scenes.PackingError):
+        scenes.cloud_positions(60, 10, 1.0, 0.65, np.random.default_rng(1))
+    monkeypatch.setattr(scenes, "_touches", _full_comparison)
+    assert np.array_equal(scenes.cloud_positions(100, 12, 1.0, 0.9, np.random.default_rng(1)),
+                          placed)
+    with pytest.raises(scenes.PackingError):
+        scenes.cloud_positions(60, 10, 1.0, 0.65, np.random.default_rng(1))
