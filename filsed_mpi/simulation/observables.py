@@ -322,27 +322,36 @@ def statistics_against_shadow(main: dict, shadow: dict, names) -> dict | None:
     and a per-filament final value's error estimate says nothing about the numbers a
     suspension reports, its time averages. Those are right when the shadow's averages agree
     with the main run's within statistics: ``|shadow - main| <= STATISTICS_SIGMAS sqrt(2)
-    error`` (``error`` the blocking error of the main average; the shadow's is alike). Returns
-    ``{"name", "difference", "error", "ratio"}`` of the observable with the largest
-    ``difference / (sqrt(2) error)`` (``ratio``), or ``None`` when the window holds fewer than
-    ``MIN_AVERAGE_SAMPLES`` samples or no observable is in both (judge as a trajectory then).
+    error`` (``error`` the blocking error of the main average; the shadow's is alike). Only a
+    reliable error can fault an average: where blocking finds no plateau (the window holds
+    fewer than about 64 correlation times, ``statistics.blocking``) its error is a lower bound,
+    and a difference beyond it proves nothing. Returns ``{"name", "difference", "error",
+    "ratio"}`` of the reliably estimated observable with the largest ``difference /
+    (sqrt(2) error)`` (``ratio``; ``None`` when none is reliable) and ``unreliable``, the
+    names whose error is a lower bound; ``None`` when the window holds fewer than
+    ``MIN_AVERAGE_SAMPLES`` samples (judge as a trajectory then).
     """
     t = np.asarray(main["t"])
     keep = t >= 0.5 * t[-1]
     if keep.sum() < MIN_AVERAGE_SAMPLES:
         return None
-    worst = None
+    worst, unreliable = None, []
     for name in names:
         if name not in main or name not in shadow or len(shadow[name]) != len(main[name]):
             continue
-        mean, error = blocked_mean(np.asarray(main[name], dtype=float)[keep])
-        difference = abs(float(np.asarray(shadow[name], dtype=float)[keep].mean() - mean))
-        combined = np.sqrt(2.0) * float(error)
+        values = np.asarray(main[name], dtype=float)[keep]
+        estimate = blocking(values)
+        if not estimate.reliable:
+            unreliable.append(name)
+            continue
+        difference = abs(float(np.asarray(shadow[name], dtype=float)[keep].mean()
+                               - values.mean()))
+        combined = np.sqrt(2.0) * float(estimate.stderr)
         ratio = difference / combined if combined > 0 else (0.0 if difference == 0 else np.inf)
         if worst is None or ratio > worst["ratio"]:
-            worst = {"name": name, "difference": difference, "error": float(error),
+            worst = {"name": name, "difference": difference, "error": float(estimate.stderr),
                      "ratio": float(ratio)}
-    return worst
+    return {"worst": worst, "unreliable": unreliable}
 
 
 def thermal_summary(main: dict, shadow: dict | None, sampling_interval: float) -> dict:

@@ -324,17 +324,22 @@ class Simulation:
     def _judge_statistics(self) -> bool:
         """A suspension's result is its time averages (docs/suspensions.md, "Chaos and what
         is judged"): ``inaccurate`` when one of them (the scalar series) differs from the
-        shadow's by more than ``STATISTICS_SIGMAS`` combined statistical errors
-        (``observables.statistics_against_shadow``). False when the run is too short for time
-        averages (then its final values are judged as a trajectory's)."""
+        shadow's by more than ``STATISTICS_SIGMAS`` combined statistical errors, where that
+        error is reliable (``observables.statistics_against_shadow``). False when the run is
+        too short for time averages (then its final values are judged as a trajectory's)."""
         from .observables import STATISTICS_SIGMAS, statistics_against_shadow
         main, shadow = self.series.arrays(), self.shadow.series.arrays()
         names = [name for name, values in main.items()
                  if name != "t" and np.ndim(values) == 1]
-        worst = statistics_against_shadow(main, shadow, names)
-        if worst is None:
+        verdict = statistics_against_shadow(main, shadow, names)
+        if verdict is None:
             return False
-        if worst["ratio"] > STATISTICS_SIGMAS:
+        worst = verdict["worst"]
+        if verdict["unreliable"]:
+            logger.info("time averages of %s: the window is too short for a reliable "
+                        "statistical error (blocking found no plateau), so they are not "
+                        "judged against the shadow's", ", ".join(verdict["unreliable"]))
+        if worst is not None and worst["ratio"] > STATISTICS_SIGMAS:
             self.report.outcome = "inaccurate"
             self.report.reason = (
                 f"the time average of {worst['name']} over the second half differs from the "
