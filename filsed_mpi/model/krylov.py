@@ -363,10 +363,8 @@ class SaddlePointOperator:
     def __call__(self, x, apply_mobility=None):
         n3 = self.n3
         out = np.empty_like(x)
-        product = self.mobility(self.force(x), apply_mobility)
-        out[:n3] = x[:n3] + product
+        out[:n3] = x[:n3] + self.mobility(self.force(x), apply_mobility)
         out[n3:] = constraint_times(self.t, x[:n3], self.n_fil, self.N, self.pin)
-        self.last_product_norm = float(np.linalg.norm(product))
         return out
 
     def residual(self, x, force):
@@ -499,7 +497,8 @@ class RelaxedProducts:
             self._applies[eps] = self.hydrodynamics.at_accuracy(eps).apply(self.positions)
         self.relaxed += 1
         out = self.operator(x, self._applies[eps])
-        return out, eps * self.operator.last_product_norm
+        n3 = self.operator.n3
+        return out, eps * float(np.linalg.norm(out[:n3] - x[:n3]))  # (|M F| of the product)
 
 
 class _TimedPreconditioner:

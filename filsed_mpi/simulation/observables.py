@@ -345,7 +345,7 @@ def statistics_against_shadow(main: dict, shadow: dict, names) -> dict | None:
             unreliable.append(name)
             continue
         difference = abs(float(np.asarray(shadow[name], dtype=float)[keep].mean()
-                               - values.mean()))
+                               - estimate.mean))
         combined = np.sqrt(2.0) * float(estimate.stderr)
         ratio = difference / combined if combined > 0 else (0.0 if difference == 0 else np.inf)
         if worst is None or ratio > worst["ratio"]:

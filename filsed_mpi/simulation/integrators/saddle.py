@@ -103,8 +103,7 @@ class DenseSaddlePoint:
 
     def solve(self, r_star, psi, h, time, external, contacts):
         m = self.system
-        contact_matrix = None if contacts is None else contact_stiffness_matrix(
-            *contacts[:3], contacts[3], m.n_beads)
+        contact_matrix = contact_matrix_of(contacts, m.n_beads)
         self.counters.mobility_matrices += 1
         try:
             return constrained_velocity(r_star, psi, h, m.kappa / m.b**3, external, m.n_fil,
@@ -156,6 +155,28 @@ def polynomial_guess(guesses, time):
                 weight *= (time - t_j) / (t_k - t_j)
         guess += weight * x_k
     return guess
+
+
+def guesses_state(guesses) -> dict:
+    """``guess_times``, ``guess_solutions``: the ``(time, solution)`` starting guesses of a
+    strategy as checkpoint arrays (restarting without them would change the last digits)."""
+    size = guesses[0][1].shape[0] if guesses else 0
+    return {"guess_times": np.array([t for t, _ in guesses], dtype=float),
+            "guess_solutions": (np.array([x for _, x in guesses]) if guesses
+                                else np.zeros((0, size)))}
+
+
+def guesses_of(state: dict) -> list:
+    """The ``(time, solution)`` guesses of ``guesses_state``'s arrays (none where absent)."""
+    times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
+    solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
+    return [(float(t), np.array(x)) for t, x in zip(times, solutions)]
+
+
+def contact_matrix_of(contacts, n_beads):
+    """The dense steric stiffness ``C`` of a step's ``contacts`` (``None``: none)."""
+    return None if contacts is None else contact_stiffness_matrix(*contacts[:3], contacts[3],
+                                                                  n_beads)
 
 
 class ReusedSaddlePoint(DenseSaddlePoint):
@@ -212,8 +233,7 @@ class ReusedSaddlePoint(DenseSaddlePoint):
 
     def solve(self, r_star, psi, h, time, external, contacts):
         m = self.system
-        contact_matrix = None if contacts is None else contact_stiffness_matrix(
-            *contacts[:3], contacts[3], m.n_beads)
+        contact_matrix = contact_matrix_of(contacts, m.n_beads)
         self.counters.mobility_matrices += 1
         M = self.hydrodynamics.matrix(r_star)
         guess = polynomial_guess(self.guesses, time)
@@ -245,17 +265,12 @@ class ReusedSaddlePoint(DenseSaddlePoint):
         return h * self.last_correction
 
     def state(self) -> dict:
-        size = self.guesses[0][1].shape[0] if self.guesses else 0
-        return {"guess_times": np.array([t for t, _ in self.guesses], dtype=float),
-                "guess_solutions": (np.array([x for _, x in self.guesses]) if self.guesses
-                                    else np.zeros((0, size))),
+        return {**guesses_state(self.guesses),
                 "saddle_inverse": (self.inverse if self.inverse is not None
                                    else np.zeros((0, 0)))}
 
     def load_state(self, state: dict) -> None:
-        times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
-        solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
-        self.guesses = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
+        self.guesses = guesses_of(state)
         inverse = np.asarray(state.get("saddle_inverse", np.zeros((0, 0))), dtype=float)
         self.inverse = None if inverse.size == 0 else np.ascontiguousarray(inverse)
 
@@ -337,16 +352,10 @@ class KrylovSaddlePoint:
                 f"matrix is not formed; mobility {self.system.mobility})")
 
     def state(self) -> dict:
-        # the starting guesses: restarting without them would change the last digits
-        size = self.guesses[0][1].shape[0] if self.guesses else 0
-        return {"guess_times": np.array([t for t, _ in self.guesses], dtype=float),
-                "guess_solutions": (np.array([x for _, x in self.guesses]) if self.guesses
-                                    else np.zeros((0, size)))}
+        return guesses_state(self.guesses)
 
     def load_state(self, state: dict) -> None:
-        times = np.asarray(state.get("guess_times", np.zeros(0)), dtype=float).reshape(-1)
-        solutions = np.asarray(state.get("guess_solutions", np.zeros((0, 0))), dtype=float)
-        self.guesses = [(float(t), np.array(x)) for t, x in zip(times, solutions)]
+        self.guesses = guesses_of(state)
 
 
 #: The saddle-point solvers by name (``SimulationConfig.solver`` after ``choose_solver``).
